@@ -1,0 +1,378 @@
+//! Performance models S = sys(x) (eq 3) over one noise-free cycle, failure thresholds, and
+//! component thresholds.
+//!
+//! A [`Performance`] bundles the model with the cycle and the integrator, so every S in a
+//! result comes from one declared discretisation: it is never mixed silently.
+
+use super::{CycleConfig, Discretization, HealthParameter, Integrator, MotorParams, zoh_discretization};
+use serde::{Deserialize, Serialize};
+
+/// Where the maximum of the output torque is taken.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PeakMode {
+    /// The largest sampled value (default; what a controller logging at dt sees).
+    #[default]
+    Sampled,
+    /// The continuous-time peak between samples (exact integrator only): refined by a golden
+    /// section search on the exact inter-sample response.
+    Continuous,
+}
+
+/// The scalar system performance S of one cycle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum PerformanceModel {
+    /// Max output torque max(k_T i − T_L) over the cycle (eq 9), N·m.
+    MaxOutputTorque {
+        /// Sampled (default) or continuous-time peak.
+        #[serde(default)]
+        peak: PeakMode,
+    },
+    /// Output torque J·dω/dt = k_T i − T_L − b ω at speed ω* during the pull-up (eq 14), N·m.
+    /// The torque is interpolated linearly in ω between the two samples that bracket ω*; a
+    /// motor that never reaches ω* delivers 0 there.
+    TorqueAtSpeed {
+        /// ω* (rad/s).
+        speed: f64,
+    },
+    /// Max thrust c·ω² (eq 21) at the steady speed under the max input voltage, N. The steady
+    /// state is the fixed point of both integrators, so this model is integrator-independent.
+    MaxThrust {
+        /// Thrust coefficient c (N·s²).
+        thrust_coefficient: f64,
+        /// Max input voltage (V).
+        max_voltage: f64,
+    },
+}
+
+impl PerformanceModel {
+    /// Checks the model's own numbers.
+    ///
+    /// # Errors
+    /// The offending field and the problem.
+    pub fn validate(&self, integrator: Integrator) -> Result<(), (&'static str, String)> {
+        match self {
+            Self::MaxOutputTorque { peak: PeakMode::Continuous } if integrator == Integrator::Euler => {
+                Err(("peak", "\"continuous\" needs integrator \"exact\" (Euler has no inter-sample response)".into()))
+            }
+            Self::MaxOutputTorque { .. } => Ok(()),
+            Self::TorqueAtSpeed { speed } if !speed.is_finite() || *speed <= 0.0 => {
+                Err(("speed", format!("must be a finite number > 0, got {speed}")))
+            }
+            Self::TorqueAtSpeed { .. } => Ok(()),
+            Self::MaxThrust { thrust_coefficient, .. } if !thrust_coefficient.is_finite() || *thrust_coefficient <= 0.0 => {
+                Err(("thrust_coefficient", format!("must be a finite number > 0, got {thrust_coefficient}")))
+            }
+            Self::MaxThrust { max_voltage, .. } if !max_voltage.is_finite() || *max_voltage <= 0.0 => {
+                Err(("max_voltage", format!("must be a finite number > 0, got {max_voltage}")))
+            }
+            Self::MaxThrust { .. } => Ok(()),
+        }
+    }
+}
+
+/// When the system has failed.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum FailureCriterion {
+    /// S below this fraction of the initial (healthy) S; the paper's Sect. 3 uses 0.7.
+    FractionOfInitial(f64),
+    /// S below this absolute value (e.g. 5 mN·m for the reaction wheel).
+    Below(f64),
+}
+
+impl FailureCriterion {
+    /// The failure threshold on S given the healthy S.
+    pub fn threshold(&self, initial: f64) -> f64 {
+        match *self {
+            Self::FractionOfInitial(f) => f * initial,
+            Self::Below(v) => v,
+        }
+    }
+
+    /// Checks the number.
+    ///
+    /// # Errors
+    /// The offending field and the problem.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        match *self {
+            Self::FractionOfInitial(f) if !(f.is_finite() && f > 0.0 && f < 1.0) => {
+                Err(("fraction_of_initial", format!("must be in (0, 1), got {f}")))
+            }
+            Self::Below(v) if !v.is_finite() => Err(("below", format!("must be finite, got {v}"))),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// A performance model tied to the cycle it is evaluated on and the integrator that
+/// simulates it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Performance {
+    /// What S measures.
+    pub model: PerformanceModel,
+    /// The cycle S is evaluated on (its voltage profile drives the simulation).
+    pub cycle: CycleConfig,
+    /// The discretisation used.
+    pub integrator: Integrator,
+}
+
+impl Performance {
+    /// Bundles the three.
+    pub fn new(model: PerformanceModel, cycle: CycleConfig, integrator: Integrator) -> Self {
+        Self { model, cycle, integrator }
+    }
+
+    /// S for a motor with parameters `params`, from one noise-free simulated cycle.
+    ///
+    /// Allocation-free: about one affine 2×2 step per sample.
+    pub fn evaluate(&self, params: &MotorParams) -> f64 {
+        match &self.model {
+            PerformanceModel::MaxOutputTorque { peak } => self.max_output_torque(params, *peak),
+            PerformanceModel::TorqueAtSpeed { speed } => self.torque_at_speed(params, *speed),
+            PerformanceModel::MaxThrust { thrust_coefficient, max_voltage } => {
+                let w = params.steady_state(*max_voltage)[0].max(0.0);
+                thrust_coefficient * w * w
+            }
+        }
+    }
+
+    fn max_output_torque(&self, params: &MotorParams, peak: PeakMode) -> f64 {
+        let dt = self.cycle.dt;
+        let d = Discretization::new(params, dt, self.integrator);
+        let n = self.cycle.samples();
+        let (k, tl) = (params.torque_constant, params.load_torque);
+        let mut x = [0.0, 0.0];
+        let mut best = f64::NEG_INFINITY;
+        let mut best_k = 0;
+        let mut best_prev = x;
+        let mut prev = x;
+        for s in 0..n {
+            let torque = k * x[1] - tl;
+            if torque > best {
+                best = torque;
+                best_k = s;
+                best_prev = prev;
+            }
+            prev = x;
+            x = d.step(x, self.cycle.voltage.at(s, dt));
+        }
+        if peak == PeakMode::Continuous && self.integrator == Integrator::Exact && n > 1 {
+            // The continuous peak lies within one sample of the sampled one: search
+            // [t_{k−1}, t_{k+1}] on the exact response (two ZOH segments, voltage per segment).
+            let start_k = best_k.saturating_sub(1);
+            let start_x = if best_k == 0 { [0.0, 0.0] } else { best_prev };
+            let span = if best_k == 0 { dt } else { 2.0 * dt };
+            let at = |tau: f64| -> f64 {
+                let first = tau.min(dt);
+                let z = zoh_discretization(params.resistance, params.inductance, params.inertia, params.friction, k, first);
+                let v0 = self.cycle.voltage.at(start_k, dt);
+                let mut y = apply(&z, start_x, v0, tl);
+                if tau > dt {
+                    let z2 = zoh_discretization(params.resistance, params.inductance, params.inertia, params.friction, k, tau - dt);
+                    y = apply(&z2, y, self.cycle.voltage.at(start_k + 1, dt), tl);
+                }
+                k * y[1] - tl
+            };
+            best = best.max(golden_max(at, 0.0, span, 1e-12 * dt.max(1e-300)));
+        }
+        best
+    }
+
+    fn torque_at_speed(&self, params: &MotorParams, target: f64) -> f64 {
+        let dt = self.cycle.dt;
+        let d = Discretization::new(params, dt, self.integrator);
+        let torque = |x: [f64; 2]| params.torque_constant * x[1] - params.load_torque - params.friction * x[0];
+        let mut x = [0.0, 0.0];
+        for s in 0..self.cycle.samples() {
+            let next = d.step(x, self.cycle.voltage.at(s, dt));
+            if x[0] <= target && next[0] >= target && next[0] > x[0] {
+                let f = (target - x[0]) / (next[0] - x[0]);
+                return torque(x) + f * (torque(next) - torque(x));
+            }
+            x = next;
+        }
+        0.0
+    }
+
+    /// S of the healthy motor and the failure threshold on S.
+    pub fn initial_and_threshold(&self, params: &MotorParams, failure: &FailureCriterion) -> (f64, f64) {
+        let s0 = self.evaluate(params);
+        (s0, failure.threshold(s0))
+    }
+
+    /// The value of health parameter `p` at which S falls to `threshold` while the other
+    /// parameters keep their values in `params` (a component threshold, Sect. 3.3).
+    ///
+    /// The bracket is grown from the current value in the degradation direction of `p`
+    /// (k_T down, T_L and b up), then bisected to a relative width of 1e-12.
+    ///
+    /// # Errors
+    /// [`ThresholdNotReached`] if no admissible value of `p` brings S to the threshold.
+    pub fn component_threshold(
+        &self,
+        params: &MotorParams,
+        p: HealthParameter,
+        threshold: f64,
+    ) -> Result<f64, ThresholdNotReached> {
+        let h0 = params.get(p);
+        let s = |v: f64| self.evaluate(&params.with(p, v));
+        if s(h0) < threshold {
+            return Ok(h0);
+        }
+        let dir = p.degradation_sign();
+        let scale = if h0.abs() > 0.0 { h0.abs() } else { 1e-6 };
+        let mut good = h0;
+        let mut step = 0.05 * scale;
+        let mut bad = None;
+        for _ in 0..200 {
+            let mut candidate = good + dir * step;
+            if dir < 0.0 && candidate <= 0.0 {
+                candidate = 0.0;
+            }
+            if s(candidate) < threshold {
+                bad = Some(candidate);
+                break;
+            }
+            if candidate == 0.0 {
+                break;
+            }
+            good = candidate;
+            step *= 2.0;
+        }
+        let Some(mut bad) = bad else {
+            return Err(ThresholdNotReached { parameter: p, threshold });
+        };
+        for _ in 0..200 {
+            let mid = 0.5 * (good + bad);
+            if (bad - good).abs() <= 1e-12 * scale.max(mid.abs()) {
+                break;
+            }
+            if s(mid) < threshold {
+                bad = mid;
+            } else {
+                good = mid;
+            }
+        }
+        Ok(0.5 * (good + bad))
+    }
+}
+
+/// No admissible value of a health parameter alone brings S down to the threshold.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+#[error("degrading {parameter} alone never brings S below the threshold {threshold}")]
+pub struct ThresholdNotReached {
+    /// The parameter.
+    pub parameter: HealthParameter,
+    /// The threshold on S.
+    pub threshold: f64,
+}
+
+fn apply(z: &super::zoh::ZohMaps<f64>, x: [f64; 2], v: f64, tl: f64) -> [f64; 2] {
+    [
+        z.phi[0][0] * x[0] + z.phi[0][1] * x[1] + z.gamma_voltage[0] * v + z.gamma_load[0] * tl,
+        z.phi[1][0] * x[0] + z.phi[1][1] * x[1] + z.gamma_voltage[1] * v + z.gamma_load[1] * tl,
+    ]
+}
+
+/// Max of a unimodal function on [a, b] by golden-section search.
+fn golden_max(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64, tol: f64) -> f64 {
+    let g = 0.5 * (5f64.sqrt() - 1.0);
+    let mut c = b - g * (b - a);
+    let mut d = a + g * (b - a);
+    let (mut fc, mut fd) = (f(c), f(d));
+    for _ in 0..200 {
+        if (b - a).abs() <= tol {
+            break;
+        }
+        if fc > fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - g * (b - a);
+            fc = f(c);
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + g * (b - a);
+            fd = f(d);
+        }
+    }
+    fc.max(fd)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{CycleConfig, VoltageProfile};
+    use super::*;
+
+    fn sect3(integrator: Integrator, peak: PeakMode) -> Performance {
+        Performance::new(PerformanceModel::MaxOutputTorque { peak }, CycleConfig::paper_simulation(), integrator)
+    }
+
+    #[test]
+    fn paper_sect3_initial_performance() {
+        let p = MotorParams::PAPER_SIMULATION;
+        let s0 = sect3(Integrator::Euler, PeakMode::Sampled).evaluate(&p);
+        assert!((s0 - 0.99741).abs() < 1e-5, "S0 = {s0}");
+        let s0 = sect3(Integrator::Exact, PeakMode::Sampled).evaluate(&p);
+        assert!((s0 - 0.94231).abs() < 1e-5, "S0 exact sampled = {s0}");
+        let s0 = sect3(Integrator::Exact, PeakMode::Continuous).evaluate(&p);
+        assert!((s0 - 0.94392).abs() < 1e-5, "S0 exact continuous = {s0}");
+    }
+
+    #[test]
+    fn paper_sect3_component_thresholds() {
+        let perf = sect3(Integrator::Euler, PeakMode::Sampled);
+        let p = MotorParams::PAPER_SIMULATION;
+        let (_, thr) = perf.initial_and_threshold(&p, &FailureCriterion::FractionOfInitial(0.7));
+        let kt = perf.component_threshold(&p, HealthParameter::TorqueConstant, thr).unwrap();
+        let tl = perf.component_threshold(&p, HealthParameter::LoadTorque, thr).unwrap();
+        assert!((kt - 0.8846).abs() < 5e-4, "k_T threshold {kt}");
+        assert!((tl - 0.3892).abs() < 5e-4, "T_L threshold {tl}");
+        // At the threshold S equals the failure threshold.
+        assert!((perf.evaluate(&p.with(HealthParameter::TorqueConstant, kt)) - thr).abs() < 1e-9);
+    }
+
+    #[test]
+    fn reaction_wheel_torque_at_speed_and_friction_threshold() {
+        let p = MotorParams::PAPER_REACTION_WHEEL;
+        let cycle = CycleConfig { dt: 0.001, duration: 30.0, voltage: VoltageProfile::Constant { level: 24.0 } };
+        for integrator in [Integrator::Euler, Integrator::Exact] {
+            let perf = Performance::new(PerformanceModel::TorqueAtSpeed { speed: 314.16 }, cycle.clone(), integrator);
+            let s0 = perf.evaluate(&p);
+            assert!((s0 - 0.0140).abs() < 5e-5, "healthy torque at ω* = {s0} ({integrator:?})");
+            let b = perf.component_threshold(&p, HealthParameter::Friction, 0.005).unwrap();
+            assert!((b - 3.874e-5).abs() < 2e-8, "friction threshold {b}");
+        }
+        // 2 Hz logging as in the test campaign: Euler is unstable there (R dt / L = 90), the exact
+        // integrator is not.
+        let slow = CycleConfig { dt: 0.5, duration: 60.0, voltage: VoltageProfile::Constant { level: 24.0 } };
+        let perf = Performance::new(PerformanceModel::TorqueAtSpeed { speed: 314.16 }, slow, Integrator::Exact);
+        assert!((perf.evaluate(&p) - 0.0140).abs() < 2e-4);
+    }
+
+    #[test]
+    fn max_thrust_is_c_omega_squared_at_steady_speed() {
+        let p = MotorParams { resistance: 1.0, inductance: 1e-4, inertia: 1e-7, friction: 3.31e-6, torque_constant: 1e-3, load_torque: 0.0 };
+        let perf = Performance::new(
+            PerformanceModel::MaxThrust { thrust_coefficient: 4.7202e-8, max_voltage: 2.7 },
+            CycleConfig::paper_simulation(),
+            Integrator::Euler,
+        );
+        let w = p.steady_state(2.7)[0];
+        assert!((perf.evaluate(&p) - 4.7202e-8 * w * w).abs() < 1e-15);
+        let b = perf.component_threshold(&p, HealthParameter::Friction, 0.2133).unwrap();
+        assert!(perf.evaluate(&p.with(HealthParameter::Friction, b)) - 0.2133 < 1e-9);
+    }
+
+    #[test]
+    fn failure_criterion_json_shapes() {
+        let f: FailureCriterion = serde_json::from_str(r#"{"fraction_of_initial": 0.7}"#).unwrap();
+        assert_eq!(f, FailureCriterion::FractionOfInitial(0.7));
+        let f: FailureCriterion = serde_json::from_str(r#"{"below": 0.005}"#).unwrap();
+        assert_eq!(f.threshold(1.0), 0.005);
+    }
+}
