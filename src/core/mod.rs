@@ -5,3 +5,7 @@
 
 pub mod physics;
 pub mod spec;
+pub mod degradation;
+pub mod metrics;
+pub mod prognosis;
+pub mod uncertain;
