@@ -103,10 +103,11 @@ pub fn quantile_sorted(sorted: &[f64], q: f64) -> Option<f64> {
     let lo = h.floor() as usize;
     let hi = (lo + 1).min(n - 1);
     let (a, b) = (sorted[lo], sorted[hi]);
-    if a == b {
+    let frac = h - lo as f64;
+    if a == b || frac == 0.0 {
         return Some(a);
     }
-    Some(a + (h - lo as f64) * (b - a))
+    Some(a + frac * (b - a))
 }
 
 /// Quantile of unsorted values (copies and sorts).

@@ -9,10 +9,10 @@
 //! prognosis. No I/O; randomness comes from a seed (ChaCha8).
 
 pub mod diagnostics;
-// pub mod fpt;
+pub mod fpt;
 pub mod mcmc;
 pub mod model;
-// pub mod particle;
+pub mod particle;
 
 use crate::core::physics::HealthParameter;
 use serde::{Deserialize, Serialize};

@@ -1,1 +1,849 @@
-//! System prognosis.
+//! System prognosis (Sect. 2, 3.3): fit the degradation of every health parameter, push the
+//! posterior samples of the health trajectories through the physics to future system
+//! performance S, and summarise system and component EOL/RUL, health indices, the critical
+//! component and what-if replacements.
+//!
+//! Entry points: [`prognose_observations`] (fit + report from per-cycle health estimates; the
+//! CLI and the service call it through `prognose` once the EKF estimates are available),
+//! [`report_from_posterior`] (a report from any stored posterior, e.g. an incrementally stepped
+//! particle filter) and [`what_if`] (one replacement scenario from a stored posterior).
+//!
+//! Definitions (Sect. 3.3): the EOL of a sample is the first cycle t ≥ current with
+//! S(t) < threshold, RUL = EOL − current. A component's threshold is the value at which S
+//! reaches the failure threshold with the other parameters at their nominal values
+//! ([`Performance::component_threshold`]); its EOL is when its own trajectory crosses it. Health
+//! index HI = (h₀ − h_now)/(h₀ − h_threshold), 0 healthy, 1 failed. The critical component is the
+//! one with the earliest median component EOL. Intervals are central predictive intervals of
+//! the samples (type-1 quantiles, so EOL bounds are cycles).
+//!
+//! Cost (release, Sect. 3 cycle): ≈ 8 S evaluations (≈ 1 µs each) per sample for the system EOL;
+//! the S band is computed on `band_samples` samples at ≤ `band_points` cycles and the what-if
+//! scenarios on `what_if_samples` samples (evenly spaced through the posterior), so the
+//! whole report stays well under a second for 10⁴ samples.
+
+mod engine;
+
+use crate::core::degradation::fpt::{NaiveBayesOptions, first_prediction_time};
+use crate::core::degradation::mcmc::{McmcDiagnostics, McmcError, McmcOptions, fit_mcmc};
+use crate::core::degradation::particle::{ComponentPrior, DecisionPoint, ParticleFilter, ParticleOptions, PfError, PfKind};
+use crate::core::degradation::{ComponentModel, HealthPosterior, ModelKind, Observation};
+use crate::core::physics::{HealthParameter, Integrator};
+use crate::core::spec::MotorSpec;
+use crate::core::uncertain::{Interval, Samples};
+use engine::{Engine, Scenario, Treatment};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The degradation fitter.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Joint MCMC (default; Sect. 3.3).
+    #[default]
+    Mcmc,
+    /// SIR particle filter.
+    Pf,
+    /// Regularized particle filter (Sect. 5).
+    Rpf,
+    /// Shifting-kernel particle filter (Sect. 4.3.3).
+    Skpf,
+}
+
+impl Method {
+    /// The JSON / CLI name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Mcmc => "mcmc",
+            Self::Pf => "pf",
+            Self::Rpf => "rpf",
+            Self::Skpf => "skpf",
+        }
+    }
+
+    /// Parses the CLI name.
+    pub fn parse(name: &str) -> Option<Self> {
+        [Self::Mcmc, Self::Pf, Self::Rpf, Self::Skpf].into_iter().find(|m| m.as_str() == name)
+    }
+}
+
+/// Where the fit starts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FirstPredictionTime {
+    /// Use every cycle (default; the Sect. 3 parameters degrade from cycle 0).
+    #[default]
+    Off,
+    /// Detect the onset of degradation with the naive Bayes classifier (Sect. 5.3.3), the
+    /// earliest over the components; fit from there.
+    Auto,
+    /// Fit from this cycle.
+    At(u32),
+}
+
+/// Replacement mode of a what-if scenario.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReplacementMode {
+    /// The replaced parameter returns to its initial value and stays there.
+    Frozen,
+    /// It returns to its initial value and degrades again with its fitted model from the
+    /// replacement cycle.
+    Restart,
+}
+
+/// Settings of a prognosis. Every field has a default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PrognosisOptions {
+    /// The cycle the prognosis is made at (default: the last observed cycle). Observations
+    /// after it are ignored.
+    pub current_cycle: Option<u32>,
+    /// The fitter (default MCMC).
+    pub method: Method,
+    /// Posterior samples (MCMC kept draws, or particles), default 10⁴.
+    pub samples: usize,
+    /// Seed of every random number used.
+    pub seed: u64,
+    /// Level of the predictive intervals, in (0, 1); default 0.95.
+    pub interval: f64,
+    /// Degradation model per health parameter (default: k_T linear, T_L and b exponential).
+    pub models: BTreeMap<HealthParameter, ModelKind>,
+    /// Where the fit starts (default: the first observation).
+    pub first_prediction_time: FirstPredictionTime,
+    /// How many cycles beyond the current one the EOL is searched (default 5000); samples
+    /// that do not fail by then have an EOL "beyond the horizon".
+    pub horizon: u32,
+    /// N for the survival probabilities P(no failure in the next N cycles) (default 10, 50, 100).
+    pub survival_horizons: Vec<u32>,
+    /// Samples used for the S band (default 200).
+    pub band_samples: usize,
+    /// Maximum number of cycles in the S band (default 100; the stride is chosen to fit).
+    pub band_points: usize,
+    /// Samples used for each what-if scenario (default 2000).
+    pub what_if_samples: usize,
+    /// MCMC chains (default 4) and burn-in per chain (default 2000).
+    pub mcmc_chains: usize,
+    /// See `mcmc_chains`.
+    pub mcmc_burn_in: usize,
+    /// Particle-filter settings (`particles` is replaced by `samples`, `seed` by `seed`).
+    pub particle: ParticleOptions,
+}
+
+impl Default for PrognosisOptions {
+    fn default() -> Self {
+        Self {
+            current_cycle: None,
+            method: Method::Mcmc,
+            samples: 10_000,
+            seed: 1,
+            interval: 0.95,
+            models: BTreeMap::new(),
+            first_prediction_time: FirstPredictionTime::Off,
+            horizon: 5000,
+            survival_horizons: vec![10, 50, 100],
+            band_samples: 200,
+            band_points: 100,
+            what_if_samples: 2000,
+            mcmc_chains: 4,
+            mcmc_burn_in: 2000,
+            particle: ParticleOptions::default(),
+        }
+    }
+}
+
+/// Median and central interval of a cycle count. `None` means beyond the search horizon.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CycleInterval {
+    /// Median.
+    pub median: Option<u32>,
+    /// Lower bound.
+    pub lower: Option<u32>,
+    /// Upper bound.
+    pub upper: Option<u32>,
+}
+
+impl CycleInterval {
+    /// Type-1 quantiles of cycle samples (`None` = beyond the horizon, sorts last).
+    pub fn from_samples(values: &[Option<u32>], level: f64) -> Self {
+        let mut v: Vec<u64> = values.iter().map(|x| x.map_or(u64::MAX, u64::from)).collect();
+        v.sort_unstable();
+        let q = |p: f64| -> Option<u32> {
+            if v.is_empty() {
+                return None;
+            }
+            let k = ((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
+            u32::try_from(v[k]).ok()
+        };
+        let a = (1.0 - level) / 2.0;
+        Self { median: q(0.5), lower: q(a), upper: q(1.0 - a) }
+    }
+
+    /// True if `x` is inside [lower, upper] (an open upper bound counts as +∞).
+    pub fn contains(&self, x: u32) -> bool {
+        self.lower.is_some_and(|l| l <= x) && self.upper.is_none_or(|u| x <= u)
+    }
+
+    fn minus(self, c: u32) -> Self {
+        let f = |x: Option<u32>| x.map(|v| v.saturating_sub(c));
+        Self { median: f(self.median), lower: f(self.lower), upper: f(self.upper) }
+    }
+}
+
+/// P(no failure in the next `cycles` cycles).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Survival {
+    /// N.
+    pub cycles: u32,
+    /// P(EOL > current + N).
+    pub probability: f64,
+}
+
+/// The system part of a report.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SystemPrognosis {
+    /// S of the healthy (nominal) motor.
+    pub initial: f64,
+    /// Posterior median of S at the current cycle.
+    pub current: f64,
+    /// Failure threshold on S.
+    pub threshold: f64,
+    /// System EOL (cycle).
+    pub eol: CycleInterval,
+    /// System RUL (cycles after the current one).
+    pub rul: CycleInterval,
+    /// Survival probabilities.
+    pub survival: Vec<Survival>,
+    /// Fraction of samples that do not fail within the horizon.
+    pub beyond_horizon: f64,
+}
+
+/// One component of a report.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ComponentPrognosis {
+    /// The health parameter.
+    pub parameter: HealthParameter,
+    /// Its degradation model.
+    pub model: ModelKind,
+    /// Initial (nominal) value.
+    pub initial: f64,
+    /// Posterior median at the current cycle.
+    pub current: f64,
+    /// Component threshold (`None` if this parameter alone cannot fail the system).
+    pub threshold: Option<f64>,
+    /// HI = (h₀ − h_now)/(h₀ − h_threshold).
+    pub health_index: Option<f64>,
+    /// Cycle its trajectory crosses its threshold.
+    pub eol: Option<CycleInterval>,
+    /// Component RUL.
+    pub rul: Option<CycleInterval>,
+}
+
+/// One what-if replacement scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WhatIfResult {
+    /// Replaced components.
+    pub replace: Vec<HealthParameter>,
+    /// Mode.
+    pub mode: ReplacementMode,
+    /// Replacement cycle.
+    pub at_cycle: u32,
+    /// New system EOL.
+    pub system_eol: CycleInterval,
+    /// New system RUL (from the replacement cycle).
+    pub system_rul: CycleInterval,
+    /// Added life (new EOL − EOL without replacement, per sample), over the samples where both
+    /// are within the horizon; `None` if there is none.
+    pub added_life: Option<Interval>,
+    /// Samples used.
+    pub samples: usize,
+}
+
+/// Single-component replacements ranked by the median life they add.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReplacementRanking {
+    /// Mode.
+    pub mode: ReplacementMode,
+    /// Components, best first.
+    pub ranked: Vec<HealthParameter>,
+    /// Median added life of each, same order.
+    pub added_life_median: Vec<f64>,
+}
+
+/// S quantiles at one future cycle.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BandPoint {
+    /// Cycle.
+    pub cycle: u32,
+    /// Median S.
+    pub median: f64,
+    /// Lower bound of the interval.
+    pub lower: f64,
+    /// Upper bound.
+    pub upper: f64,
+}
+
+/// The S band for plotting.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PerformanceBand {
+    /// Samples used (evenly spaced through the posterior).
+    pub samples: usize,
+    /// Cycle stride between points.
+    pub stride: u32,
+    /// The points, from the fit start to past the upper EOL bound.
+    pub points: Vec<BandPoint>,
+}
+
+/// What the fitter did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FitSummary {
+    /// The fitter.
+    pub method: Method,
+    /// First cycle used.
+    pub fit_start: u32,
+    /// Observations used.
+    pub observations: usize,
+    /// Posterior samples.
+    pub samples: usize,
+    /// Median observation-noise std per component.
+    pub noise_std: BTreeMap<HealthParameter, f64>,
+    /// MCMC diagnostics (MCMC only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mcmc: Option<McmcDiagnostics>,
+    /// Fitted noise correlation (MCMC only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_correlation: Option<Vec<Vec<f64>>>,
+    /// Effective sample size of the final cloud (particle filters only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub effective_sample_size: Option<f64>,
+    /// Cycles flagged by the SKPF decision function.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub anomalies: Option<Vec<u32>>,
+    /// Decision-function history (SKPF only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub decision: Option<Vec<DecisionPoint>>,
+}
+
+/// The prognosis document (the CLI's JSON output).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PrognosisReport {
+    /// The cycle the prognosis is made at.
+    pub current_cycle: u32,
+    /// Level of every interval.
+    pub interval: f64,
+    /// The fitter.
+    pub method: Method,
+    /// The seed.
+    pub seed: u64,
+    /// The integrator every S came from.
+    pub integrator: Integrator,
+    /// System EOL/RUL.
+    pub system: SystemPrognosis,
+    /// Per component.
+    pub components: Vec<ComponentPrognosis>,
+    /// The component whose degradation ends the system first.
+    pub critical_component: Option<HealthParameter>,
+    /// Replacement scenarios at the current cycle: every single component and all together,
+    /// in both modes.
+    pub what_if: Vec<WhatIfResult>,
+    /// Single replacements ranked per mode.
+    pub replacement_ranking: Vec<ReplacementRanking>,
+    /// S band.
+    pub performance_band: PerformanceBand,
+    /// Fit summary and diagnostics.
+    pub fit: FitSummary,
+}
+
+/// A report and the posterior it was computed from (store the posterior to redo what-if).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Prognosis {
+    /// The report.
+    pub report: PrognosisReport,
+    /// The samples.
+    pub posterior: HealthPosterior,
+}
+
+/// A what-if request (the service's `POST …/what-if` body).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WhatIfRequest {
+    /// Components to replace (non-empty, each one of the motor's health parameters).
+    pub replace: Vec<HealthParameter>,
+    /// Mode.
+    pub mode: ReplacementMode,
+    /// Replacement cycle (default: the posterior's current cycle; must not be earlier).
+    #[serde(default)]
+    pub at_cycle: Option<u32>,
+}
+
+/// Why a prognosis failed.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum PrognosisError {
+    /// Bad input.
+    #[error("invalid input {field}: {reason}")]
+    InvalidInput {
+        /// The offending input.
+        field: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Not enough cycles to fit.
+    #[error("{got} observations from the fit start to the current cycle, at least {needed} needed")]
+    TooFewObservations {
+        /// Minimum.
+        needed: usize,
+        /// Given.
+        got: usize,
+    },
+    /// The MCMC fit failed.
+    #[error("MCMC fit: {0}")]
+    Mcmc(McmcError),
+    /// A particle filter failed.
+    #[error("particle filter: {0}")]
+    Filter(#[from] PfError),
+    /// The caller cancelled.
+    #[error("cancelled")]
+    Cancelled,
+}
+
+impl From<McmcError> for PrognosisError {
+    fn from(e: McmcError) -> Self {
+        match e {
+            McmcError::Cancelled => Self::Cancelled,
+            McmcError::TooFewObservations { needed, got } => Self::TooFewObservations { needed, got },
+            other => Self::Mcmc(other),
+        }
+    }
+}
+
+/// The motor's components with the chosen models.
+pub fn components_for(spec: &MotorSpec, models: &BTreeMap<HealthParameter, ModelKind>) -> Vec<ComponentModel> {
+    spec.health_parameters
+        .iter()
+        .map(|p| ComponentModel { parameter: *p, model: models.get(p).copied().unwrap_or(ModelKind::default_for(*p)) })
+        .collect()
+}
+
+/// A particle filter for this motor with the default priors.
+///
+/// # Errors
+/// [`PfError::InvalidInput`] for bad options.
+pub fn particle_filter_for(
+    spec: &MotorSpec,
+    kind: PfKind,
+    models: &BTreeMap<HealthParameter, ModelKind>,
+    options: ParticleOptions,
+) -> Result<ParticleFilter, PfError> {
+    let components = components_for(spec, models);
+    let priors = components.iter().map(|c| ComponentPrior::default_for(c, spec.model.get(c.parameter))).collect();
+    ParticleFilter::new(kind, components, priors, options)
+}
+
+fn validate_options(opts: &PrognosisOptions) -> Result<(), PrognosisError> {
+    let bad = |field, reason: String| Err(PrognosisError::InvalidInput { field, reason });
+    if !(opts.interval > 0.0 && opts.interval < 1.0) {
+        return bad("interval", format!("must be in (0, 1), got {}", opts.interval));
+    }
+    if opts.samples < 10 {
+        return bad("samples", format!("must be ≥ 10, got {}", opts.samples));
+    }
+    if opts.horizon == 0 {
+        return bad("horizon", "must be ≥ 1".into());
+    }
+    if opts.band_samples == 0 || opts.band_points < 2 || opts.what_if_samples == 0 {
+        return bad("band_samples", "band_samples ≥ 1, band_points ≥ 2 and what_if_samples ≥ 1 are required".into());
+    }
+    Ok(())
+}
+
+/// Fits the degradation of every health parameter of `spec` to the per-cycle estimates
+/// `observations` (values in `spec.health_parameters` order) and computes the report.
+///
+/// `progress(fraction)` is called as the work advances (0..1); returning `false` cancels.
+///
+/// # Errors
+/// [`PrognosisError`]: invalid options or data, too few cycles, a failed fit, cancellation.
+pub fn prognose_observations(
+    spec: &MotorSpec,
+    observations: &[Observation],
+    opts: &PrognosisOptions,
+    progress: &dyn Fn(f64) -> bool,
+) -> Result<Prognosis, PrognosisError> {
+    validate_options(opts)?;
+    let m = spec.health_parameters.len();
+    crate::core::degradation::check_observations(observations, m)
+        .map_err(|reason| PrognosisError::InvalidInput { field: "observations", reason })?;
+    let last = observations.last().ok_or(PrognosisError::TooFewObservations { needed: 4, got: 0 })?.cycle;
+    let current = opts.current_cycle.unwrap_or(last);
+    let mut data: Vec<Observation> = observations.iter().filter(|o| o.cycle <= current).cloned().collect();
+    let components = components_for(spec, &opts.models);
+
+    let fpt = match opts.first_prediction_time {
+        FirstPredictionTime::Off => None,
+        FirstPredictionTime::At(c) => Some(c),
+        FirstPredictionTime::Auto => (0..m)
+            .filter_map(|j| {
+                let series: Vec<(u32, f64)> = data.iter().map(|o| (o.cycle, o.values[j])).collect();
+                first_prediction_time(&series, components[j].parameter.degradation_sign(), &NaiveBayesOptions::default())
+            })
+            .min(),
+    };
+    if let Some(f) = fpt {
+        data.retain(|o| o.cycle >= f);
+    }
+    let needed = 4;
+    if data.len() < needed {
+        return Err(PrognosisError::TooFewObservations { needed, got: data.len() });
+    }
+    let fit_progress = |f: f64| progress(0.6 * f);
+    let (mut posterior, fit) = match opts.method {
+        Method::Mcmc => {
+            let mo = McmcOptions { samples: opts.samples, chains: opts.mcmc_chains, burn_in: opts.mcmc_burn_in, thin: 1, seed: opts.seed };
+            let fit = fit_mcmc(&components, &data, &mo, &fit_progress)?;
+            let summary = FitSummary {
+                method: opts.method,
+                fit_start: data[0].cycle,
+                observations: data.len(),
+                samples: fit.posterior.len(),
+                noise_std: components.iter().map(|c| c.parameter).zip(fit.noise_std.iter().copied()).collect(),
+                mcmc: Some(fit.diagnostics),
+                noise_correlation: Some(fit.noise_correlation),
+                effective_sample_size: None,
+                anomalies: None,
+                decision: None,
+            };
+            (fit.posterior, summary)
+        }
+        Method::Pf | Method::Rpf | Method::Skpf => {
+            let kind = match opts.method {
+                Method::Pf => PfKind::Sir,
+                Method::Rpf => PfKind::Regularized,
+                _ => PfKind::ShiftingKernel,
+            };
+            let po = ParticleOptions { particles: opts.samples, seed: opts.seed, ..opts.particle.clone() };
+            let mut pf = particle_filter_for(spec, kind, &opts.models, po)?;
+            for (k, o) in data.iter().enumerate() {
+                pf.step(o)?;
+                if k % 8 == 0 && !fit_progress(k as f64 / data.len() as f64) {
+                    return Err(PrognosisError::Cancelled);
+                }
+            }
+            let summary = FitSummary {
+                method: opts.method,
+                fit_start: data[0].cycle,
+                observations: data.len(),
+                samples: opts.samples,
+                noise_std: components.iter().map(|c| c.parameter).zip(pf.noise_std()).collect(),
+                mcmc: None,
+                noise_correlation: None,
+                effective_sample_size: Some(pf.effective_sample_size()),
+                anomalies: (kind == PfKind::ShiftingKernel).then(|| pf.anomalies.clone()),
+                decision: (kind == PfKind::ShiftingKernel).then(|| pf.decision.clone()),
+            };
+            (pf.posterior(opts.samples)?, summary)
+        }
+    };
+    posterior.current_cycle = current;
+    let report = report_from_posterior(spec, &posterior, opts, fit, &|f| progress(0.6 + 0.4 * f))?;
+    Ok(Prognosis { report, posterior })
+}
+
+fn pick(n: usize, k: usize) -> Vec<usize> {
+    let k = k.min(n).max(1);
+    (0..k).map(|i| i * n / k).collect()
+}
+
+/// The full report from a posterior (any fitter), at `posterior.current_cycle` unless
+/// `opts.current_cycle` is set.
+///
+/// # Errors
+/// [`PrognosisError::InvalidInput`] for an empty posterior or components that are not the
+/// motor's; [`PrognosisError::Cancelled`].
+pub fn report_from_posterior(
+    spec: &MotorSpec,
+    posterior: &HealthPosterior,
+    opts: &PrognosisOptions,
+    fit: FitSummary,
+    progress: &dyn Fn(f64) -> bool,
+) -> Result<PrognosisReport, PrognosisError> {
+    validate_options(opts)?;
+    check_posterior(spec, posterior)?;
+    let current = opts.current_cycle.unwrap_or(posterior.current_cycle);
+    let perf = spec.performance_model();
+    let (s0, threshold) = spec.initial_performance_and_threshold();
+    let engine = Engine::new(perf.clone(), spec.model, threshold, posterior);
+    let n = posterior.len();
+    let m = posterior.components.len();
+    let end = current.saturating_add(opts.horizon);
+    let level = opts.interval;
+    let none = Scenario::none(m);
+
+    // System EOL per sample (and S now).
+    let mut eol: Vec<Option<u32>> = Vec::with_capacity(n);
+    let mut s_now = Vec::with_capacity(n);
+    let mut guess = current.saturating_add(1);
+    for s in 0..n {
+        if s % 512 == 0 && !progress(0.5 * s as f64 / n as f64) {
+            return Err(PrognosisError::Cancelled);
+        }
+        s_now.push(engine.performance(s, &none, current));
+        let e = engine.system_eol(s, &none, current, end, guess);
+        if let Some(e) = e {
+            guess = e;
+        }
+        eol.push(e);
+    }
+    let eol_interval = CycleInterval::from_samples(&eol, level);
+    let eol_f: Vec<f64> = eol.iter().map(|e| e.map_or(f64::INFINITY, f64::from)).collect();
+    let eol_samples = Samples::new(eol_f);
+    let system = SystemPrognosis {
+        initial: s0,
+        current: Samples::new(s_now).median().unwrap_or(f64::NAN),
+        threshold,
+        eol: eol_interval,
+        rul: eol_interval.minus(current),
+        survival: opts
+            .survival_horizons
+            .iter()
+            .map(|&c| Survival { cycles: c, probability: eol_samples.fraction_above(f64::from(current) + f64::from(c)) })
+            .collect(),
+        beyond_horizon: eol.iter().filter(|e| e.is_none()).count() as f64 / n as f64,
+    };
+
+    // Components.
+    let mut components = Vec::with_capacity(m);
+    for (j, c) in posterior.components.iter().enumerate() {
+        let p = c.parameter;
+        let h0 = spec.model.get(p);
+        let now: Vec<f64> = (0..n).map(|s| engine.component(s, j, &none, f64::from(current))).collect();
+        let h_now = Samples::new(now).median().unwrap_or(f64::NAN);
+        let thr = perf.component_threshold(&spec.model, p, threshold).ok();
+        let (eol_c, rul_c, hi) = match thr {
+            Some(thr) => {
+                let sign = p.degradation_sign();
+                let mut g = current.saturating_add(1);
+                let e: Vec<Option<u32>> = (0..n)
+                    .map(|s| {
+                        let r = engine::first_failure(current, end, g, |t| sign * (engine.component(s, j, &none, f64::from(t)) - thr) > 0.0);
+                        if let Some(r) = r {
+                            g = r;
+                        }
+                        r
+                    })
+                    .collect();
+                let ci = CycleInterval::from_samples(&e, level);
+                let hi = if h0 != thr { Some((h0 - h_now) / (h0 - thr)) } else { None };
+                (Some(ci), Some(ci.minus(current)), hi)
+            }
+            None => (None, None, None),
+        };
+        components.push(ComponentPrognosis { parameter: p, model: c.model, initial: h0, current: h_now, threshold: thr, health_index: hi, eol: eol_c, rul: rul_c });
+    }
+    let critical_component = components
+        .iter()
+        .filter_map(|c| c.eol.and_then(|e| e.median).map(|e| (e, c.parameter)))
+        .min()
+        .map(|(_, p)| p);
+    if !progress(0.55) {
+        return Err(PrognosisError::Cancelled);
+    }
+
+    // What-if: every single component and all together, both modes.
+    let mut sets: Vec<Vec<HealthParameter>> = posterior.components.iter().map(|c| vec![c.parameter]).collect();
+    if m > 1 {
+        sets.push(posterior.components.iter().map(|c| c.parameter).collect());
+    }
+    let subset = pick(n, opts.what_if_samples);
+    let mut what_if = Vec::new();
+    let total = sets.len() * 2;
+    for mode in [ReplacementMode::Frozen, ReplacementMode::Restart] {
+        for set in &sets {
+            if !progress(0.55 + 0.35 * what_if.len() as f64 / total as f64) {
+                return Err(PrognosisError::Cancelled);
+            }
+            what_if.push(run_what_if(&engine, &eol, &subset, set, mode, current, end, level));
+        }
+    }
+    let replacement_ranking = [ReplacementMode::Frozen, ReplacementMode::Restart]
+        .into_iter()
+        .map(|mode| {
+            let mut singles: Vec<(f64, HealthParameter)> = what_if
+                .iter()
+                .filter(|w| w.mode == mode && w.replace.len() == 1)
+                .map(|w| (w.added_life.map_or(f64::NEG_INFINITY, |a| a.median), w.replace[0]))
+                .collect();
+            singles.sort_by(|a, b| b.0.total_cmp(&a.0));
+            ReplacementRanking { mode, ranked: singles.iter().map(|x| x.1).collect(), added_life_median: singles.iter().map(|x| x.0).collect() }
+        })
+        .collect();
+
+    // S band from the fit start to past the upper EOL bound.
+    let band_idx = pick(n, opts.band_samples);
+    let last_finite = eol.iter().flatten().copied().max().unwrap_or(current);
+    let band_end = eol_interval.upper.unwrap_or(last_finite).max(current + 1);
+    let band_end = band_end.saturating_add((band_end - posterior.fit_start.min(band_end)) / 10 + 1).min(end);
+    let start = posterior.fit_start.min(current);
+    let span = band_end - start;
+    let stride = (span.div_ceil(opts.band_points as u32 - 1)).max(1);
+    let mut points = Vec::new();
+    let mut t = start;
+    loop {
+        let vals: Vec<f64> = band_idx.iter().map(|&s| engine.performance(s, &none, t)).collect();
+        if let Some(iv) = Samples::new(vals).interval(level) {
+            points.push(BandPoint { cycle: t, median: iv.median, lower: iv.lower, upper: iv.upper });
+        }
+        if t >= band_end {
+            break;
+        }
+        t = (t + stride).min(band_end);
+    }
+    if !progress(1.0) {
+        return Err(PrognosisError::Cancelled);
+    }
+    Ok(PrognosisReport {
+        current_cycle: current,
+        interval: level,
+        method: fit.method,
+        seed: opts.seed,
+        integrator: spec.integrator,
+        system,
+        components,
+        critical_component,
+        what_if,
+        replacement_ranking,
+        performance_band: PerformanceBand { samples: band_idx.len(), stride, points },
+        fit,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_what_if(
+    engine: &Engine<'_>,
+    base_eol: &[Option<u32>],
+    subset: &[usize],
+    replace: &[HealthParameter],
+    mode: ReplacementMode,
+    at: u32,
+    end: u32,
+    level: f64,
+) -> WhatIfResult {
+    let treatment = engine
+        .posterior
+        .components
+        .iter()
+        .map(|c| {
+            if replace.contains(&c.parameter) {
+                match mode {
+                    ReplacementMode::Frozen => Treatment::Frozen,
+                    ReplacementMode::Restart => Treatment::Restart,
+                }
+            } else {
+                Treatment::Fitted
+            }
+        })
+        .collect();
+    let scenario = Scenario { at, treatment };
+    let mut guess = at.saturating_add(1);
+    let mut new_eol = Vec::with_capacity(subset.len());
+    let mut added = Vec::new();
+    for &s in subset {
+        // Failing before the replacement: the replacement comes too late.
+        let e = match base_eol[s] {
+            Some(b) if b < at => Some(b),
+            _ => engine.system_eol(s, &scenario, at, end, guess),
+        };
+        if let Some(e) = e {
+            guess = e;
+        }
+        if let (Some(e), Some(b)) = (e, base_eol[s]) {
+            added.push(f64::from(e) - f64::from(b));
+        }
+        new_eol.push(e);
+    }
+    let eol = CycleInterval::from_samples(&new_eol, level);
+    WhatIfResult {
+        replace: replace.to_vec(),
+        mode,
+        at_cycle: at,
+        system_eol: eol,
+        system_rul: eol.minus(at),
+        added_life: Samples::new(added).interval(level),
+        samples: subset.len(),
+    }
+}
+
+fn check_posterior(spec: &MotorSpec, posterior: &HealthPosterior) -> Result<(), PrognosisError> {
+    if posterior.is_empty() {
+        return Err(PrognosisError::InvalidInput { field: "posterior", reason: "has no samples".into() });
+    }
+    let d = posterior.dim();
+    if let Some((i, s)) = posterior.samples.iter().enumerate().find(|(_, s)| s.len() != d || s.iter().any(|v| !v.is_finite())) {
+        return Err(PrognosisError::InvalidInput {
+            field: "posterior",
+            reason: format!("sample {i} has {} values (expected {d}) or a non-finite one", s.len()),
+        });
+    }
+    for c in &posterior.components {
+        if !spec.health_parameters.contains(&c.parameter) {
+            return Err(PrognosisError::InvalidInput { field: "posterior", reason: format!("{} is not a health parameter of the motor", c.parameter) });
+        }
+    }
+    Ok(())
+}
+
+/// Options of a standalone what-if.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WhatIfOptions {
+    /// Interval level (default 0.95).
+    pub interval: f64,
+    /// Search horizon beyond the replacement cycle (default 5000).
+    pub horizon: u32,
+    /// Samples used (default: all).
+    pub samples: Option<usize>,
+}
+
+impl Default for WhatIfOptions {
+    fn default() -> Self {
+        Self { interval: 0.95, horizon: 5000, samples: None }
+    }
+}
+
+/// One what-if scenario from a stored posterior (e.g. the latest fit of a motor).
+///
+/// # Errors
+/// [`PrognosisError::InvalidInput`] if `replace` is empty or names a parameter that is not in
+/// the posterior, if `at_cycle` is before the posterior's current cycle, or the posterior is
+/// unusable.
+pub fn what_if(spec: &MotorSpec, posterior: &HealthPosterior, request: &WhatIfRequest, opts: &WhatIfOptions) -> Result<WhatIfResult, PrognosisError> {
+    check_posterior(spec, posterior)?;
+    let bad = |field, reason: String| Err(PrognosisError::InvalidInput { field, reason });
+    if request.replace.is_empty() {
+        return bad("replace", "name at least one component".into());
+    }
+    if let Some(p) = request.replace.iter().find(|p| !posterior.components.iter().any(|c| c.parameter == **p)) {
+        return bad("replace", format!("{p} is not a fitted component of this motor"));
+    }
+    if !(opts.interval > 0.0 && opts.interval < 1.0) {
+        return bad("interval", format!("must be in (0, 1), got {}", opts.interval));
+    }
+    let current = posterior.current_cycle;
+    let at = request.at_cycle.unwrap_or(current);
+    if at < current {
+        return bad("at_cycle", format!("{at} is before the fit's current cycle {current}"));
+    }
+    let (_, threshold) = spec.initial_performance_and_threshold();
+    let engine = Engine::new(spec.performance_model(), spec.model, threshold, posterior);
+    let n = posterior.len();
+    let subset = pick(n, opts.samples.unwrap_or(n));
+    let end = current.saturating_add(opts.horizon);
+    let none = Scenario::none(posterior.components.len());
+    let mut base = vec![None; n];
+    let mut g = current.saturating_add(1);
+    for &s in &subset {
+        base[s] = engine.system_eol(s, &none, current, end, g);
+        if let Some(e) = base[s] {
+            g = e;
+        }
+    }
+    Ok(run_what_if(&engine, &base, &subset, &request.replace, request.mode, at, at.saturating_add(opts.horizon), opts.interval))
+}

@@ -1,0 +1,183 @@
+//! Pushing posterior samples of the health trajectories through the physics to system EOL.
+//!
+//! For a sample, S(t) = sys(x(h(t))) is one simulated cycle of the motor's declared performance
+//! model and integrator ([`Performance::evaluate`], ≈ 600 affine steps). Evaluating S at every
+//! future cycle of every sample would cost 10⁴ × 10³ simulations, so the first failing cycle is
+//! found by a bracket-and-bisect search instead: start at a guess (the previous sample's EOL;
+//! samples are similar), step by 4, 8, 16, … cycles toward the crossing until it is bracketed,
+//! then bisect to one cycle — typically 6-10 evaluations per sample.
+//!
+//! The search is exact (it returns the first integer cycle with S < threshold) when S(t) is
+//! non-increasing over the bracket, which holds when every component model is monotone in its
+//! degrading direction (linear and exponential models always are; a double exponential fitted
+//! to a decaying series is over the range that matters). A sample whose S recovers and falls
+//! again inside one bracket step could have its first crossing missed; the search never reports
+//! a cycle where S ≥ threshold.
+
+use crate::core::degradation::HealthPosterior;
+use crate::core::physics::MotorParams;
+use crate::core::physics::performance::Performance;
+
+/// How a component is treated from the replacement cycle on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Treatment {
+    /// Not replaced: the fitted trajectory.
+    Fitted,
+    /// Reset to its initial value, stays there.
+    Frozen,
+    /// Reset to its initial value, degrades again with its fitted model from the replacement.
+    Restart,
+}
+
+/// A what-if scenario: per-component treatment from cycle `at` on.
+#[derive(Clone, Debug)]
+pub(crate) struct Scenario {
+    pub at: u32,
+    pub treatment: Vec<Treatment>,
+}
+
+impl Scenario {
+    pub fn none(m: usize) -> Self {
+        Self { at: u32::MAX, treatment: vec![Treatment::Fitted; m] }
+    }
+}
+
+pub(crate) struct Engine<'a> {
+    pub perf: Performance,
+    pub nominal: MotorParams,
+    /// Failure threshold on S.
+    pub threshold: f64,
+    pub posterior: &'a HealthPosterior,
+    /// Initial (nominal) value of each component.
+    pub initial: Vec<f64>,
+    offsets: Vec<usize>,
+    dims: Vec<usize>,
+}
+
+impl<'a> Engine<'a> {
+    pub fn new(perf: Performance, nominal: MotorParams, threshold: f64, posterior: &'a HealthPosterior) -> Self {
+        let m = posterior.components.len();
+        Self {
+            initial: posterior.components.iter().map(|c| nominal.get(c.parameter)).collect(),
+            offsets: (0..m).map(|j| posterior.offset(j)).collect(),
+            dims: posterior.components.iter().map(|c| c.model.model().dim()).collect(),
+            perf,
+            nominal,
+            threshold,
+            posterior,
+        }
+    }
+
+    /// Component j's value in sample s at cycle t under `scenario`.
+    #[inline]
+    pub fn component(&self, s: usize, j: usize, scenario: &Scenario, t: f64) -> f64 {
+        let c = &self.posterior.components[j];
+        let model = c.model.model();
+        let theta = &self.posterior.samples[s][self.offsets[j]..self.offsets[j] + self.dims[j]];
+        if t >= f64::from(scenario.at) {
+            match scenario.treatment[j] {
+                Treatment::Fitted => {}
+                Treatment::Frozen => return self.initial[j],
+                Treatment::Restart => return model.restarted_value(theta, self.initial[j], f64::from(scenario.at), t),
+            }
+        }
+        model.value(theta, t)
+    }
+
+    /// System performance S of sample s at cycle t.
+    pub fn performance(&self, s: usize, scenario: &Scenario, t: u32) -> f64 {
+        let tf = f64::from(t);
+        let mut p = self.nominal;
+        for (j, c) in self.posterior.components.iter().enumerate() {
+            p.set(c.parameter, self.component(s, j, scenario, tf));
+        }
+        self.perf.evaluate(&p)
+    }
+
+    /// First cycle in [start, end] at which sample s's S is below the threshold.
+    pub fn system_eol(&self, s: usize, scenario: &Scenario, start: u32, end: u32, guess: u32) -> Option<u32> {
+        first_failure(start, end, guess, |t| self.performance(s, scenario, t) < self.threshold)
+    }
+}
+
+/// Smallest t in [start, end] with `failed(t)`, assuming `failed` switches once from false to
+/// true (see the module docs); `guess` is where the search starts.
+pub(crate) fn first_failure(start: u32, end: u32, guess: u32, mut failed: impl FnMut(u32) -> bool) -> Option<u32> {
+    if failed(start) {
+        return Some(start);
+    }
+    if start >= end {
+        return None;
+    }
+    let mut good = start;
+    let g = guess.clamp(start + 1, end);
+    let mut bad;
+    if failed(g) {
+        bad = g;
+        let mut step = 4u32;
+        while bad - good > 1 {
+            let q = bad.saturating_sub(step);
+            if q <= good {
+                break;
+            }
+            if failed(q) {
+                bad = q;
+                step = step.saturating_mul(2);
+            } else {
+                good = q;
+                break;
+            }
+        }
+    } else {
+        good = g;
+        let mut step = 4u32;
+        loop {
+            if good >= end {
+                return None;
+            }
+            let q = good.saturating_add(step).min(end);
+            if failed(q) {
+                bad = q;
+                break;
+            }
+            good = q;
+            step = step.saturating_mul(2);
+        }
+    }
+    while bad - good > 1 {
+        let mid = good + (bad - good) / 2;
+        if failed(mid) {
+            bad = mid;
+        } else {
+            good = mid;
+        }
+    }
+    Some(bad)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_failure_finds_the_switch_from_any_guess_with_few_evaluations() {
+        for truth in [0u32, 1, 5, 37, 364, 999, 1000] {
+            for guess in [0u32, 3, 360, 370, 2000] {
+                let mut evals = 0;
+                let r = first_failure(0, 1000, guess, |t| {
+                    evals += 1;
+                    t >= truth
+                });
+                assert_eq!(r, Some(truth), "truth {truth} guess {guess}");
+                assert!(evals <= 25, "{evals} evaluations");
+            }
+        }
+        assert_eq!(first_failure(0, 1000, 10, |t| t >= 5000), None);
+        let mut evals = 0;
+        first_failure(109, 5000, 366, |t| {
+            evals += 1;
+            t >= 364
+        });
+        assert!(evals <= 6, "near guess: {evals}");
+    }
+}
