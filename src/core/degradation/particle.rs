@@ -56,11 +56,11 @@ pub enum DecisionThreshold {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ParticleOptions {
-    /// Number of particles (default 5000).
+    /// Number of particles (default 10⁴).
     pub particles: usize,
     /// Resample when the effective sample size falls below this fraction of N (default 0.5).
     pub resample_below: f64,
-    /// Liu-West discount δ ∈ (0, 1] of the regularization kernel (default 0.98): shrinkage
+    /// Liu-West discount δ ∈ (0.5, 1] of the regularization kernel (default 0.95): shrinkage
     /// a = (3δ − 1)/(2δ), kernel variance (1 − a²) × particle covariance.
     pub discount: f64,
     /// SKPF decision threshold (default: 4 nats above the baseline).
@@ -79,9 +79,9 @@ pub struct ParticleOptions {
 impl Default for ParticleOptions {
     fn default() -> Self {
         Self {
-            particles: 5000,
+            particles: 10_000,
             resample_below: 0.5,
-            discount: 0.98,
+            discount: 0.95,
             decision_threshold: DecisionThreshold::AboveBaseline(4.0),
             shift_scale: 5.0,
             shift_cycles: 5,
