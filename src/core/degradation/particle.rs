@@ -36,8 +36,9 @@ pub enum PfKind {
     Regularized,
     /// Shifting-kernel PF: a regularized PF that also computes the decision function d_k of
     /// eq 18; when d_k exceeds the threshold the cycle is flagged as an anomaly and for the next
-    /// cycles the kernel is widened on the rates (not the state) so the cloud moves to the new
-    /// degradation trend.
+    /// `shift_cycles` cycles the resampling kernel is shifted: widened on the state and the rates
+    /// by the amount that would explain the innovation (see [`ParticleOptions::shift_scale`]), so
+    /// the cloud moves to the new degradation trend.
     ShiftingKernel,
 }
 
@@ -65,9 +66,12 @@ pub struct ParticleOptions {
     pub discount: f64,
     /// SKPF decision threshold (default: 4 nats above the baseline).
     pub decision_threshold: DecisionThreshold,
-    /// SKPF: factor on the kernel std of the rates after an anomaly (default 5).
+    /// SKPF: size of the shifted kernel (default 1). After an anomaly with innovation
+    /// e = z − (predicted mean), every rate coordinate is jittered with std
+    /// `shift_scale` × |e| / |∂h(t + shift_cycles)/∂rate| (the rate change that would explain
+    /// the innovation over `shift_cycles` cycles) and the state with std `shift_scale` × |e|.
     pub shift_scale: f64,
-    /// SKPF: cycles the widened kernel stays on after an anomaly (default 5).
+    /// SKPF: cycles the shifted kernel stays on after an anomaly (default 5).
     pub shift_cycles: u32,
     /// Relative std of the initial state around the first observation (default 0.01 of the
     /// nominal value).
@@ -83,7 +87,7 @@ impl Default for ParticleOptions {
             resample_below: 0.5,
             discount: 0.95,
             decision_threshold: DecisionThreshold::AboveBaseline(4.0),
-            shift_scale: 5.0,
+            shift_scale: 1.0,
             shift_cycles: 5,
             initial_level_std: 0.01,
             seed: 1,
@@ -195,8 +199,10 @@ pub struct ParticleFilter {
     pub decision: Vec<DecisionPoint>,
     /// Cycles flagged as anomalies (SKPF).
     pub anomalies: Vec<u32>,
-    /// Cycles left with a widened kernel.
+    /// Cycles left with the shifted kernel.
     pub shift_remaining: u32,
+    /// Per-coordinate std of the shifted kernel (set at the last anomaly).
+    pub shift_sd: Vec<f64>,
 }
 
 impl ParticleFilter {
@@ -224,8 +230,8 @@ impl ParticleFilter {
         if o.particles < 10 || !(o.resample_below > 0.0 && o.resample_below <= 1.0) || !(o.discount > 0.5 && o.discount <= 1.0) {
             return bad("options", format!("need particles ≥ 10, resample_below in (0, 1], discount in (0.5, 1]; got {o:?}"));
         }
-        if !(o.shift_scale.is_finite() && o.shift_scale >= 1.0) || !(o.initial_level_std.is_finite() && o.initial_level_std > 0.0) {
-            return bad("options", "shift_scale must be ≥ 1 and initial_level_std > 0".into());
+        if !(o.shift_scale.is_finite() && o.shift_scale > 0.0) || o.shift_cycles == 0 || !(o.initial_level_std.is_finite() && o.initial_level_std > 0.0) {
+            return bad("options", "shift_scale > 0, shift_cycles ≥ 1 and initial_level_std > 0 are required".into());
         }
         Ok(Self {
             kind,
@@ -239,6 +245,7 @@ impl ParticleFilter {
             decision: Vec::new(),
             anomalies: Vec::new(),
             shift_remaining: 0,
+            shift_sd: Vec::new(),
         })
     }
 
@@ -364,6 +371,7 @@ impl ParticleFilter {
         if anomaly {
             next.anomalies.push(observation.cycle);
             next.shift_remaining = next.options.shift_cycles;
+            next.shift_sd = next.shifted_kernel(observation);
         }
         for (w, j) in next.log_weights.iter_mut().zip(&joint) {
             *w = j - log_pred;
@@ -372,7 +380,8 @@ impl ParticleFilter {
         let shifting = next.kind == PfKind::ShiftingKernel && next.shift_remaining > 0;
         let resample = ess < next.options.resample_below * next.len() as f64 || shifting;
         if resample {
-            next.resample_and_jitter(&mut rng, shifting);
+            let shift = if shifting { Some(next.shift_sd.clone()) } else { None };
+            next.resample_and_jitter(&mut rng, shift.as_deref());
         }
         if shifting {
             next.shift_remaining -= 1;
@@ -453,7 +462,53 @@ impl ParticleFilter {
             .collect()
     }
 
-    fn resample_and_jitter(&mut self, rng: &mut ChaCha8Rng, shifting: bool) {
+    /// Std per coordinate of the shifted kernel from the innovation of `obs` against the
+    /// predicted (weighted-mean) particle.
+    fn shifted_kernel(&self, obs: &Observation) -> Vec<f64> {
+        let d = self.width();
+        let dims = self.dims();
+        let t = f64::from(obs.cycle);
+        let horizon = f64::from(self.options.shift_cycles);
+        let mut mean = vec![0.0; d];
+        for (row, lw) in self.particles.chunks_exact(d).zip(&self.log_weights) {
+            let w = lw.exp();
+            for k in 0..d {
+                mean[k] += w * row[k];
+            }
+        }
+        let mut sd = vec![0.0; d];
+        let mut o = 0;
+        let mut theta = [0.0; 8];
+        for (j, c) in self.components.iter().enumerate() {
+            let model = c.model.model();
+            let dj = dims[j];
+            let value_at = |local: &[f64], when: f64, theta: &mut [f64]| {
+                model.from_local(local, t, theta);
+                model.value(theta, when)
+            };
+            let local = mean[o..o + dj].to_vec();
+            let e = (obs.values[j] - value_at(&local, t, &mut theta[..dj])).abs();
+            let anchored = is_anchored(c);
+            for k in 0..dj {
+                if anchored && k == 0 {
+                    sd[o] = self.options.shift_scale * e;
+                    continue;
+                }
+                // ∂h(t + H)/∂local_k by a central difference.
+                let h = 1e-6 * local[k].abs().max(1e-9);
+                let mut up = local.clone();
+                let mut down = local.clone();
+                up[k] += h;
+                down[k] -= h;
+                let s = (value_at(&up, t + horizon, &mut theta[..dj]) - value_at(&down, t + horizon, &mut theta[..dj])) / (2.0 * h);
+                sd[o + k] = if s.abs() > 0.0 && s.is_finite() { self.options.shift_scale * e / s.abs() } else { 0.0 };
+            }
+            o += dj;
+        }
+        sd
+    }
+
+    fn resample_and_jitter(&mut self, rng: &mut ChaCha8Rng, shift_sd: Option<&[f64]>) {
         let n = self.len();
         let d = self.width();
         let weights: Vec<f64> = self.log_weights.iter().map(|l| l.exp()).collect();
@@ -469,17 +524,6 @@ impl ParticleFilter {
             let a = (3.0 * delta - 1.0) / (2.0 * delta);
             let h = (1.0 - a * a).max(0.0).sqrt();
             let chol = robust_cholesky(&cov);
-            let dims = self.dims();
-            // Rate coordinates (everything but the anchored states) get the widened kernel.
-            let mut is_rate = vec![true; d];
-            let mut o = 0;
-            for (j, c) in self.components.iter().enumerate() {
-                if is_anchored(c) {
-                    is_rate[o] = false;
-                }
-                o += dims[j];
-            }
-            let shift_sd: Vec<f64> = (0..d).map(|k| if shifting && is_rate[k] { self.options.shift_scale * cov[(k, k)].max(0.0).sqrt() } else { 0.0 }).collect();
             let mut z = vec![0.0; d];
             for row in out.chunks_exact_mut(d) {
                 for zk in z.iter_mut() {
@@ -489,11 +533,11 @@ impl ParticleFilter {
                     let jitter: f64 = (0..=k).map(|l| chol[(k, l)] * z[l]).sum();
                     row[k] = a * row[k] + (1.0 - a) * mean[k] + h * jitter;
                 }
-                if shifting {
-                    for k in 0..d {
-                        if shift_sd[k] > 0.0 {
+                if let Some(sd) = shift_sd {
+                    for (x, s) in row.iter_mut().zip(sd) {
+                        if *s > 0.0 {
                             let e: f64 = StandardNormal.sample(rng);
-                            row[k] += shift_sd[k] * e;
+                            *x += s * e;
                         }
                     }
                 }

@@ -790,6 +790,29 @@ fn check_posterior(spec: &MotorSpec, posterior: &HealthPosterior) -> Result<(), 
     Ok(())
 }
 
+/// The first cycle in [from, from + horizon] at which component `j` of each posterior sample is
+/// past `threshold` in its degrading direction `sign` (+1: fails above, −1: fails below); `None`
+/// for samples that do not cross within the horizon. For a health indicator that is itself the
+/// performance (e.g. the quadcopter's maximum thrust, Sect. 5.4.2), this is the EOL.
+///
+/// # Panics
+/// If `j` is not a component index of the posterior.
+pub fn component_crossings(posterior: &HealthPosterior, j: usize, threshold: f64, sign: f64, from: u32, horizon: u32) -> Vec<Option<u32>> {
+    let model = posterior.components[j].model.model();
+    let end = from.saturating_add(horizon);
+    let mut guess = from.saturating_add(1);
+    (0..posterior.len())
+        .map(|s| {
+            let theta = posterior.theta(s, j);
+            let r = engine::first_failure(from, end, guess, |t| sign * (model.value(theta, f64::from(t)) - threshold) > 0.0);
+            if let Some(r) = r {
+                guess = r;
+            }
+            r
+        })
+        .collect()
+}
+
 /// Options of a standalone what-if.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
