@@ -24,7 +24,10 @@ pub struct SpecError {
 impl SpecError {
     /// An error on `field`.
     pub fn new(field: impl Into<String>, reason: impl Into<String>) -> Self {
-        Self { field: field.into(), reason: reason.into() }
+        Self {
+            field: field.into(),
+            reason: reason.into(),
+        }
     }
 }
 
@@ -142,65 +145,117 @@ impl MotorSpec {
         if self.name.trim().is_empty() {
             return Err(SpecError::new("name", "must not be empty"));
         }
-        self.model.validate().map_err(|(f, r)| SpecError::new(format!("model.{f}"), r))?;
+        self.model
+            .validate()
+            .map_err(|(f, r)| SpecError::new(format!("model.{f}"), r))?;
         if self.health_parameters.is_empty() {
-            return Err(SpecError::new("health_parameters", "must name at least one of torque_constant, load_torque, friction"));
+            return Err(SpecError::new(
+                "health_parameters",
+                "must name at least one of torque_constant, load_torque, friction",
+            ));
         }
         for (i, p) in self.health_parameters.iter().enumerate() {
             if self.health_parameters[..i].contains(p) {
-                return Err(SpecError::new(format!("health_parameters[{i}]"), format!("{p} is listed twice")));
+                return Err(SpecError::new(
+                    format!("health_parameters[{i}]"),
+                    format!("{p} is listed twice"),
+                ));
             }
         }
-        self.performance.validate(self.integrator).map_err(|(f, r)| SpecError::new(format!("performance.{f}"), r))?;
-        self.failure.validate().map_err(|(f, r)| SpecError::new(format!("failure.{f}"), r))?;
-        self.cycle.validate().map_err(|(f, r)| SpecError::new(format!("cycle.{f}"), r))?;
-        for (name, v) in [("speed", self.measurement_noise_std.speed), ("current", self.measurement_noise_std.current)] {
+        self.performance
+            .validate(self.integrator)
+            .map_err(|(f, r)| SpecError::new(format!("performance.{f}"), r))?;
+        self.failure
+            .validate()
+            .map_err(|(f, r)| SpecError::new(format!("failure.{f}"), r))?;
+        self.cycle
+            .validate()
+            .map_err(|(f, r)| SpecError::new(format!("cycle.{f}"), r))?;
+        for (name, v) in [
+            ("speed", self.measurement_noise_std.speed),
+            ("current", self.measurement_noise_std.current),
+        ] {
             if !v.is_finite() || v <= 0.0 {
-                return Err(SpecError::new(format!("measurement_noise_std.{name}"), format!("must be a finite number > 0, got {v}")));
+                return Err(SpecError::new(
+                    format!("measurement_noise_std.{name}"),
+                    format!("must be a finite number > 0, got {v}"),
+                ));
             }
         }
         let e = &self.estimator;
         if let Some(t) = e.estimate_at
             && (!t.is_finite() || t < 0.0 || t > self.cycle.duration)
         {
-            return Err(SpecError::new("estimator.estimate_at", format!("must be within the cycle [0, {}] s, got {t}", self.cycle.duration)));
+            return Err(SpecError::new(
+                "estimator.estimate_at",
+                format!(
+                    "must be within the cycle [0, {}] s, got {t}",
+                    self.cycle.duration
+                ),
+            ));
         }
         for (p, v) in &e.prior_std {
             if !self.health_parameters.contains(p) {
-                return Err(SpecError::new(format!("estimator.prior_std.{p}"), "is not one of this motor's health_parameters"));
+                return Err(SpecError::new(
+                    format!("estimator.prior_std.{p}"),
+                    "is not one of this motor's health_parameters",
+                ));
             }
             if !v.is_finite() || *v <= 0.0 {
-                return Err(SpecError::new(format!("estimator.prior_std.{p}"), format!("must be a finite number > 0, got {v}")));
+                return Err(SpecError::new(
+                    format!("estimator.prior_std.{p}"),
+                    format!("must be a finite number > 0, got {v}"),
+                ));
             }
         }
         if let Some(q) = e.process_noise_std
             && (!q.is_finite() || q < 0.0)
         {
-            return Err(SpecError::new("estimator.process_noise_std", format!("must be a finite number ≥ 0, got {q}")));
+            return Err(SpecError::new(
+                "estimator.process_noise_std",
+                format!("must be a finite number ≥ 0, got {q}"),
+            ));
         }
         if !e.health_process_noise.is_finite() || e.health_process_noise < 0.0 {
-            return Err(SpecError::new("estimator.health_process_noise", format!("must be a finite number ≥ 0, got {}", e.health_process_noise)));
+            return Err(SpecError::new(
+                "estimator.health_process_noise",
+                format!(
+                    "must be a finite number ≥ 0, got {}",
+                    e.health_process_noise
+                ),
+            ));
         }
         if !(e.forgetting_factor > 0.0 && e.forgetting_factor < 1.0) {
-            return Err(SpecError::new("estimator.forgetting_factor", format!("must be in (0, 1), got {}", e.forgetting_factor)));
+            return Err(SpecError::new(
+                "estimator.forgetting_factor",
+                format!("must be in (0, 1), got {}", e.forgetting_factor),
+            ));
         }
         Ok(())
     }
 
     /// The performance model bound to this motor's cycle and integrator.
     pub fn performance_model(&self) -> Performance {
-        Performance::new(self.performance.clone(), self.cycle.clone(), self.integrator)
+        Performance::new(
+            self.performance.clone(),
+            self.cycle.clone(),
+            self.integrator,
+        )
     }
 
     /// Healthy S and the failure threshold on S.
     pub fn initial_performance_and_threshold(&self) -> (f64, f64) {
-        self.performance_model().initial_and_threshold(&self.model, &self.failure)
+        self.performance_model()
+            .initial_and_threshold(&self.model, &self.failure)
     }
 
     /// The sample index whose filter state is the cycle's estimate (see
     /// [`EstimatorSettings::estimate_at`]), for a cycle of `samples` samples at `dt`.
     pub fn estimate_index(&self, samples: usize, dt: f64) -> usize {
-        let t = self.estimator.estimate_at.or_else(|| self.cycle.voltage.on_phase_end());
+        let t = self
+            .estimator
+            .estimate_at
+            .or_else(|| self.cycle.voltage.on_phase_end());
         match t {
             Some(t) => ((t / dt).round() as usize).min(samples.saturating_sub(1)),
             None => samples.saturating_sub(1),
@@ -209,7 +264,11 @@ impl MotorSpec {
 
     /// Prior std of health parameter `p` (see [`EstimatorSettings::prior_std`]).
     pub fn prior_std(&self, p: HealthParameter) -> f64 {
-        self.estimator.prior_std.get(&p).copied().unwrap_or_else(|| self.model.get(p).abs().max(1e-6))
+        self.estimator
+            .prior_std
+            .get(&p)
+            .copied()
+            .unwrap_or_else(|| self.model.get(p).abs().max(1e-6))
     }
 }
 
@@ -236,27 +295,45 @@ impl ScenarioSpec {
     /// [`SpecError`] naming the field path and the problem.
     pub fn from_json(text: &str) -> Result<Self, SpecError> {
         // `deny_unknown_fields` does not work through `flatten`: split the document instead.
-        let mut value: serde_json::Value =
-            serde_json::from_str(text).map_err(|e| SpecError::new(".", format!("not valid JSON: {e}")))?;
-        let obj = value.as_object_mut().ok_or_else(|| SpecError::new(".", "must be a JSON object"))?;
+        let mut value: serde_json::Value = serde_json::from_str(text)
+            .map_err(|e| SpecError::new(".", format!("not valid JSON: {e}")))?;
+        let obj = value
+            .as_object_mut()
+            .ok_or_else(|| SpecError::new(".", "must be a JSON object"))?;
         let take = |obj: &mut serde_json::Map<String, serde_json::Value>, k: &str| {
-            obj.remove(k).ok_or_else(|| SpecError::new(k, "missing field"))
+            obj.remove(k)
+                .ok_or_else(|| SpecError::new(k, "missing field"))
         };
         let cycles_v = take(obj, "cycles")?;
         let seed_v = take(obj, "seed")?;
-        let degradation_v = obj.remove("degradation").unwrap_or(serde_json::Value::Object(Default::default()));
+        let degradation_v = obj
+            .remove("degradation")
+            .unwrap_or(serde_json::Value::Object(Default::default()));
         let cycles = cycles_v
             .as_u64()
             .and_then(|c| u32::try_from(c).ok())
             .ok_or_else(|| SpecError::new("cycles", "must be a non-negative integer"))?;
-        let seed = seed_v.as_u64().ok_or_else(|| SpecError::new("seed", "must be a non-negative integer"))?;
-        let degradation: BTreeMap<HealthParameter, DegradationScenario> = serde_path_to_error::deserialize(degradation_v)
-            .map_err(|e| SpecError::new(format!("degradation.{}", e.path()), e.into_inner().to_string()))?;
+        let seed = seed_v
+            .as_u64()
+            .ok_or_else(|| SpecError::new("seed", "must be a non-negative integer"))?;
+        let degradation: BTreeMap<HealthParameter, DegradationScenario> =
+            serde_path_to_error::deserialize(degradation_v).map_err(|e| {
+                SpecError::new(
+                    format!("degradation.{}", e.path()),
+                    e.into_inner().to_string(),
+                )
+            })?;
         for (p, s) in &degradation {
-            s.validate().map_err(|r| SpecError::new(format!("degradation.{p}"), r))?;
+            s.validate()
+                .map_err(|r| SpecError::new(format!("degradation.{p}"), r))?;
         }
         let motor = MotorSpec::from_value(value)?;
-        Ok(Self { motor, cycles, seed, degradation })
+        Ok(Self {
+            motor,
+            cycles,
+            seed,
+            degradation,
+        })
     }
 }
 
@@ -277,7 +354,10 @@ mod tests {
     #[test]
     fn parses_the_issue_document() {
         let s = MotorSpec::from_json(CASE3).unwrap();
-        assert_eq!(s.health_parameters, vec![HealthParameter::TorqueConstant, HealthParameter::LoadTorque]);
+        assert_eq!(
+            s.health_parameters,
+            vec![HealthParameter::TorqueConstant, HealthParameter::LoadTorque]
+        );
         assert_eq!(s.estimate_index(600, 0.005), 300);
         let (s0, thr) = s.initial_performance_and_threshold();
         assert!((s0 - 0.99741).abs() < 1e-5 && (thr - 0.7 * s0).abs() < 1e-12);
@@ -286,12 +366,23 @@ mod tests {
     #[test]
     fn errors_name_the_field() {
         let bad = CASE3.replace("\"resistance\": 11.2", "\"resistance\": -1");
-        assert_eq!(MotorSpec::from_json(&bad).unwrap_err().field, "model.resistance");
-        let bad = CASE3.replace("\"friction\": 0.002953,", "\"friction\": 0.002953, \"colour\": 1,");
+        assert_eq!(
+            MotorSpec::from_json(&bad).unwrap_err().field,
+            "model.resistance"
+        );
+        let bad = CASE3.replace(
+            "\"friction\": 0.002953,",
+            "\"friction\": 0.002953, \"colour\": 1,",
+        );
         let e = MotorSpec::from_json(&bad).unwrap_err();
         assert!(e.reason.contains("colour"), "{e}");
         let bad = CASE3.replace("\"load_torque\"]", "\"magnet\"]");
-        assert!(MotorSpec::from_json(&bad).unwrap_err().field.starts_with("health_parameters"));
+        assert!(
+            MotorSpec::from_json(&bad)
+                .unwrap_err()
+                .field
+                .starts_with("health_parameters")
+        );
         let bad = CASE3.replace("\"dt\": 0.005", "\"dt\": 0");
         assert_eq!(MotorSpec::from_json(&bad).unwrap_err().field, "cycle.dt");
     }
@@ -305,6 +396,11 @@ mod tests {
         assert_eq!(s.cycles, 3);
         assert_eq!(s.degradation.len(), 2);
         let bad = text.replace("\"rate\"", "\"rat\"");
-        assert!(ScenarioSpec::from_json(&bad).unwrap_err().field.starts_with("degradation"));
+        assert!(
+            ScenarioSpec::from_json(&bad)
+                .unwrap_err()
+                .field
+                .starts_with("degradation")
+        );
     }
 }

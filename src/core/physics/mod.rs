@@ -201,7 +201,10 @@ impl MotorParams {
             }
         }
         if self.torque_constant == 0.0 && self.friction == 0.0 {
-            return Err(("torque_constant", "k_T and b cannot both be 0 (no equilibrium)".into()));
+            return Err((
+                "torque_constant",
+                "k_T and b cannot both be 0 (no equilibrium)".into(),
+            ));
         }
         Ok(())
     }
@@ -307,7 +310,10 @@ impl CycleConfig {
         Self {
             dt: 0.005,
             duration: 3.0,
-            voltage: VoltageProfile::Step { level: 10.0, on_until: 1.5 },
+            voltage: VoltageProfile::Step {
+                level: 10.0,
+                on_until: 1.5,
+            },
         }
     }
 
@@ -318,7 +324,9 @@ impl CycleConfig {
 
     /// Sampled voltage for every sample of the cycle.
     pub fn voltages(&self) -> Vec<f64> {
-        (0..self.samples()).map(|k| self.voltage.at(k, self.dt)).collect()
+        (0..self.samples())
+            .map(|k| self.voltage.at(k, self.dt))
+            .collect()
     }
 
     /// Checks dt, duration and the voltage profile.
@@ -327,10 +335,16 @@ impl CycleConfig {
     /// The name of the offending field and the problem.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if !self.dt.is_finite() || self.dt <= 0.0 {
-            return Err(("dt", format!("must be a finite number > 0, got {}", self.dt)));
+            return Err((
+                "dt",
+                format!("must be a finite number > 0, got {}", self.dt),
+            ));
         }
         if !self.duration.is_finite() || self.duration < self.dt {
-            return Err(("duration", format!("must be finite and ≥ dt, got {}", self.duration)));
+            return Err((
+                "duration",
+                format!("must be finite and ≥ dt, got {}", self.duration),
+            ));
         }
         if self.samples() > 10_000_000 {
             return Err(("duration", "more than 10^7 samples per cycle".into()));
@@ -363,18 +377,33 @@ pub struct Discretization {
 impl Discretization {
     /// Discretises `params` at sample period `dt` with `integrator`.
     pub fn new(params: &MotorParams, dt: f64, integrator: Integrator) -> Self {
-        let MotorParams { resistance: r, inductance: l, inertia: j, friction: b, torque_constant: k, load_torque } = *params;
+        let MotorParams {
+            resistance: r,
+            inductance: l,
+            inertia: j,
+            friction: b,
+            torque_constant: k,
+            load_torque,
+        } = *params;
         match integrator {
             // eq 12, with the typos fixed: ω uses ω_{t−1}; i uses (1 − R dt/L) and −k_T dt/L.
             Integrator::Euler => Self {
-                phi: [[1.0 - b * dt / j, k * dt / j], [-k * dt / l, 1.0 - r * dt / l]],
+                phi: [
+                    [1.0 - b * dt / j, k * dt / j],
+                    [-k * dt / l, 1.0 - r * dt / l],
+                ],
                 gamma_voltage: [0.0, dt / l],
                 gamma_load: [-dt / j, 0.0],
                 load_torque,
             },
             Integrator::Exact => {
                 let z = zoh_discretization(r, l, j, b, k, dt);
-                Self { phi: z.phi, gamma_voltage: z.gamma_voltage, gamma_load: z.gamma_load, load_torque }
+                Self {
+                    phi: z.phi,
+                    gamma_voltage: z.gamma_voltage,
+                    gamma_load: z.gamma_load,
+                    load_torque,
+                }
             }
         }
     }
@@ -384,8 +413,14 @@ impl Discretization {
     pub fn step(&self, x: [f64; 2], v: f64) -> [f64; 2] {
         let p = &self.phi;
         [
-            p[0][0] * x[0] + p[0][1] * x[1] + self.gamma_voltage[0] * v + self.gamma_load[0] * self.load_torque,
-            p[1][0] * x[0] + p[1][1] * x[1] + self.gamma_voltage[1] * v + self.gamma_load[1] * self.load_torque,
+            p[0][0] * x[0]
+                + p[0][1] * x[1]
+                + self.gamma_voltage[0] * v
+                + self.gamma_load[0] * self.load_torque,
+            p[1][0] * x[0]
+                + p[1][1] * x[1]
+                + self.gamma_voltage[1] * v
+                + self.gamma_load[1] * self.load_torque,
         ]
     }
 }
@@ -416,7 +451,11 @@ impl Trajectory {
 }
 
 /// Simulates one noise-free cycle from rest (ω = i = 0 at t = 0).
-pub fn simulate_cycle(params: &MotorParams, cycle: &CycleConfig, integrator: Integrator) -> Trajectory {
+pub fn simulate_cycle(
+    params: &MotorParams,
+    cycle: &CycleConfig,
+    integrator: Integrator,
+) -> Trajectory {
     let d = Discretization::new(params, cycle.dt, integrator);
     let n = cycle.samples();
     let mut t = Trajectory {
@@ -442,11 +481,19 @@ mod tests {
 
     #[test]
     fn healthy_state_at_end_of_on_phase_matches_paper_motor() {
-        let t = simulate_cycle(&MotorParams::PAPER_SIMULATION, &CycleConfig::paper_simulation(), Integrator::Euler);
+        let t = simulate_cycle(
+            &MotorParams::PAPER_SIMULATION,
+            &CycleConfig::paper_simulation(),
+            Integrator::Euler,
+        );
         assert_eq!(t.len(), 600);
         // Sample 300 is t = 1.5 s, the last state driven by the 10 V phase.
         assert!((t.speed[300] - 7.3227).abs() < 5e-4, "ω = {}", t.speed[300]);
-        assert!((t.current[300] - 0.05597).abs() < 5e-5, "i = {}", t.current[300]);
+        assert!(
+            (t.current[300] - 0.05597).abs() < 5e-5,
+            "i = {}",
+            t.current[300]
+        );
         let ss = MotorParams::PAPER_SIMULATION.steady_state(10.0);
         assert!((ss[0] - t.speed[300]).abs() < 1e-3);
     }
@@ -454,7 +501,11 @@ mod tests {
     #[test]
     fn euler_and_exact_agree_for_small_dt_and_share_the_fixed_point() {
         let p = MotorParams::PAPER_SIMULATION;
-        let cycle = CycleConfig { dt: 1e-5, duration: 0.5, voltage: VoltageProfile::Constant { level: 10.0 } };
+        let cycle = CycleConfig {
+            dt: 1e-5,
+            duration: 0.5,
+            voltage: VoltageProfile::Constant { level: 10.0 },
+        };
         let a = simulate_cycle(&p, &cycle, Integrator::Euler);
         let b = simulate_cycle(&p, &cycle, Integrator::Exact);
         let n = a.len() - 1;
@@ -469,7 +520,10 @@ mod tests {
 
     #[test]
     fn step_profile_switches_at_on_until() {
-        let v = VoltageProfile::Step { level: 10.0, on_until: 1.5 };
+        let v = VoltageProfile::Step {
+            level: 10.0,
+            on_until: 1.5,
+        };
         assert_eq!(v.at(299, 0.005), 10.0);
         assert_eq!(v.at(300, 0.005), 0.0);
     }

@@ -4,7 +4,9 @@
 //! A [`Performance`] bundles the model with the cycle and the integrator, so every S in a
 //! result comes from one declared discretisation: it is never mixed silently.
 
-use super::{CycleConfig, Discretization, HealthParameter, Integrator, MotorParams, zoh_discretization};
+use super::{
+    CycleConfig, Discretization, HealthParameter, Integrator, MotorParams, zoh_discretization,
+};
 use serde::{Deserialize, Serialize};
 
 /// Where the maximum of the output torque is taken.
@@ -53,19 +55,31 @@ impl PerformanceModel {
     /// The offending field and the problem.
     pub fn validate(&self, integrator: Integrator) -> Result<(), (&'static str, String)> {
         match self {
-            Self::MaxOutputTorque { peak: PeakMode::Continuous } if integrator == Integrator::Euler => {
-                Err(("peak", "\"continuous\" needs integrator \"exact\" (Euler has no inter-sample response)".into()))
-            }
+            Self::MaxOutputTorque {
+                peak: PeakMode::Continuous,
+            } if integrator == Integrator::Euler => Err((
+                "peak",
+                "\"continuous\" needs integrator \"exact\" (Euler has no inter-sample response)"
+                    .into(),
+            )),
             Self::MaxOutputTorque { .. } => Ok(()),
             Self::TorqueAtSpeed { speed } if !speed.is_finite() || *speed <= 0.0 => {
                 Err(("speed", format!("must be a finite number > 0, got {speed}")))
             }
             Self::TorqueAtSpeed { .. } => Ok(()),
-            Self::MaxThrust { thrust_coefficient, .. } if !thrust_coefficient.is_finite() || *thrust_coefficient <= 0.0 => {
-                Err(("thrust_coefficient", format!("must be a finite number > 0, got {thrust_coefficient}")))
-            }
-            Self::MaxThrust { max_voltage, .. } if !max_voltage.is_finite() || *max_voltage <= 0.0 => {
-                Err(("max_voltage", format!("must be a finite number > 0, got {max_voltage}")))
+            Self::MaxThrust {
+                thrust_coefficient, ..
+            } if !thrust_coefficient.is_finite() || *thrust_coefficient <= 0.0 => Err((
+                "thrust_coefficient",
+                format!("must be a finite number > 0, got {thrust_coefficient}"),
+            )),
+            Self::MaxThrust { max_voltage, .. }
+                if !max_voltage.is_finite() || *max_voltage <= 0.0 =>
+            {
+                Err((
+                    "max_voltage",
+                    format!("must be a finite number > 0, got {max_voltage}"),
+                ))
             }
             Self::MaxThrust { .. } => Ok(()),
         }
@@ -121,7 +135,11 @@ pub struct Performance {
 impl Performance {
     /// Bundles the three.
     pub fn new(model: PerformanceModel, cycle: CycleConfig, integrator: Integrator) -> Self {
-        Self { model, cycle, integrator }
+        Self {
+            model,
+            cycle,
+            integrator,
+        }
     }
 
     /// S for a motor with parameters `params`, from one noise-free simulated cycle.
@@ -131,7 +149,10 @@ impl Performance {
         match &self.model {
             PerformanceModel::MaxOutputTorque { peak } => self.max_output_torque(params, *peak),
             PerformanceModel::TorqueAtSpeed { speed } => self.torque_at_speed(params, *speed),
-            PerformanceModel::MaxThrust { thrust_coefficient, max_voltage } => {
+            PerformanceModel::MaxThrust {
+                thrust_coefficient,
+                max_voltage,
+            } => {
                 let w = params.steady_state(*max_voltage)[0].max(0.0);
                 thrust_coefficient * w * w
             }
@@ -166,11 +187,25 @@ impl Performance {
             let span = if best_k == 0 { dt } else { 2.0 * dt };
             let at = |tau: f64| -> f64 {
                 let first = tau.min(dt);
-                let z = zoh_discretization(params.resistance, params.inductance, params.inertia, params.friction, k, first);
+                let z = zoh_discretization(
+                    params.resistance,
+                    params.inductance,
+                    params.inertia,
+                    params.friction,
+                    k,
+                    first,
+                );
                 let v0 = self.cycle.voltage.at(start_k, dt);
                 let mut y = apply(&z, start_x, v0, tl);
                 if tau > dt {
-                    let z2 = zoh_discretization(params.resistance, params.inductance, params.inertia, params.friction, k, tau - dt);
+                    let z2 = zoh_discretization(
+                        params.resistance,
+                        params.inductance,
+                        params.inertia,
+                        params.friction,
+                        k,
+                        tau - dt,
+                    );
                     y = apply(&z2, y, self.cycle.voltage.at(start_k + 1, dt), tl);
                 }
                 k * y[1] - tl
@@ -183,7 +218,9 @@ impl Performance {
     fn torque_at_speed(&self, params: &MotorParams, target: f64) -> f64 {
         let dt = self.cycle.dt;
         let d = Discretization::new(params, dt, self.integrator);
-        let torque = |x: [f64; 2]| params.torque_constant * x[1] - params.load_torque - params.friction * x[0];
+        let torque = |x: [f64; 2]| {
+            params.torque_constant * x[1] - params.load_torque - params.friction * x[0]
+        };
         let mut x = [0.0, 0.0];
         for s in 0..self.cycle.samples() {
             let next = d.step(x, self.cycle.voltage.at(s, dt));
@@ -197,7 +234,11 @@ impl Performance {
     }
 
     /// S of the healthy motor and the failure threshold on S.
-    pub fn initial_and_threshold(&self, params: &MotorParams, failure: &FailureCriterion) -> (f64, f64) {
+    pub fn initial_and_threshold(
+        &self,
+        params: &MotorParams,
+        failure: &FailureCriterion,
+    ) -> (f64, f64) {
         let s0 = self.evaluate(params);
         (s0, failure.threshold(s0))
     }
@@ -242,7 +283,10 @@ impl Performance {
             step *= 2.0;
         }
         let Some(mut bad) = bad else {
-            return Err(ThresholdNotReached { parameter: p, threshold });
+            return Err(ThresholdNotReached {
+                parameter: p,
+                threshold,
+            });
         };
         for _ in 0..200 {
             let mid = 0.5 * (good + bad);
@@ -309,7 +353,11 @@ mod tests {
     use super::*;
 
     fn sect3(integrator: Integrator, peak: PeakMode) -> Performance {
-        Performance::new(PerformanceModel::MaxOutputTorque { peak }, CycleConfig::paper_simulation(), integrator)
+        Performance::new(
+            PerformanceModel::MaxOutputTorque { peak },
+            CycleConfig::paper_simulation(),
+            integrator,
+        )
     }
 
     #[test]
@@ -328,8 +376,12 @@ mod tests {
         let perf = sect3(Integrator::Euler, PeakMode::Sampled);
         let p = MotorParams::PAPER_SIMULATION;
         let (_, thr) = perf.initial_and_threshold(&p, &FailureCriterion::FractionOfInitial(0.7));
-        let kt = perf.component_threshold(&p, HealthParameter::TorqueConstant, thr).unwrap();
-        let tl = perf.component_threshold(&p, HealthParameter::LoadTorque, thr).unwrap();
+        let kt = perf
+            .component_threshold(&p, HealthParameter::TorqueConstant, thr)
+            .unwrap();
+        let tl = perf
+            .component_threshold(&p, HealthParameter::LoadTorque, thr)
+            .unwrap();
         assert!((kt - 0.8846).abs() < 5e-4, "k_T threshold {kt}");
         assert!((tl - 0.3892).abs() < 5e-4, "T_L threshold {tl}");
         // At the threshold S equals the failure threshold.
@@ -339,32 +391,65 @@ mod tests {
     #[test]
     fn reaction_wheel_torque_at_speed_and_friction_threshold() {
         let p = MotorParams::PAPER_REACTION_WHEEL;
-        let cycle = CycleConfig { dt: 0.001, duration: 30.0, voltage: VoltageProfile::Constant { level: 24.0 } };
+        let cycle = CycleConfig {
+            dt: 0.001,
+            duration: 30.0,
+            voltage: VoltageProfile::Constant { level: 24.0 },
+        };
         for integrator in [Integrator::Euler, Integrator::Exact] {
-            let perf = Performance::new(PerformanceModel::TorqueAtSpeed { speed: 314.16 }, cycle.clone(), integrator);
+            let perf = Performance::new(
+                PerformanceModel::TorqueAtSpeed { speed: 314.16 },
+                cycle.clone(),
+                integrator,
+            );
             let s0 = perf.evaluate(&p);
-            assert!((s0 - 0.0140).abs() < 5e-5, "healthy torque at ω* = {s0} ({integrator:?})");
-            let b = perf.component_threshold(&p, HealthParameter::Friction, 0.005).unwrap();
+            assert!(
+                (s0 - 0.0140).abs() < 5e-5,
+                "healthy torque at ω* = {s0} ({integrator:?})"
+            );
+            let b = perf
+                .component_threshold(&p, HealthParameter::Friction, 0.005)
+                .unwrap();
             assert!((b - 3.874e-5).abs() < 2e-8, "friction threshold {b}");
         }
         // 2 Hz logging as in the test campaign: Euler is unstable there (R dt / L = 90), the exact
         // integrator is not.
-        let slow = CycleConfig { dt: 0.5, duration: 60.0, voltage: VoltageProfile::Constant { level: 24.0 } };
-        let perf = Performance::new(PerformanceModel::TorqueAtSpeed { speed: 314.16 }, slow, Integrator::Exact);
+        let slow = CycleConfig {
+            dt: 0.5,
+            duration: 60.0,
+            voltage: VoltageProfile::Constant { level: 24.0 },
+        };
+        let perf = Performance::new(
+            PerformanceModel::TorqueAtSpeed { speed: 314.16 },
+            slow,
+            Integrator::Exact,
+        );
         assert!((perf.evaluate(&p) - 0.0140).abs() < 2e-4);
     }
 
     #[test]
     fn max_thrust_is_c_omega_squared_at_steady_speed() {
-        let p = MotorParams { resistance: 1.0, inductance: 1e-4, inertia: 1e-7, friction: 3.31e-6, torque_constant: 1e-3, load_torque: 0.0 };
+        let p = MotorParams {
+            resistance: 1.0,
+            inductance: 1e-4,
+            inertia: 1e-7,
+            friction: 3.31e-6,
+            torque_constant: 1e-3,
+            load_torque: 0.0,
+        };
         let perf = Performance::new(
-            PerformanceModel::MaxThrust { thrust_coefficient: 4.7202e-8, max_voltage: 2.7 },
+            PerformanceModel::MaxThrust {
+                thrust_coefficient: 4.7202e-8,
+                max_voltage: 2.7,
+            },
             CycleConfig::paper_simulation(),
             Integrator::Euler,
         );
         let w = p.steady_state(2.7)[0];
         assert!((perf.evaluate(&p) - 4.7202e-8 * w * w).abs() < 1e-15);
-        let b = perf.component_threshold(&p, HealthParameter::Friction, 0.2133).unwrap();
+        let b = perf
+            .component_threshold(&p, HealthParameter::Friction, 0.2133)
+            .unwrap();
         assert!(perf.evaluate(&p.with(HealthParameter::Friction, b)) - 0.2133 < 1e-9);
     }
 

@@ -43,7 +43,11 @@ impl Airframe {
 
     /// Generalised forces [u_z, u_φ, u_θ, u_ψ] from squared rotor speeds (the inverse of eq 20).
     pub fn forces_from_speeds_squared(&self, w2: [f64; 4]) -> [f64; 4] {
-        let (c, l, d) = (self.thrust_coefficient, self.arm_length, self.drag_coefficient);
+        let (c, l, d) = (
+            self.thrust_coefficient,
+            self.arm_length,
+            self.drag_coefficient,
+        );
         [
             c * (w2[0] + w2[1] + w2[2] + w2[3]),
             c * l * (-w2[0] - w2[1] + w2[2] + w2[3]),
@@ -54,7 +58,11 @@ impl Airframe {
 
     /// Squared rotor speeds [ω₁², …, ω₄²] from generalised forces (eq 20, the motor mixer).
     pub fn speeds_squared_from_forces(&self, u: [f64; 4]) -> [f64; 4] {
-        let (c, l, d) = (self.thrust_coefficient, self.arm_length, self.drag_coefficient);
+        let (c, l, d) = (
+            self.thrust_coefficient,
+            self.arm_length,
+            self.drag_coefficient,
+        );
         let (a, b, e) = (1.0 / (4.0 * c), 1.0 / (4.0 * c * l), 1.0 / (4.0 * d));
         [
             a * u[0] - b * u[1] - b * u[2] - e * u[3],
@@ -67,12 +75,18 @@ impl Airframe {
     /// Rotor speeds (rad/s) from generalised forces; a negative ω² (an infeasible command) is
     /// clipped to 0.
     pub fn speeds_from_forces(&self, u: [f64; 4]) -> [f64; 4] {
-        self.speeds_squared_from_forces(u).map(|w2| w2.max(0.0).sqrt())
+        self.speeds_squared_from_forces(u)
+            .map(|w2| w2.max(0.0).sqrt())
     }
 
     /// Accelerations [z̈, φ̈, θ̈, ψ̈] under forces `u` (eq 19).
     pub fn hover_accelerations(&self, u: [f64; 4]) -> [f64; 4] {
-        [u[0] / self.mass - GRAVITY, u[1] / self.inertia_x, u[2] / self.inertia_y, u[3] / self.inertia_z]
+        [
+            u[0] / self.mass - GRAVITY,
+            u[1] / self.inertia_x,
+            u[2] / self.inertia_y,
+            u[3] / self.inertia_z,
+        ]
     }
 
     /// The rotor speed at which four equal rotors hold the weight: √(m g / (4 c)).
@@ -112,7 +126,14 @@ pub struct TakeOff {
 impl TakeOff {
     /// The paper's Sect. 5.4.2 numbers.
     pub fn paper() -> Self {
-        Self { mass: 0.063, acceleration: 2.5, drag_coefficient: 0.0624, air_density: 1.225, speed: 2.5, area: 0.325 }
+        Self {
+            mass: 0.063,
+            acceleration: 2.5,
+            drag_coefficient: 0.0624,
+            air_density: 1.225,
+            speed: 2.5,
+            area: 0.325,
+        }
     }
 
     /// Drag f_d = C_d ½ ρ v² A (N).
@@ -143,20 +164,32 @@ mod tests {
         let c = thrust_coefficient_from(0.232, 2217.0);
         assert!((c - 4.7202e-8).abs() < 1e-12, "c = {c}");
         let lift = 4.0 * thrust(c, 1809.12);
-        assert!((lift - 0.063 * GRAVITY).abs() / (0.063 * GRAVITY) < 1e-3, "4 c ω² = {lift}");
+        assert!(
+            (lift - 0.063 * GRAVITY).abs() / (0.063 * GRAVITY) < 1e-3,
+            "4 c ω² = {lift}"
+        );
     }
 
     #[test]
     fn paper_hover_threshold() {
         let t = TakeOff::paper();
         assert!((t.drag() - 0.0776).abs() < 1e-4);
-        assert!((t.per_motor_threshold() - 0.2133).abs() < 1e-4, "{}", t.per_motor_threshold());
+        assert!(
+            (t.per_motor_threshold() - 0.2133).abs() < 1e-4,
+            "{}",
+            t.per_motor_threshold()
+        );
     }
 
     #[test]
     fn mixer_and_inverse_round_trip() {
         let a = Airframe::parrot_mambo();
-        let w2 = [1800.0f64.powi(2), 1810.0f64.powi(2), 1805.0f64.powi(2), 1795.0f64.powi(2)];
+        let w2 = [
+            1800.0f64.powi(2),
+            1810.0f64.powi(2),
+            1805.0f64.powi(2),
+            1795.0f64.powi(2),
+        ];
         let u = a.forces_from_speeds_squared(w2);
         let back = a.speeds_squared_from_forces(u);
         for i in 0..4 {

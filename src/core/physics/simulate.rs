@@ -78,14 +78,23 @@ impl DegradationScenario {
     /// # Errors
     /// A description of the first non-finite number.
     pub fn validate(&self) -> Result<(), String> {
-        let finite = |name: &str, v: f64| if v.is_finite() { Ok(()) } else { Err(format!("{name} must be finite, got {v}")) };
+        let finite = |name: &str, v: f64| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("{name} must be finite, got {v}"))
+            }
+        };
         match self {
             Self::Linear { slope, onset } => finite("slope", *slope).and(finite("onset", *onset)),
             Self::Exponential { rate, onset } => finite("rate", *rate).and(finite("onset", *onset)),
-            Self::DoubleExponential { b1, b2, b3, b4 } => {
-                finite("b1", *b1).and(finite("b2", *b2)).and(finite("b3", *b3)).and(finite("b4", *b4))
+            Self::DoubleExponential { b1, b2, b3, b4 } => finite("b1", *b1)
+                .and(finite("b2", *b2))
+                .and(finite("b3", *b3))
+                .and(finite("b4", *b4)),
+            Self::Sum { terms: list } | Self::Product { factors: list } => {
+                list.iter().try_for_each(Self::validate)
             }
-            Self::Sum { terms: list } | Self::Product { factors: list } => list.iter().try_for_each(Self::validate),
         }
     }
 }
@@ -103,12 +112,19 @@ pub struct NoiseStd {
 impl Default for NoiseStd {
     /// The paper's Sect. 3 values: 0.1 rad/s and 0.01 A (standard deviations).
     fn default() -> Self {
-        Self { speed: 0.1, current: 0.01 }
+        Self {
+            speed: 0.1,
+            current: 0.01,
+        }
     }
 }
 
 /// The true health of cycle `t`: the model's values with each scenario applied.
-pub fn health_at(model: &MotorParams, degradation: &BTreeMap<HealthParameter, DegradationScenario>, t: f64) -> MotorParams {
+pub fn health_at(
+    model: &MotorParams,
+    degradation: &BTreeMap<HealthParameter, DegradationScenario>,
+    t: f64,
+) -> MotorParams {
     let mut p = *model;
     for (param, scenario) in degradation {
         p.set(*param, scenario.value(model.get(*param), t));
@@ -161,7 +177,11 @@ pub fn simulate_cycles(
     (0..cycles)
         .map(|t| {
             let truth = health_at(model, degradation, f64::from(t));
-            SimulatedCycle { cycle: t, truth, data: simulate_noisy_cycle(&truth, cycle, integrator, noise, seed, t) }
+            SimulatedCycle {
+                cycle: t,
+                truth,
+                data: simulate_noisy_cycle(&truth, cycle, integrator, noise, seed, t),
+            }
         })
         .collect()
 }
@@ -172,8 +192,19 @@ pub fn simulate_cycles(
 /// # Panics
 /// If `case` is not 1, 2 or 3.
 pub fn paper_case(case: u8) -> BTreeMap<HealthParameter, DegradationScenario> {
-    let kt = (HealthParameter::TorqueConstant, DegradationScenario::Linear { slope: -5.7974e-4, onset: 0.0 });
-    let tl = |rate| (HealthParameter::LoadTorque, DegradationScenario::Exponential { rate, onset: 0.0 });
+    let kt = (
+        HealthParameter::TorqueConstant,
+        DegradationScenario::Linear {
+            slope: -5.7974e-4,
+            onset: 0.0,
+        },
+    );
+    let tl = |rate| {
+        (
+            HealthParameter::LoadTorque,
+            DegradationScenario::Exponential { rate, onset: 0.0 },
+        )
+    };
     match case {
         1 => BTreeMap::from([kt]),
         2 => BTreeMap::from([tl(3.3e-3)]),
@@ -189,10 +220,17 @@ mod tests {
 
     fn true_eol(case: u8, integrator: Integrator, peak: PeakMode) -> u32 {
         let model = MotorParams::PAPER_SIMULATION;
-        let perf = Performance::new(PerformanceModel::MaxOutputTorque { peak }, CycleConfig::paper_simulation(), integrator);
-        let (_, thr) = perf.initial_and_threshold(&model, &FailureCriterion::FractionOfInitial(0.7));
+        let perf = Performance::new(
+            PerformanceModel::MaxOutputTorque { peak },
+            CycleConfig::paper_simulation(),
+            integrator,
+        );
+        let (_, thr) =
+            perf.initial_and_threshold(&model, &FailureCriterion::FractionOfInitial(0.7));
         let deg = paper_case(case);
-        (0..5000).find(|&t| perf.evaluate(&health_at(&model, &deg, f64::from(t))) < thr).unwrap()
+        (0..5000)
+            .find(|&t| perf.evaluate(&health_at(&model, &deg, f64::from(t))) < thr)
+            .unwrap()
     }
 
     #[test]
@@ -216,22 +254,60 @@ mod tests {
     fn noise_is_seeded_per_cycle_and_has_the_stated_std() {
         let model = MotorParams::PAPER_SIMULATION;
         let cycle = CycleConfig::paper_simulation();
-        let a = simulate_cycles(&model, &paper_case(3), &cycle, Integrator::Euler, NoiseStd::default(), 7, 3);
-        let b = simulate_cycles(&model, &paper_case(3), &cycle, Integrator::Euler, NoiseStd::default(), 7, 5);
+        let a = simulate_cycles(
+            &model,
+            &paper_case(3),
+            &cycle,
+            Integrator::Euler,
+            NoiseStd::default(),
+            7,
+            3,
+        );
+        let b = simulate_cycles(
+            &model,
+            &paper_case(3),
+            &cycle,
+            Integrator::Euler,
+            NoiseStd::default(),
+            7,
+            5,
+        );
         assert_eq!(a[2], b[2]);
         assert_ne!(a[1].data.speed, a[2].data.speed);
         let clean = simulate_cycle(&a[0].truth, &cycle, Integrator::Euler);
         let n = clean.len() as f64;
-        let var: f64 = a[0].data.speed.iter().zip(&clean.speed).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / n;
-        assert!((var.sqrt() - 0.1).abs() < 0.01, "speed noise std {}", var.sqrt());
+        let var: f64 = a[0]
+            .data
+            .speed
+            .iter()
+            .zip(&clean.speed)
+            .map(|(x, y)| (x - y).powi(2))
+            .sum::<f64>()
+            / n;
+        assert!(
+            (var.sqrt() - 0.1).abs() < 0.01,
+            "speed noise std {}",
+            var.sqrt()
+        );
     }
 
     #[test]
     fn scenario_shapes() {
-        let s = DegradationScenario::Linear { slope: -1.0, onset: 10.0 };
+        let s = DegradationScenario::Linear {
+            slope: -1.0,
+            onset: 10.0,
+        };
         assert_eq!(s.value(5.0, 3.0), 5.0);
         assert_eq!(s.value(5.0, 12.0), 3.0);
-        let sum = DegradationScenario::Sum { terms: vec![s.clone(), DegradationScenario::Linear { slope: 2.0, onset: 0.0 }] };
+        let sum = DegradationScenario::Sum {
+            terms: vec![
+                s,
+                DegradationScenario::Linear {
+                    slope: 2.0,
+                    onset: 0.0,
+                },
+            ],
+        };
         assert_eq!(sum.value(5.0, 12.0), 5.0 - 2.0 + 24.0);
         let json = r#"{"kind": "exponential", "rate": 3.9e-3}"#;
         let e: DegradationScenario = serde_json::from_str(json).unwrap();

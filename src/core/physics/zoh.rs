@@ -11,7 +11,13 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 
 /// The scalar operations the discretisation needs: `f64`, or [`Dual`] for derivatives.
 pub trait Real:
-    Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Div<Output = Self> + Neg<Output = Self> + Mul<f64, Output = Self>
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + Mul<f64, Output = Self>
 {
     /// Lifts a constant.
     fn constant(v: f64) -> Self;
@@ -52,21 +58,32 @@ impl<const N: usize> Add for Dual<N> {
     type Output = Self;
     #[inline(always)]
     fn add(self, o: Self) -> Self {
-        Self { v: self.v + o.v, d: std::array::from_fn(|i| self.d[i] + o.d[i]) }
+        Self {
+            v: self.v + o.v,
+            d: std::array::from_fn(|i| self.d[i] + o.d[i]),
+        }
     }
 }
 impl<const N: usize> Sub for Dual<N> {
     type Output = Self;
     #[inline(always)]
     fn sub(self, o: Self) -> Self {
-        Self { v: self.v - o.v, d: std::array::from_fn(|i| self.d[i] - o.d[i]) }
+        Self {
+            v: self.v - o.v,
+            d: std::array::from_fn(|i| self.d[i] - o.d[i]),
+        }
     }
 }
+// The product rule is a `+` inside `Mul`.
+#[allow(clippy::suspicious_arithmetic_impl)]
 impl<const N: usize> Mul for Dual<N> {
     type Output = Self;
     #[inline(always)]
     fn mul(self, o: Self) -> Self {
-        Self { v: self.v * o.v, d: std::array::from_fn(|i| self.d[i] * o.v + self.v * o.d[i]) }
+        Self {
+            v: self.v * o.v,
+            d: std::array::from_fn(|i| self.d[i] * o.v + self.v * o.d[i]),
+        }
     }
 }
 impl<const N: usize> Div for Dual<N> {
@@ -75,21 +92,30 @@ impl<const N: usize> Div for Dual<N> {
     fn div(self, o: Self) -> Self {
         let inv = 1.0 / o.v;
         let v = self.v * inv;
-        Self { v, d: std::array::from_fn(|i| (self.d[i] - v * o.d[i]) * inv) }
+        Self {
+            v,
+            d: std::array::from_fn(|i| (self.d[i] - v * o.d[i]) * inv),
+        }
     }
 }
 impl<const N: usize> Neg for Dual<N> {
     type Output = Self;
     #[inline(always)]
     fn neg(self) -> Self {
-        Self { v: -self.v, d: self.d.map(|x| -x) }
+        Self {
+            v: -self.v,
+            d: self.d.map(|x| -x),
+        }
     }
 }
 impl<const N: usize> Mul<f64> for Dual<N> {
     type Output = Self;
     #[inline(always)]
     fn mul(self, s: f64) -> Self {
-        Self { v: self.v * s, d: self.d.map(|x| x * s) }
+        Self {
+            v: self.v * s,
+            d: self.d.map(|x| x * s),
+        }
     }
 }
 impl<const N: usize> Real for Dual<N> {
@@ -119,8 +145,14 @@ type M2<T> = [[T; 2]; 2];
 #[inline(always)]
 fn mat_mul<T: Real>(a: &M2<T>, b: &M2<T>) -> M2<T> {
     [
-        [a[0][0] * b[0][0] + a[0][1] * b[1][0], a[0][0] * b[0][1] + a[0][1] * b[1][1]],
-        [a[1][0] * b[0][0] + a[1][1] * b[1][0], a[1][0] * b[0][1] + a[1][1] * b[1][1]],
+        [
+            a[0][0] * b[0][0] + a[0][1] * b[1][0],
+            a[0][0] * b[0][1] + a[0][1] * b[1][1],
+        ],
+        [
+            a[1][0] * b[0][0] + a[1][1] * b[1][0],
+            a[1][0] * b[0][1] + a[1][1] * b[1][1],
+        ],
     ]
 }
 
@@ -129,7 +161,9 @@ fn mat_mul<T: Real>(a: &M2<T>, b: &M2<T>) -> M2<T> {
 /// the parameters come out exactly with [`Dual`].
 pub fn zoh_maps<T: Real>(r: T, l: T, j: T, b: T, k: T, dt: f64) -> ZohMaps<T> {
     let a: M2<T> = [[-(b / j), k / j], [-(k / l), -(r / l)]];
-    let norm = (a[0][0].value().abs() + a[0][1].value().abs()).max(a[1][0].value().abs() + a[1][1].value().abs()) * dt;
+    let norm = (a[0][0].value().abs() + a[0][1].value().abs())
+        .max(a[1][0].value().abs() + a[1][1].value().abs())
+        * dt;
     let mut p = 0u32;
     while norm / f64::from(1u32 << p.min(31)) > 0.25 && p < 60 {
         p += 1;
@@ -144,7 +178,16 @@ pub fn zoh_maps<T: Real>(r: T, l: T, j: T, b: T, k: T, dt: f64) -> ZohMaps<T> {
     let mut gamma = [[one * h, zero], [zero, one * h]];
     for n in 1..=12u32 {
         let t = mat_mul(&term, &ah);
-        term = [[t[0][0] * (1.0 / f64::from(n)), t[0][1] * (1.0 / f64::from(n))], [t[1][0] * (1.0 / f64::from(n)), t[1][1] * (1.0 / f64::from(n))]];
+        term = [
+            [
+                t[0][0] * (1.0 / f64::from(n)),
+                t[0][1] * (1.0 / f64::from(n)),
+            ],
+            [
+                t[1][0] * (1.0 / f64::from(n)),
+                t[1][1] * (1.0 / f64::from(n)),
+            ],
+        ];
         let g = h / f64::from(n + 1);
         for r_ in 0..2 {
             for c in 0..2 {
@@ -177,8 +220,24 @@ mod tests {
     use super::*;
 
     /// Reference by brute force: RK4 on a very fine grid.
-    fn rk4_reference(r: f64, l: f64, j: f64, b: f64, k: f64, dt: f64, x0: [f64; 2], v: f64, tl: f64) -> [f64; 2] {
-        let f = |x: [f64; 2]| [(-b * x[0] + k * x[1] - tl) / j, (-k * x[0] - r * x[1] + v) / l];
+    #[allow(clippy::too_many_arguments)]
+    fn rk4_reference(
+        r: f64,
+        l: f64,
+        j: f64,
+        b: f64,
+        k: f64,
+        dt: f64,
+        x0: [f64; 2],
+        v: f64,
+        tl: f64,
+    ) -> [f64; 2] {
+        let f = |x: [f64; 2]| {
+            [
+                (-b * x[0] + k * x[1] - tl) / j,
+                (-k * x[0] - r * x[1] + v) / l,
+            ]
+        };
         let n = 20_000;
         let h = dt / n as f64;
         let mut x = x0;
@@ -205,12 +264,21 @@ mod tests {
             let x0 = [3.0, 0.2];
             let (v, tl) = (10.0, 0.05);
             let x = [
-                z.phi[0][0] * x0[0] + z.phi[0][1] * x0[1] + z.gamma_voltage[0] * v + z.gamma_load[0] * tl,
-                z.phi[1][0] * x0[0] + z.phi[1][1] * x0[1] + z.gamma_voltage[1] * v + z.gamma_load[1] * tl,
+                z.phi[0][0] * x0[0]
+                    + z.phi[0][1] * x0[1]
+                    + z.gamma_voltage[0] * v
+                    + z.gamma_load[0] * tl,
+                z.phi[1][0] * x0[0]
+                    + z.phi[1][1] * x0[1]
+                    + z.gamma_voltage[1] * v
+                    + z.gamma_load[1] * tl,
             ];
             let reference = rk4_reference(r, l, j, b, k, dt, x0, v, tl);
             for i in 0..2 {
-                assert!((x[i] - reference[i]).abs() < 1e-8 * (1.0 + reference[i].abs()), "{x:?} vs {reference:?}");
+                assert!(
+                    (x[i] - reference[i]).abs() < 1e-8 * (1.0 + reference[i].abs()),
+                    "{x:?} vs {reference:?}"
+                );
             }
         }
     }
@@ -219,7 +287,14 @@ mod tests {
     fn dual_derivative_matches_finite_difference() {
         let (r, l, j, b, dt) = (11.2, 0.1215, 0.022145, 0.002953, 0.005);
         let k = 1.28;
-        let d = zoh_maps(Dual::<1>::constant(r), Dual::constant(l), Dual::constant(j), Dual::constant(b), Dual::variable(k, 0), dt);
+        let d = zoh_maps(
+            Dual::<1>::constant(r),
+            Dual::constant(l),
+            Dual::constant(j),
+            Dual::constant(b),
+            Dual::variable(k, 0),
+            dt,
+        );
         let eps = 1e-6;
         let plus = zoh_discretization(r, l, j, b, k + eps, dt);
         let minus = zoh_discretization(r, l, j, b, k - eps, dt);

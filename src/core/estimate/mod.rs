@@ -1,0 +1,247 @@
+//! Online health estimation: one cycle of measured data in, the cycle's health estimate out.
+//!
+//! - [`ekf`]: a generic extended Kalman filter over a model trait (Joseph form).
+//! - [`motor`]: the augmented-state motor EKF (eqs 12-13) and the adaptive EKF (Sect. 4.3.1).
+//! - [`hover`]: the quadcopter hover pipeline (Sect. 5.3.1-5.3.2): a linear KF for the
+//!   generalised forces, the motor mixer, and a per-motor friction EKF.
+//!
+//! [`estimate_cycle`] is the entry point the CLI and the service share.
+
+pub mod ekf;
+pub mod hover;
+pub mod motor;
+
+use crate::core::physics::HealthParameter;
+use crate::core::spec::{EstimatorKind, MotorSpec};
+use motor::{Mat, MotorFilter, RunSettings, run_cycle};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+pub use ekf::FilterError;
+
+/// The measured samples of one cycle.
+///
+/// `voltage[k]` is the input applied from t_k = k·dt to t_{k+1}; `speed[k]` and `current[k]`
+/// are measured at t_k. The cycle starts at rest. No missing-value marker: every sample must be
+/// a finite number.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CycleData {
+    /// Sample period (s).
+    pub dt: f64,
+    /// Input voltage per sample (V).
+    pub voltage: Vec<f64>,
+    /// Measured current per sample (A).
+    pub current: Vec<f64>,
+    /// Measured speed per sample (rad/s).
+    pub speed: Vec<f64>,
+}
+
+impl CycleData {
+    /// Checks lengths, finiteness and dt.
+    ///
+    /// # Errors
+    /// [`EstimateError::InvalidInput`] naming the field (`dt`, `voltage`, `current`, `speed`)
+    /// and, for a bad sample, its index.
+    pub fn validate(&self) -> Result<(), EstimateError> {
+        if !self.dt.is_finite() || self.dt <= 0.0 {
+            return Err(EstimateError::invalid(
+                "dt",
+                format!("must be a finite number > 0, got {}", self.dt),
+            ));
+        }
+        if self.speed.is_empty() {
+            return Err(EstimateError::invalid(
+                "speed",
+                "a cycle needs at least one sample",
+            ));
+        }
+        let n = self.speed.len();
+        for (name, v) in [("voltage", &self.voltage), ("current", &self.current)] {
+            if v.len() != n {
+                return Err(EstimateError::invalid(
+                    name,
+                    format!(
+                        "has {} samples but speed has {n}; all three arrays must have the same length",
+                        v.len()
+                    ),
+                ));
+            }
+        }
+        for (name, v) in [
+            ("voltage", &self.voltage),
+            ("current", &self.current),
+            ("speed", &self.speed),
+        ] {
+            if let Some(k) = v.iter().position(|x| !x.is_finite()) {
+                return Err(EstimateError::invalid(
+                    name,
+                    format!("sample {k} is not a finite number ({})", v[k]),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Builds cycle data from a noise-free or simulated trajectory.
+    pub fn from_trajectory(t: &crate::core::physics::Trajectory) -> Self {
+        Self {
+            dt: t.dt,
+            voltage: t.voltage.clone(),
+            current: t.current.clone(),
+            speed: t.speed.clone(),
+        }
+    }
+}
+
+/// A mean and a standard deviation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MeanStd {
+    /// Mean.
+    pub mean: f64,
+    /// Standard deviation.
+    pub std: f64,
+}
+
+/// The health estimate of one cycle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CycleEstimate {
+    /// Filter mean and std of each of the motor's health parameters at the estimate time.
+    pub health: BTreeMap<HealthParameter, MeanStd>,
+    /// S of a noise-free cycle at the estimated health (the other parameters nominal).
+    pub performance: f64,
+    /// Covariance of the health parameters, in the motor's `health_parameters` order.
+    pub covariance: Vec<Vec<f64>>,
+}
+
+impl CycleEstimate {
+    /// The mean of parameter `p`, if it is estimated.
+    pub fn mean(&self, p: HealthParameter) -> Option<f64> {
+        self.health.get(&p).map(|m| m.mean)
+    }
+}
+
+/// Why a cycle could not be estimated.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum EstimateError {
+    /// The data are malformed.
+    #[error("{field}: {reason}")]
+    InvalidInput {
+        /// The offending field.
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The filter diverged numerically.
+    #[error(transparent)]
+    Filter(#[from] FilterError),
+}
+
+impl EstimateError {
+    fn invalid(field: &str, reason: impl Into<String>) -> Self {
+        Self::InvalidInput {
+            field: field.to_string(),
+            reason: reason.into(),
+        }
+    }
+}
+
+/// Runs the motor's estimator on one cycle and returns its health estimate.
+///
+/// The filter starts each cycle from the motor's nominal health with the wide prior of
+/// [`MotorSpec::prior_std`] (cycles are independent measurements for the offline fit) and
+/// stops at the estimate time ([`MotorSpec::estimate_index`]): later samples cannot change
+/// the returned posterior.
+///
+/// # Errors
+/// [`EstimateError::InvalidInput`] for malformed data, [`EstimateError::Filter`] if the filter
+/// diverges.
+pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimate, EstimateError> {
+    data.validate()?;
+    let (mean, cov) = match spec.health_parameters.len() {
+        1 => run::<3>(spec, data)?,
+        2 => run::<4>(spec, data)?,
+        3 => run::<5>(spec, data)?,
+        n => {
+            return Err(EstimateError::invalid(
+                "health_parameters",
+                format!("expected 1 to 3 parameters, got {n}"),
+            ));
+        }
+    };
+    let mut health = BTreeMap::new();
+    let mut params = spec.model;
+    for (j, p) in spec.health_parameters.iter().enumerate() {
+        health.insert(
+            *p,
+            MeanStd {
+                mean: mean[j],
+                std: cov[j][j].max(0.0).sqrt(),
+            },
+        );
+        params.set(*p, mean[j]);
+    }
+    let performance = spec.performance_model().evaluate(&params);
+    Ok(CycleEstimate {
+        health,
+        performance,
+        covariance: cov,
+    })
+}
+
+/// Builds the filter settings for state size N from the motor document.
+pub fn run_settings<const N: usize>(spec: &MotorSpec, samples: usize, dt: f64) -> RunSettings<N> {
+    let noise = spec.measurement_noise_std;
+    let e = &spec.estimator;
+    let q_state = e.process_noise_std.unwrap_or(1e-9f64.sqrt()).powi(2);
+    let mut x0 = [0.0; N];
+    let mut p0: Mat<N> = [[0.0; N]; N];
+    let mut q: Mat<N> = [[0.0; N]; N];
+    // The motor starts at rest: the initial state is known to the measurement accuracy.
+    p0[0][0] = noise.speed * noise.speed;
+    p0[1][1] = noise.current * noise.current;
+    q[0][0] = q_state;
+    q[1][1] = q_state;
+    for (j, p) in spec.health_parameters.iter().enumerate() {
+        let h0 = spec.model.get(*p);
+        x0[2 + j] = h0;
+        p0[2 + j][2 + j] = spec.prior_std(*p).powi(2);
+        q[2 + j][2 + j] = (e.health_process_noise * h0.abs()).powi(2);
+    }
+    RunSettings {
+        x0,
+        p0,
+        q,
+        r: [
+            [noise.speed * noise.speed, 0.0],
+            [0.0, noise.current * noise.current],
+        ],
+        adaptive: (e.kind == EstimatorKind::AdaptiveEkf).then_some(e.forgetting_factor),
+        stop_at: spec.estimate_index(samples, dt),
+    }
+}
+
+fn run<const N: usize>(
+    spec: &MotorSpec,
+    data: &CycleData,
+) -> Result<(Vec<f64>, Vec<Vec<f64>>), EstimateError> {
+    let filter = MotorFilter::<N>::new(
+        spec.model,
+        &spec.health_parameters,
+        data.dt,
+        spec.integrator,
+    );
+    let settings = run_settings::<N>(spec, data.speed.len(), data.dt);
+    let s = run_cycle(
+        &filter,
+        &settings,
+        &data.voltage,
+        &data.speed,
+        &data.current,
+    )?;
+    let m = N - 2;
+    let mean = (0..m).map(|j| s.x[2 + j]).collect();
+    let cov = (0..m)
+        .map(|a| (0..m).map(|b| s.p[2 + a][2 + b]).collect())
+        .collect();
+    Ok((mean, cov))
+}

@@ -1,0 +1,503 @@
+//! The augmented-state motor EKF of eqs 12-13 and its adaptive variant (Sect. 4.3.1).
+//!
+//! State x = [ω, i, h₁, …, h_m] with h any subset of {k_T, T_L, b} (m = 1..3, so N = 3..5).
+//! Measurement z = [ω, i] + v (eq 13), so H = [I₂ 0].
+//!
+//! Transition (Euler, eq 12 with its typos fixed):
+//! ```text
+//! ω_t = (1 − b dt/J) ω_{t−1} + dt/J (k_T i_{t−1} − T_L)
+//! i_t = −dt/L k_T ω_{t−1} + (1 − R dt/L) i_{t−1} + V_{t−1} dt/L
+//! h_t = h_{t−1}
+//! ```
+//! or the exact ZOH map of [`crate::core::physics::zoh_maps`], differentiated with dual numbers.
+//!
+//! Math note: F = [[A, B], [0, I]] and H = [I₂ 0], so F P Fᵀ only touches the first two rows
+//! and columns, and the Joseph update reduces to P = M − M₍:,₀..₂₎ Kᵀ + K R Kᵀ with
+//! M = P⁻ − K P⁻₍₀..₂,:₎. This specialisation of [`super::ekf`] costs about 6N² + 4N²
+//! multiply-adds per sample; a test checks it against the generic nalgebra filter.
+
+use super::ekf::FilterError;
+use crate::core::physics::{
+    Discretization, Dual, HealthParameter, Integrator, MotorParams, Real, zoh_maps,
+};
+
+/// Full N×N matrix as nested arrays (row-major).
+pub type Mat<const N: usize> = [[f64; N]; N];
+
+/// Mean and covariance of the motor filter.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FilterState<const N: usize> {
+    /// [ω, i, h…].
+    pub x: [f64; N],
+    /// Covariance P.
+    pub p: Mat<N>,
+}
+
+/// Per-sample quantities the adaptive filter needs from an update.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepInfo<const N: usize> {
+    /// Innovation d = z − H x⁻.
+    pub innovation: [f64; 2],
+    /// Kalman gain K (N×2).
+    pub gain: [[f64; 2]; N],
+}
+
+/// The EKF model of one motor: which parameters are states, the rest fixed at `params`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MotorFilter<const N: usize> {
+    /// Nominal parameters; the non-health ones are used as known constants.
+    pub params: MotorParams,
+    /// The health parameter in state slot 2 + j.
+    pub health: Vec<HealthParameter>,
+    /// Sample period (s).
+    pub dt: f64,
+    /// Transition model.
+    pub integrator: Integrator,
+    /// State index of each parameter `[k_T, T_L, b]`, or `None` if it is a known constant.
+    slot: [Option<usize>; 3],
+    /// Precomputed exact maps when neither k_T nor b is estimated (Φ is then constant).
+    fixed_zoh: Option<Discretization>,
+}
+
+impl<const N: usize> MotorFilter<N> {
+    /// A filter for `health` (N − 2 distinct parameters, in state order).
+    ///
+    /// # Panics
+    /// If `health.len() != N − 2` (a programmer error: callers dispatch on the length).
+    pub fn new(
+        params: MotorParams,
+        health: &[HealthParameter],
+        dt: f64,
+        integrator: Integrator,
+    ) -> Self {
+        assert_eq!(
+            health.len() + 2,
+            N,
+            "state size must be 2 + number of health parameters"
+        );
+        let mut slot = [None; 3];
+        for (j, p) in health.iter().enumerate() {
+            slot[p.index()] = Some(2 + j);
+        }
+        let fixed_zoh = (integrator == Integrator::Exact && slot[0].is_none() && slot[2].is_none())
+            .then(|| Discretization::new(&params, dt, Integrator::Exact));
+        Self {
+            params,
+            health: health.to_vec(),
+            dt,
+            integrator,
+            slot,
+            fixed_zoh,
+        }
+    }
+
+    #[inline(always)]
+    fn value(&self, x: &[f64; N], p: usize, nominal: f64) -> f64 {
+        match self.slot[p] {
+            Some(s) => x[s],
+            None => nominal,
+        }
+    }
+
+    /// Transition x⁻ = f(x, V) and its Jacobian F.
+    #[inline(always)]
+    pub fn transition(&self, x: &[f64; N], v: f64) -> ([f64; N], Mat<N>) {
+        let mp = &self.params;
+        let k = self.value(x, 0, mp.torque_constant);
+        let tl = self.value(x, 1, mp.load_torque);
+        let b = self.value(x, 2, mp.friction);
+        let (w, i) = (x[0], x[1]);
+        let mut f = [[0.0; N]; N];
+        for (j, row) in f.iter_mut().enumerate().skip(2) {
+            row[j] = 1.0;
+        }
+        let mut next = *x;
+        match self.integrator {
+            Integrator::Euler => {
+                let dtj = self.dt / mp.inertia;
+                let dtl = self.dt / mp.inductance;
+                next[0] = (1.0 - b * dtj) * w + dtj * (k * i - tl);
+                next[1] = -dtl * k * w + (1.0 - mp.resistance * dtl) * i + v * dtl;
+                f[0][0] = 1.0 - b * dtj;
+                f[0][1] = dtj * k;
+                f[1][0] = -dtl * k;
+                f[1][1] = 1.0 - mp.resistance * dtl;
+                if let Some(s) = self.slot[0] {
+                    f[0][s] = dtj * i;
+                    f[1][s] = -dtl * w;
+                }
+                if let Some(s) = self.slot[1] {
+                    f[0][s] = -dtj;
+                }
+                if let Some(s) = self.slot[2] {
+                    f[0][s] = -dtj * w;
+                }
+            }
+            Integrator::Exact => {
+                if let Some(d) = &self.fixed_zoh {
+                    // Φ and γ do not depend on the state: only T_L (linear) can be estimated.
+                    next[0] = d.phi[0][0] * w
+                        + d.phi[0][1] * i
+                        + d.gamma_voltage[0] * v
+                        + d.gamma_load[0] * tl;
+                    next[1] = d.phi[1][0] * w
+                        + d.phi[1][1] * i
+                        + d.gamma_voltage[1] * v
+                        + d.gamma_load[1] * tl;
+                    f[0][0] = d.phi[0][0];
+                    f[0][1] = d.phi[0][1];
+                    f[1][0] = d.phi[1][0];
+                    f[1][1] = d.phi[1][1];
+                    if let Some(s) = self.slot[1] {
+                        f[0][s] = d.gamma_load[0];
+                        f[1][s] = d.gamma_load[1];
+                    }
+                } else {
+                    // Derivatives with respect to (k_T, b) through the matrix exponential.
+                    let z = zoh_maps(
+                        Dual::<2>::constant(mp.resistance),
+                        Dual::constant(mp.inductance),
+                        Dual::constant(mp.inertia),
+                        Dual::variable(b, 1),
+                        Dual::variable(k, 0),
+                        self.dt,
+                    );
+                    let tl_d = Dual::<2>::constant(tl);
+                    let wd = Dual::<2>::constant(w);
+                    let id = Dual::<2>::constant(i);
+                    let vd = Dual::<2>::constant(v);
+                    let out = [
+                        z.phi[0][0] * wd
+                            + z.phi[0][1] * id
+                            + z.gamma_voltage[0] * vd
+                            + z.gamma_load[0] * tl_d,
+                        z.phi[1][0] * wd
+                            + z.phi[1][1] * id
+                            + z.gamma_voltage[1] * vd
+                            + z.gamma_load[1] * tl_d,
+                    ];
+                    for r in 0..2 {
+                        next[r] = out[r].v;
+                        f[r][0] = z.phi[r][0].v;
+                        f[r][1] = z.phi[r][1].v;
+                        if let Some(s) = self.slot[0] {
+                            f[r][s] = out[r].d[0];
+                        }
+                        if let Some(s) = self.slot[1] {
+                            f[r][s] = z.gamma_load[r].v;
+                        }
+                        if let Some(s) = self.slot[2] {
+                            f[r][s] = out[r].d[1];
+                        }
+                    }
+                }
+            }
+        }
+        (next, f)
+    }
+
+    /// One filter step: predict with the voltage of the previous sample (unless `first`), then
+    /// update with z = [ω, i]. Q is N×N, R is 2×2.
+    ///
+    /// # Errors
+    /// [`FilterError`] if S is not positive definite or the state becomes non-finite.
+    #[inline(always)]
+    pub fn step(
+        &self,
+        s: &mut FilterState<N>,
+        v_prev: Option<f64>,
+        z: [f64; 2],
+        q: &Mat<N>,
+        r: &[[f64; 2]; 2],
+        step: usize,
+    ) -> Result<StepInfo<N>, FilterError> {
+        if let Some(v) = v_prev {
+            let (x, f) = self.transition(&s.x, v);
+            s.x = x;
+            // M = F P: rows ≥ 2 of F are identity rows.
+            let p = &s.p;
+            let mut m = *p;
+            for c in 0..N {
+                m[0][c] = (0..N).map(|j| f[0][j] * p[j][c]).sum();
+                m[1][c] = (0..N).map(|j| f[1][j] * p[j][c]).sum();
+            }
+            // P⁻ = M Fᵀ + Q: columns ≥ 2 of Fᵀ are identity columns.
+            let mut pp = m;
+            for row in 0..N {
+                pp[row][0] = (0..N).map(|j| m[row][j] * f[0][j]).sum();
+                pp[row][1] = (0..N).map(|j| m[row][j] * f[1][j]).sum();
+            }
+            for row in 0..N {
+                for c in 0..N {
+                    pp[row][c] += q[row][c];
+                }
+            }
+            s.p = pp;
+        }
+        let p = &s.p;
+        // S = H P⁻ Hᵀ + R, K = P⁻ Hᵀ S⁻¹.
+        let s00 = p[0][0] + r[0][0];
+        let s01 = 0.5 * (p[0][1] + p[1][0]) + 0.5 * (r[0][1] + r[1][0]);
+        let s11 = p[1][1] + r[1][1];
+        let det = s00 * s11 - s01 * s01;
+        if !(s00 > 0.0 && det > 0.0) {
+            return Err(FilterError::CovarianceNotPositiveDefinite { step });
+        }
+        let inv_det = 1.0 / det;
+        let (i00, i01, i11) = (s11 * inv_det, -s01 * inv_det, s00 * inv_det);
+        let mut gain = [[0.0; 2]; N];
+        for (row, g) in gain.iter_mut().enumerate() {
+            g[0] = p[row][0] * i00 + p[row][1] * i01;
+            g[1] = p[row][0] * i01 + p[row][1] * i11;
+        }
+        let d = [z[0] - s.x[0], z[1] - s.x[1]];
+        for (xr, g) in s.x.iter_mut().zip(&gain) {
+            *xr += g[0] * d[0] + g[1] * d[1];
+        }
+        // Joseph form: M = (I − K H) P⁻, P = M (I − K H)ᵀ + K R Kᵀ.
+        let mut m = *p;
+        for row in 0..N {
+            for c in 0..N {
+                m[row][c] -= gain[row][0] * p[0][c] + gain[row][1] * p[1][c];
+            }
+        }
+        let mut out = m;
+        for row in 0..N {
+            let kr0 = gain[row][0] * r[0][0] + gain[row][1] * r[1][0];
+            let kr1 = gain[row][0] * r[0][1] + gain[row][1] * r[1][1];
+            for c in 0..N {
+                out[row][c] += -(m[row][0] * gain[c][0] + m[row][1] * gain[c][1])
+                    + kr0 * gain[c][0]
+                    + kr1 * gain[c][1];
+            }
+        }
+        // Symmetrise what rounding left.
+        for row in 0..N {
+            for c in (row + 1)..N {
+                let a = 0.5 * (out[row][c] + out[c][row]);
+                out[row][c] = a;
+                out[c][row] = a;
+            }
+        }
+        s.p = out;
+        if !(s.x.iter().sum::<f64>() + s.p.iter().flatten().sum::<f64>()).is_finite() {
+            return Err(FilterError::NonFinite { step });
+        }
+        Ok(StepInfo {
+            innovation: d,
+            gain,
+        })
+    }
+}
+
+/// Settings of one run of the motor filter over a cycle.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunSettings<const N: usize> {
+    /// Initial mean [0, 0, h₀…] (the motor starts at rest).
+    pub x0: [f64; N],
+    /// Initial covariance P0.
+    pub p0: Mat<N>,
+    /// Process noise Q (initial Q for the adaptive filter).
+    pub q: Mat<N>,
+    /// Measurement noise R (initial R for the adaptive filter).
+    pub r: [[f64; 2]; 2],
+    /// Forgetting factor α of the adaptive filter; `None` runs the plain EKF.
+    pub adaptive: Option<f64>,
+    /// Sample whose posterior is returned; the run stops there.
+    pub stop_at: usize,
+}
+
+/// Runs the filter over one cycle and returns the posterior at `settings.stop_at`.
+///
+/// `voltage[k]` is applied from sample k to k+1; `speed[k]`, `current[k]` are measured at t_k.
+///
+/// # Errors
+/// [`FilterError`] from any step.
+pub fn run_cycle<const N: usize>(
+    filter: &MotorFilter<N>,
+    settings: &RunSettings<N>,
+    voltage: &[f64],
+    speed: &[f64],
+    current: &[f64],
+) -> Result<FilterState<N>, FilterError> {
+    let mut s = FilterState {
+        x: settings.x0,
+        p: settings.p0,
+    };
+    let mut q = settings.q;
+    let mut r = settings.r;
+    let last = settings.stop_at.min(speed.len().saturating_sub(1));
+    for k in 0..=last {
+        let z = [speed[k], current[k]];
+        let v_prev = if k == 0 { None } else { Some(voltage[k - 1]) };
+        let p_prior_block = if settings.adaptive.is_some() {
+            s.p
+        } else {
+            [[0.0; N]; N]
+        };
+        let info = filter.step(&mut s, v_prev, z, &q, &r, k)?;
+        if let Some(alpha) = settings.adaptive {
+            adapt(&mut q, &mut r, &s, &info, alpha, z, &p_prior_block);
+        }
+    }
+    Ok(s)
+}
+
+/// Akhlaghi et al. (2017) innovation/residual adaptation with forgetting factor α:
+/// R ← α R + (1 − α)(ε εᵀ + H P⁺ Hᵀ) with the post-update residual ε = z − H x⁺, and
+/// Q ← α Q + (1 − α) K d dᵀ Kᵀ with the innovation d.
+///
+/// Math note: E[ε εᵀ] = R − H P⁺ Hᵀ for a consistent filter, so adding H P⁺ Hᵀ (not P⁻, as
+/// some write-ups print) makes the R update unbiased.
+fn adapt<const N: usize>(
+    q: &mut Mat<N>,
+    r: &mut [[f64; 2]; 2],
+    s: &FilterState<N>,
+    info: &StepInfo<N>,
+    alpha: f64,
+    z: [f64; 2],
+    _prior: &Mat<N>,
+) {
+    let e = [z[0] - s.x[0], z[1] - s.x[1]];
+    for a in 0..2 {
+        for b in 0..2 {
+            r[a][b] = alpha * r[a][b] + (1.0 - alpha) * (e[a] * e[b] + s.p[a][b]);
+        }
+    }
+    let kd: [f64; N] = std::array::from_fn(|row| {
+        info.gain[row][0] * info.innovation[0] + info.gain[row][1] * info.innovation[1]
+    });
+    for a in 0..N {
+        for b in 0..N {
+            q[a][b] = alpha * q[a][b] + (1.0 - alpha) * kd[a] * kd[b];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::ekf::{self, GaussianState, Model};
+    use super::*;
+    use nalgebra::{SMatrix, SVector};
+
+    struct Generic<'a>(&'a MotorFilter<4>);
+
+    impl Model<4, 2> for Generic<'_> {
+        type Input = f64;
+        fn transition(&self, x: &SVector<f64, 4>, u: f64) -> SVector<f64, 4> {
+            SVector::from(self.0.transition(&(*x).into(), u).0)
+        }
+        fn transition_jacobian(&self, x: &SVector<f64, 4>, u: f64) -> SMatrix<f64, 4, 4> {
+            let f = self.0.transition(&(*x).into(), u).1;
+            SMatrix::from_fn(|r, c| f[r][c])
+        }
+        fn measurement(&self, x: &SVector<f64, 4>) -> SVector<f64, 2> {
+            SVector::from([x[0], x[1]])
+        }
+        fn measurement_jacobian(&self, _x: &SVector<f64, 4>) -> SMatrix<f64, 2, 4> {
+            SMatrix::from_fn(|r, c| if r == c { 1.0 } else { 0.0 })
+        }
+    }
+
+    fn filter(integrator: Integrator) -> MotorFilter<4> {
+        MotorFilter::new(
+            MotorParams::PAPER_SIMULATION,
+            &[HealthParameter::TorqueConstant, HealthParameter::LoadTorque],
+            0.005,
+            integrator,
+        )
+    }
+
+    #[test]
+    fn analytic_jacobian_matches_finite_differences() {
+        for integrator in [Integrator::Euler, Integrator::Exact] {
+            let three = MotorFilter::<5>::new(
+                MotorParams::PAPER_SIMULATION,
+                &[
+                    HealthParameter::TorqueConstant,
+                    HealthParameter::LoadTorque,
+                    HealthParameter::Friction,
+                ],
+                0.005,
+                integrator,
+            );
+            let x = [5.0, 0.3, 1.2, 0.07, 0.004];
+            let (_, f) = three.transition(&x, 10.0);
+            for c in 0..5 {
+                let h = 1e-6 * (1.0 + x[c].abs());
+                let mut xp = x;
+                xp[c] += h;
+                let mut xm = x;
+                xm[c] -= h;
+                let (fp, _) = three.transition(&xp, 10.0);
+                let (fm, _) = three.transition(&xm, 10.0);
+                for r in 0..5 {
+                    let fd = (fp[r] - fm[r]) / (2.0 * h);
+                    assert!(
+                        (f[r][c] - fd).abs() < 1e-6 * (1.0 + fd.abs()),
+                        "{integrator:?} F[{r}][{c}] = {} vs {fd}",
+                        f[r][c]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn specialised_step_equals_generic_joseph_ekf() {
+        for integrator in [Integrator::Euler, Integrator::Exact] {
+            let f = filter(integrator);
+            let mut s = FilterState {
+                x: [1.0, 0.2, 1.25, 0.06],
+                p: [[0.0; 4]; 4],
+            };
+            let p0 = SMatrix::<f64, 4, 4>::from_fn(|r, c| {
+                if r == c {
+                    [0.01, 1e-4, 1.6, 0.0025][r]
+                } else {
+                    1e-5
+                }
+            });
+            for r in 0..4 {
+                for c in 0..4 {
+                    s.p[r][c] = p0[(r, c)];
+                }
+            }
+            let q = [
+                [1e-9, 0.0, 0.0, 0.0],
+                [0.0, 1e-9, 0.0, 0.0],
+                [0.0, 0.0, 1e-12, 0.0],
+                [0.0, 0.0, 0.0, 1e-12],
+            ];
+            let r = [[0.01, 0.0], [0.0, 1e-4]];
+            let mut g = GaussianState {
+                mean: SVector::from(s.x),
+                covariance: p0,
+            };
+            let gm = Generic(&f);
+            for k in 0..50 {
+                let z = [2.0 + 0.1 * f64::from(k), 0.3 - 0.001 * f64::from(k)];
+                f.step(&mut s, Some(10.0), z, &q, &r, k as usize).unwrap();
+                let prior = ekf::predict(&gm, &g, 10.0, &SMatrix::from_fn(|a, b| q[a][b]));
+                g = ekf::update(
+                    &gm,
+                    &prior,
+                    &SVector::from(z),
+                    &SMatrix::from_fn(|a, b| r[a][b]),
+                    k as usize,
+                )
+                .unwrap()
+                .0;
+            }
+            for a in 0..4 {
+                assert!((s.x[a] - g.mean[a]).abs() < 1e-9 * (1.0 + g.mean[a].abs()));
+                for b in 0..4 {
+                    assert!(
+                        (s.p[a][b] - g.covariance[(a, b)]).abs()
+                            < 1e-9 * (1e-9 + g.covariance[(a, b)].abs()) + 1e-15
+                    );
+                }
+            }
+        }
+    }
+}
