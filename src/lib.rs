@@ -24,4 +24,5 @@
 //! | h | `health` | health parameters, a subset of {k_T, T_L, b} |
 //! | S | `performance` | system performance of one cycle, S = sys(x) |
 
+pub mod cli;
 pub mod core;

@@ -1,1 +1,5 @@
-fn main() {}
+//! The `motor-phm` binary; see [`motor_phm::cli`].
+
+fn main() -> std::process::ExitCode {
+    motor_phm::cli::main()
+}

@@ -1,0 +1,132 @@
+//! The `motor-phm` command line: offline simulation, estimation and prognosis, and the server.
+//!
+//! The subcommands and their file formats are a fixed contract (issues 2-4):
+//! - `simulate --scenario FILE.json --out FILE.csv`
+//! - `estimate --motor MOTOR.json --cycles FILE.csv` (one JSON object per cycle per line)
+
+pub mod csv;
+
+use crate::core::estimate::{CycleData, estimate_cycle};
+use crate::core::physics::simulate::simulate_cycles;
+use crate::core::spec::{MotorSpec, ScenarioSpec};
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Prognostics and health management of DC electric motors.
+#[derive(Debug, Parser)]
+#[command(name = "motor-phm", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Simulate noisy cycles of a degrading motor and write them as CSV.
+    Simulate {
+        /// Scenario document: a MOTOR.json plus `cycles`, `seed` and `degradation`.
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Output CSV (`cycle,time,voltage,current,speed`).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Run the motor's health estimator on every cycle of a CSV; one JSON line per cycle.
+    Estimate {
+        /// MOTOR.json.
+        #[arg(long)]
+        motor: PathBuf,
+        /// Cycles CSV (`cycle,time,voltage,current,speed`).
+        #[arg(long)]
+        cycles: PathBuf,
+    },
+}
+
+/// Entry point of the binary: parses the arguments, runs, and maps errors to exit code 1
+/// with the error chain on stderr.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Runs one parsed command.
+///
+/// # Errors
+/// Any I/O, parse, validation or numerical error, with context naming the file.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Simulate { scenario, out } => simulate(&scenario, &out),
+        Command::Estimate { motor, cycles } => estimate(&motor, &cycles),
+    }
+}
+
+/// Reads and validates a MOTOR.json file.
+///
+/// # Errors
+/// I/O or [`crate::core::spec::SpecError`] with the file name.
+pub fn read_motor(path: &std::path::Path) -> Result<MotorSpec> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    MotorSpec::from_json(&text)
+        .with_context(|| format!("invalid motor document {}", path.display()))
+}
+
+/// Reads a cycles CSV file.
+///
+/// # Errors
+/// I/O or [`csv::CsvError`] with the file name and line.
+pub fn read_cycles(path: &std::path::Path) -> Result<Vec<(u32, CycleData)>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    csv::parse_cycles_csv(&text).with_context(|| format!("invalid cycles CSV {}", path.display()))
+}
+
+fn simulate(scenario: &std::path::Path, out: &std::path::Path) -> Result<()> {
+    let text = std::fs::read_to_string(scenario)
+        .with_context(|| format!("reading {}", scenario.display()))?;
+    let s = ScenarioSpec::from_json(&text)
+        .with_context(|| format!("invalid scenario {}", scenario.display()))?;
+    let m = &s.motor;
+    let cycles = simulate_cycles(
+        &m.model,
+        &s.degradation,
+        &m.cycle,
+        m.integrator,
+        m.measurement_noise_std,
+        s.seed,
+        s.cycles,
+    );
+    let data: Vec<(u32, CycleData)> = cycles
+        .iter()
+        .map(|c| (c.cycle, CycleData::from_trajectory(&c.data)))
+        .collect();
+    let csv = csv::write_cycles_csv(data.iter().map(|(c, d)| (*c, d)));
+    std::fs::write(out, csv).with_context(|| format!("writing {}", out.display()))?;
+    Ok(())
+}
+
+fn estimate(motor: &std::path::Path, cycles: &std::path::Path) -> Result<()> {
+    let spec = read_motor(motor)?;
+    let cycles = read_cycles(cycles)?;
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    for (cycle, data) in &cycles {
+        let e = estimate_cycle(&spec, data).with_context(|| format!("cycle {cycle}"))?;
+        let line =
+            serde_json::json!({"cycle": cycle, "health": e.health, "performance": e.performance});
+        writeln!(out, "{line}")?;
+    }
+    out.flush()?;
+    Ok(())
+}
