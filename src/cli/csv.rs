@@ -51,7 +51,7 @@ impl Building {
             ));
         }
         let dt = time[1] - time[0];
-        if !(dt > 0.0) {
+        if dt <= 0.0 {
             return Err(err(
                 first_line,
                 format!("cycle {cycle}: time must increase"),
