@@ -105,3 +105,59 @@ fn ekf_recovers_truth_from_noise_free_data() {
         );
     }
 }
+
+fn reaction_wheel_spec(dt: f64, kind: &str) -> MotorSpec {
+    let text = format!(
+        r#"{{"name": "rw", "model": {{"resistance": 22.0, "inductance": 0.1215, "inertia": 0.001143,
+            "friction": 1.01e-5, "torque_constant": 0.054, "load_torque": 0.0001}},
+          "health_parameters": ["torque_constant", "friction"],
+          "performance": {{"kind": "torque_at_speed", "speed": 314.16}},
+          "failure": {{"below": 0.005}}, "integrator": "exact",
+          "cycle": {{"dt": {dt}, "duration": 40.0, "voltage": {{"kind": "constant", "level": 24.0}}}},
+          "measurement_noise_std": {{"speed": 0.1, "current": 0.001}},
+          "estimator": {{"kind": "{kind}"}}}}"#
+    );
+    MotorSpec::from_json(&text).unwrap()
+}
+
+#[test]
+fn reaction_wheel_friction_from_2hz_pull_up_with_exact_integrator() {
+    // 2 Hz logging as in the STSAT-3 test: R dt / L = 90, far outside Euler's stability region.
+    for kind in ["ekf", "adaptive_ekf"] {
+        let spec = reaction_wheel_spec(0.5, kind);
+        let mut b_err = vec![];
+        for seed in 0..10 {
+            let truth = MotorParams::PAPER_REACTION_WHEEL.with(HealthParameter::Friction, 2.5e-5);
+            let noise = NoiseStd { speed: 0.1, current: 0.001 };
+            let data = simulate_noisy_cycle(&truth, &spec.cycle, Integrator::Exact, noise, seed, 0);
+            let e = estimate_cycle(&spec, &CycleData::from_trajectory(&data)).unwrap();
+            b_err.push(e.health[&HealthParameter::Friction].mean - 2.5e-5);
+            let kt = e.health[&HealthParameter::TorqueConstant].mean;
+            assert!((kt - 0.054).abs() < 0.001, "{kind}: k_T {kt}");
+        }
+        let s = stats(&b_err);
+        eprintln!("{kind}: friction bias {:.2e} spread {:.2e}", s.mean, s.std);
+        assert!(s.mean.abs() < 1e-6 && s.std < 2e-6, "{kind}: friction bias {} spread {}", s.mean, s.std);
+    }
+}
+
+#[test]
+fn adaptive_ekf_copes_with_misstated_noise() {
+    // The document claims noise 10x smaller than the data have; the adaptive filter re-learns R.
+    let mut spec = spec();
+    spec.measurement_noise_std = NoiseStd { speed: 0.01, current: 0.001 };
+    let mut adaptive = spec.clone();
+    adaptive.estimator.kind = motor_phm::core::spec::EstimatorKind::AdaptiveEkf;
+    adaptive.estimator.estimate_at = Some(3.0);
+    let truth = health_at(&MotorParams::PAPER_SIMULATION, &paper_case(3), 200.0);
+    let cycle = CycleConfig::paper_simulation();
+    let mut err = vec![];
+    for seed in 0..10 {
+        let data = simulate_noisy_cycle(&truth, &cycle, Integrator::Euler, NoiseStd::default(), seed, 200);
+        let e = estimate_cycle(&adaptive, &CycleData::from_trajectory(&data)).unwrap();
+        err.push(e.health[&HealthParameter::TorqueConstant].mean - truth.torque_constant);
+    }
+    let s = stats(&err);
+    eprintln!("adaptive k_T bias {:.2e} spread {:.2e}", s.mean, s.std);
+    assert!(s.mean.abs() < 0.002 && s.std < 0.005, "adaptive k_T bias {} spread {}", s.mean, s.std);
+}

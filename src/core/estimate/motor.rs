@@ -349,6 +349,12 @@ pub fn run_cycle<const N: usize>(
 ///
 /// Math note: E[ε εᵀ] = R − H P⁺ Hᵀ for a consistent filter, so adding H P⁺ Hᵀ (not P⁻, as
 /// some write-ups print) makes the R update unbiased.
+///
+/// Q is adapted on the dynamic states [ω, i] only; the health parameters keep their configured
+/// process noise. Adapting Q on them too turns constant parameters into fast random walks
+/// (α = 0.8 remembers ~5 samples): on the Sect. 3 motor with R misstated 100× that gave a k_T
+/// spread of 0.08 over 10 seeds, against 0.0023 with the state-only adaptation
+/// (`tests/ekf.rs::adaptive_ekf_copes_with_misstated_noise`).
 fn adapt<const N: usize>(
     q: &mut Mat<N>,
     r: &mut [[f64; 2]; 2],
@@ -367,8 +373,8 @@ fn adapt<const N: usize>(
     let kd: [f64; N] = std::array::from_fn(|row| {
         info.gain[row][0] * info.innovation[0] + info.gain[row][1] * info.innovation[1]
     });
-    for a in 0..N {
-        for b in 0..N {
+    for a in 0..2 {
+        for b in 0..2 {
             q[a][b] = alpha * q[a][b] + (1.0 - alpha) * kd[a] * kd[b];
         }
     }
