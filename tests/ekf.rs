@@ -128,7 +128,10 @@ fn reaction_wheel_friction_from_2hz_pull_up_with_exact_integrator() {
         let mut b_err = vec![];
         for seed in 0..10 {
             let truth = MotorParams::PAPER_REACTION_WHEEL.with(HealthParameter::Friction, 2.5e-5);
-            let noise = NoiseStd { speed: 0.1, current: 0.001 };
+            let noise = NoiseStd {
+                speed: 0.1,
+                current: 0.001,
+            };
             let data = simulate_noisy_cycle(&truth, &spec.cycle, Integrator::Exact, noise, seed, 0);
             let e = estimate_cycle(&spec, &CycleData::from_trajectory(&data)).unwrap();
             b_err.push(e.health[&HealthParameter::Friction].mean - 2.5e-5);
@@ -137,7 +140,12 @@ fn reaction_wheel_friction_from_2hz_pull_up_with_exact_integrator() {
         }
         let s = stats(&b_err);
         eprintln!("{kind}: friction bias {:.2e} spread {:.2e}", s.mean, s.std);
-        assert!(s.mean.abs() < 1e-6 && s.std < 2e-6, "{kind}: friction bias {} spread {}", s.mean, s.std);
+        assert!(
+            s.mean.abs() < 1e-6 && s.std < 2e-6,
+            "{kind}: friction bias {} spread {}",
+            s.mean,
+            s.std
+        );
     }
 }
 
@@ -145,7 +153,10 @@ fn reaction_wheel_friction_from_2hz_pull_up_with_exact_integrator() {
 fn adaptive_ekf_copes_with_misstated_noise() {
     // The document claims noise 10x smaller than the data have; the adaptive filter re-learns R.
     let mut spec = spec();
-    spec.measurement_noise_std = NoiseStd { speed: 0.01, current: 0.001 };
+    spec.measurement_noise_std = NoiseStd {
+        speed: 0.01,
+        current: 0.001,
+    };
     let mut adaptive = spec.clone();
     adaptive.estimator.kind = motor_phm::core::spec::EstimatorKind::AdaptiveEkf;
     adaptive.estimator.estimate_at = Some(3.0);
@@ -153,11 +164,23 @@ fn adaptive_ekf_copes_with_misstated_noise() {
     let cycle = CycleConfig::paper_simulation();
     let mut err = vec![];
     for seed in 0..10 {
-        let data = simulate_noisy_cycle(&truth, &cycle, Integrator::Euler, NoiseStd::default(), seed, 200);
+        let data = simulate_noisy_cycle(
+            &truth,
+            &cycle,
+            Integrator::Euler,
+            NoiseStd::default(),
+            seed,
+            200,
+        );
         let e = estimate_cycle(&adaptive, &CycleData::from_trajectory(&data)).unwrap();
         err.push(e.health[&HealthParameter::TorqueConstant].mean - truth.torque_constant);
     }
     let s = stats(&err);
     eprintln!("adaptive k_T bias {:.2e} spread {:.2e}", s.mean, s.std);
-    assert!(s.mean.abs() < 0.002 && s.std < 0.005, "adaptive k_T bias {} spread {}", s.mean, s.std);
+    assert!(
+        s.mean.abs() < 0.002 && s.std < 0.005,
+        "adaptive k_T bias {} spread {}",
+        s.mean,
+        s.std
+    );
 }

@@ -214,18 +214,35 @@ impl<const N: usize> MotorFilter<N> {
         if let Some(v) = v_prev {
             let (x, f) = self.transition(&s.x, v);
             s.x = x;
-            // M = F P: rows ≥ 2 of F are identity rows.
+            // M = F P: rows ≥ 2 of F are identity rows, so only rows 0 and 1 of M differ from P.
             let p = &s.p;
-            let mut m = *p;
+            let mut m0 = [0.0; N];
+            let mut m1 = [0.0; N];
             for c in 0..N {
-                m[0][c] = (0..N).map(|j| f[0][j] * p[j][c]).sum();
-                m[1][c] = (0..N).map(|j| f[1][j] * p[j][c]).sum();
+                for j in 0..N {
+                    m0[c] += f[0][j] * p[j][c];
+                    m1[c] += f[1][j] * p[j][c];
+                }
             }
-            // P⁻ = M Fᵀ + Q: columns ≥ 2 of Fᵀ are identity columns.
-            let mut pp = m;
-            for row in 0..N {
-                pp[row][0] = (0..N).map(|j| m[row][j] * f[0][j]).sum();
-                pp[row][1] = (0..N).map(|j| m[row][j] * f[1][j]).sum();
+            // P⁻ = M Fᵀ + Q. By symmetry (F P)[a][r] = (P Fᵀ)[r][a], so for r ≥ 2 the entries
+            // P⁻[r][a], a ∈ {0, 1}, are M[a][r]; the h-h block is unchanged; only the 2×2
+            // state block needs a product.
+            let mut pp = *p;
+            let (mut b00, mut b01, mut b11) = (0.0, 0.0, 0.0);
+            for j in 0..N {
+                b00 += m0[j] * f[0][j];
+                b01 += m0[j] * f[1][j];
+                b11 += m1[j] * f[1][j];
+            }
+            pp[0][0] = b00;
+            pp[0][1] = b01;
+            pp[1][0] = b01;
+            pp[1][1] = b11;
+            for r in 2..N {
+                pp[r][0] = m0[r];
+                pp[0][r] = m0[r];
+                pp[r][1] = m1[r];
+                pp[1][r] = m1[r];
             }
             for row in 0..N {
                 for c in 0..N {
@@ -254,29 +271,21 @@ impl<const N: usize> MotorFilter<N> {
         for (xr, g) in s.x.iter_mut().zip(&gain) {
             *xr += g[0] * d[0] + g[1] * d[1];
         }
-        // Joseph form: M = (I − K H) P⁻, P = M (I − K H)ᵀ + K R Kᵀ.
-        let mut m = *p;
+        // Joseph form: M = (I − K H) P⁻, P = M (I − K H)ᵀ + K R Kᵀ, i.e.
+        // P[r][c] = M[r][c] + K[c]·(R K[r] − M[r][0..2]). P is symmetric: compute the upper
+        // triangle and mirror it.
+        let mut out = [[0.0; N]; N];
         for row in 0..N {
-            for c in 0..N {
-                m[row][c] -= gain[row][0] * p[0][c] + gain[row][1] * p[1][c];
-            }
-        }
-        let mut out = m;
-        for row in 0..N {
-            let kr0 = gain[row][0] * r[0][0] + gain[row][1] * r[1][0];
-            let kr1 = gain[row][0] * r[0][1] + gain[row][1] * r[1][1];
-            for c in 0..N {
-                out[row][c] += -(m[row][0] * gain[c][0] + m[row][1] * gain[c][1])
-                    + kr0 * gain[c][0]
-                    + kr1 * gain[c][1];
-            }
-        }
-        // Symmetrise what rounding left.
-        for row in 0..N {
-            for c in (row + 1)..N {
-                let a = 0.5 * (out[row][c] + out[c][row]);
-                out[row][c] = a;
-                out[c][row] = a;
+            let (g0, g1) = (gain[row][0], gain[row][1]);
+            let m_r0 = p[row][0] - (g0 * p[0][0] + g1 * p[1][0]);
+            let m_r1 = p[row][1] - (g0 * p[0][1] + g1 * p[1][1]);
+            let a0 = g0 * r[0][0] + g1 * r[1][0] - m_r0;
+            let a1 = g0 * r[0][1] + g1 * r[1][1] - m_r1;
+            for c in row..N {
+                let m_rc = p[row][c] - (g0 * p[0][c] + g1 * p[1][c]);
+                let v = m_rc + gain[c][0] * a0 + gain[c][1] * a1;
+                out[row][c] = v;
+                out[c][row] = v;
             }
         }
         s.p = out;
