@@ -152,12 +152,11 @@ fn reaction_wheel_friction_from_2hz_pull_up_with_exact_integrator() {
 #[test]
 fn adaptive_ekf_copes_with_misstated_noise() {
     // The document claims noise 10x smaller than the data have; the adaptive filter re-learns R.
-    let mut spec = spec();
-    spec.measurement_noise_std = NoiseStd {
+    let mut adaptive = spec();
+    adaptive.measurement_noise_std = NoiseStd {
         speed: 0.01,
         current: 0.001,
     };
-    let mut adaptive = spec.clone();
     adaptive.estimator.kind = motor_phm::core::spec::EstimatorKind::AdaptiveEkf;
     adaptive.estimator.estimate_at = Some(3.0);
     let truth = health_at(&MotorParams::PAPER_SIMULATION, &paper_case(3), 200.0);
