@@ -63,6 +63,7 @@ fn simulate_then_estimate_follows_the_contract() {
         assert!(kt["std"].as_f64().unwrap() > 0.0);
         assert!(r["health"]["load_torque"]["mean"].as_f64().is_some());
         assert!((r["performance"].as_f64().unwrap() - 0.9974).abs() < 0.01);
+        assert_eq!(r["integrator"], "euler");
     }
 }
 

@@ -2,7 +2,8 @@
 //!
 //! The subcommands and their file formats are a fixed contract (issues 2-4):
 //! - `simulate --scenario FILE.json --out FILE.csv`
-//! - `estimate --motor MOTOR.json --cycles FILE.csv` (one JSON object per cycle per line)
+//! - `estimate --motor MOTOR.json --cycles FILE.csv` (one JSON object per cycle per line, with
+//!   the integrator that produced it)
 
 pub mod csv;
 
@@ -123,8 +124,12 @@ fn estimate(motor: &std::path::Path, cycles: &std::path::Path) -> Result<()> {
     let mut out = std::io::BufWriter::new(stdout.lock());
     for (cycle, data) in &cycles {
         let e = estimate_cycle(&spec, data).with_context(|| format!("cycle {cycle}"))?;
-        let line =
-            serde_json::json!({"cycle": cycle, "health": e.health, "performance": e.performance});
+        let line = serde_json::json!({
+            "cycle": cycle,
+            "health": e.health,
+            "performance": e.performance,
+            "integrator": spec.integrator,
+        });
         writeln!(out, "{line}")?;
     }
     out.flush()?;
