@@ -7,7 +7,9 @@
 use motor_phm::core::degradation::Observation;
 use motor_phm::core::physics::simulate::{health_at, paper_case};
 use motor_phm::core::physics::{HealthParameter, MotorParams};
-use motor_phm::core::prognosis::{Method, PrognosisOptions, PrognosisReport, ReplacementMode, prognose_observations};
+use motor_phm::core::prognosis::{
+    Method, PrognosisOptions, PrognosisReport, ReplacementMode, prognose_observations,
+};
 use motor_phm::core::spec::MotorSpec;
 use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
@@ -48,21 +50,35 @@ fn synthetic(case: u8, last: u32, seed: u64, rho: f64) -> Vec<Observation> {
                 .iter()
                 .enumerate()
                 .map(|(j, p)| {
-                    let sd = if *p == HealthParameter::TorqueConstant { 0.0012 } else { 0.0006 };
+                    let sd = if *p == HealthParameter::TorqueConstant {
+                        0.0012
+                    } else {
+                        0.0006
+                    };
                     truth.get(*p) + sd * noise[j]
                 })
                 .collect();
-            Observation { cycle: k, values, covariance: None }
+            Observation {
+                cycle: k,
+                values,
+                covariance: None,
+            }
         })
         .collect()
 }
 
 fn run(case: u8, data: &[Observation], opts: &PrognosisOptions) -> PrognosisReport {
-    prognose_observations(&spec(case), data, opts, &|_| true).unwrap().report
+    prognose_observations(&spec(case), data, opts, &|_| true)
+        .unwrap()
+        .report
 }
 
 fn what_if_median(r: &PrognosisReport, p: HealthParameter, mode: ReplacementMode) -> u32 {
-    let w = r.what_if.iter().find(|w| w.mode == mode && w.replace == [p]).expect("single replacement in the report");
+    let w = r
+        .what_if
+        .iter()
+        .find(|w| w.mode == mode && w.replace == [p])
+        .expect("single replacement in the report");
     w.system_eol.median.expect("fails within the horizon")
 }
 
@@ -76,78 +92,166 @@ fn check_case3(r: &PrognosisReport) {
     assert_eq!(r.current_cycle, 109);
     let eol = r.system.eol;
     assert!(within(eol.median.unwrap(), 364, 6), "system EOL {eol:?}");
-    assert!(eol.contains(364), "95 % interval {eol:?} misses the true EOL 364");
+    assert!(
+        eol.contains(364),
+        "95 % interval {eol:?} misses the true EOL 364"
+    );
     assert_eq!(r.system.rul.median.unwrap(), eol.median.unwrap() - 109);
-    assert!((r.system.current - 0.9263).abs() < 1e-3, "S now {}", r.system.current);
+    assert!(
+        (r.system.current - 0.9263).abs() < 1e-3,
+        "S now {}",
+        r.system.current
+    );
     assert!((r.system.initial - 0.99741).abs() < 1e-5);
     assert!((r.system.threshold - 0.7 * r.system.initial).abs() < 1e-12);
     let kt = &r.components[0];
     let tl = &r.components[1];
     assert_eq!((kt.parameter, tl.parameter), (TorqueConstant, LoadTorque));
-    assert!(within(kt.eol.unwrap().median.unwrap(), 682, 15), "k_T EOL {:?}", kt.eol);
-    assert!(within(tl.eol.unwrap().median.unwrap(), 526, 15), "T_L EOL {:?}", tl.eol);
-    assert!((kt.health_index.unwrap() - 0.160).abs() < 0.004, "HI k_T {:?}", kt.health_index);
-    assert!((tl.health_index.unwrap() - 0.078).abs() < 0.004, "HI T_L {:?}", tl.health_index);
-    assert!((kt.threshold.unwrap() - 0.8846).abs() < 5e-4 && (tl.threshold.unwrap() - 0.3892).abs() < 5e-4);
-    assert!(within(what_if_median(r, TorqueConstant, ReplacementMode::Frozen), 527, 15));
-    assert!(within(what_if_median(r, LoadTorque, ReplacementMode::Frozen), 682, 15));
-    assert!(within(what_if_median(r, TorqueConstant, ReplacementMode::Restart), 404, 8));
-    assert!(within(what_if_median(r, LoadTorque, ReplacementMode::Restart), 430, 8));
+    assert!(
+        within(kt.eol.unwrap().median.unwrap(), 682, 15),
+        "k_T EOL {:?}",
+        kt.eol
+    );
+    assert!(
+        within(tl.eol.unwrap().median.unwrap(), 526, 15),
+        "T_L EOL {:?}",
+        tl.eol
+    );
+    assert!(
+        (kt.health_index.unwrap() - 0.160).abs() < 0.004,
+        "HI k_T {:?}",
+        kt.health_index
+    );
+    assert!(
+        (tl.health_index.unwrap() - 0.078).abs() < 0.004,
+        "HI T_L {:?}",
+        tl.health_index
+    );
+    assert!(
+        (kt.threshold.unwrap() - 0.8846).abs() < 5e-4
+            && (tl.threshold.unwrap() - 0.3892).abs() < 5e-4
+    );
+    assert!(within(
+        what_if_median(r, TorqueConstant, ReplacementMode::Frozen),
+        527,
+        15
+    ));
+    assert!(within(
+        what_if_median(r, LoadTorque, ReplacementMode::Frozen),
+        682,
+        15
+    ));
+    assert!(within(
+        what_if_median(r, TorqueConstant, ReplacementMode::Restart),
+        404,
+        8
+    ));
+    assert!(within(
+        what_if_median(r, LoadTorque, ReplacementMode::Restart),
+        430,
+        8
+    ));
     for ranking in &r.replacement_ranking {
-        assert_eq!(ranking.ranked[0], LoadTorque, "best single replacement ({:?})", ranking.mode);
+        assert_eq!(
+            ranking.ranked[0], LoadTorque,
+            "best single replacement ({:?})",
+            ranking.mode
+        );
     }
     assert_eq!(r.critical_component, Some(LoadTorque));
     // Survival is non-increasing in N; the S band is ordered and brackets the threshold crossing.
     let p: Vec<f64> = r.system.survival.iter().map(|s| s.probability).collect();
     assert!(p.windows(2).all(|w| w[0] >= w[1]));
     let band = &r.performance_band.points;
-    assert!(band.iter().all(|b| b.lower <= b.median && b.median <= b.upper));
-    assert!(band.first().unwrap().median > r.system.threshold && band.last().unwrap().median < r.system.threshold);
+    assert!(
+        band.iter()
+            .all(|b| b.lower <= b.median && b.median <= b.upper)
+    );
+    assert!(
+        band.first().unwrap().median > r.system.threshold
+            && band.last().unwrap().median < r.system.threshold
+    );
 }
 
 #[test]
 fn case3_from_synthetic_estimates_meets_every_check_of_the_issue() {
     let data = synthetic(3, 109, 1, 0.0);
-    let out = prognose_observations(&spec(3), &data, &PrognosisOptions::default(), &|_| true).unwrap();
+    let out =
+        prognose_observations(&spec(3), &data, &PrognosisOptions::default(), &|_| true).unwrap();
     check_case3(&out.report);
     let d = out.report.fit.mcmc.as_ref().unwrap();
     assert_eq!(out.posterior.len(), 10_000);
-    assert!(d.max_split_r_hat < 1.05 && d.min_effective_sample_size > 1000.0, "{d:?}");
+    assert!(
+        d.max_split_r_hat < 1.05 && d.min_effective_sample_size > 1000.0,
+        "{d:?}"
+    );
     // The report is the CLI document: it round-trips through JSON with the contract's keys.
     let json = serde_json::to_value(&out.report).unwrap();
-    for key in ["current_cycle", "interval", "method", "seed", "system", "components", "critical_component", "what_if"] {
+    for key in [
+        "current_cycle",
+        "interval",
+        "method",
+        "seed",
+        "system",
+        "components",
+        "critical_component",
+        "what_if",
+    ] {
         assert!(json.get(key).is_some(), "missing {key}");
     }
     assert_eq!(json["method"], "mcmc");
-    assert_eq!(json["system"]["eol"]["median"], out.report.system.eol.median.unwrap());
+    assert_eq!(
+        json["system"]["eol"]["median"],
+        out.report.system.eol.median.unwrap()
+    );
     let back: PrognosisReport = serde_json::from_value(json).unwrap();
     assert_eq!(back, out.report);
 }
 
 #[test]
 fn cases_1_and_2_predicted_from_cycle_109() {
-    let fast = PrognosisOptions { samples: 4000, what_if_samples: 200, ..Default::default() };
+    let fast = PrognosisOptions {
+        samples: 4000,
+        what_if_samples: 200,
+        ..Default::default()
+    };
     for (case, truth, tol) in [(1u8, 682u32, 15u32), (2, 622, 20)] {
         let r = run(case, &synthetic(case, 109, 2, 0.0), &fast);
         let eol = r.system.eol;
-        assert!(within(eol.median.unwrap(), truth, tol), "case {case}: {eol:?} vs {truth}");
-        assert!(eol.contains(truth), "case {case}: interval {eol:?} misses {truth}");
+        assert!(
+            within(eol.median.unwrap(), truth, tol),
+            "case {case}: {eol:?} vs {truth}"
+        );
+        assert!(
+            eol.contains(truth),
+            "case {case}: interval {eol:?} misses {truth}"
+        );
         assert_eq!(r.components.len(), 1);
         // One component: its own EOL is the system EOL (its threshold is defined that way).
         let c = r.components[0].eol.unwrap().median.unwrap();
-        assert!(c.abs_diff(eol.median.unwrap()) <= 1, "component {c} vs system {eol:?}");
+        assert!(
+            c.abs_diff(eol.median.unwrap()) <= 1,
+            "component {c} vs system {eol:?}"
+        );
     }
 }
 
 #[test]
 fn case3_95_percent_interval_covers_the_true_eol_over_50_seeds() {
-    // Correlated estimator errors (ρ = 0.5) half of the time: the joint fit must cover either way.
-    let opts = PrognosisOptions { samples: 4000, mcmc_burn_in: 1500, what_if_samples: 10, band_samples: 10, ..Default::default() };
+    // Correlated estimator errors (the EKF's are, ρ ≈ −0.3) in two thirds of the runs: the joint
+    // fit must cover either way.
+    let opts = PrognosisOptions {
+        samples: 4000,
+        mcmc_burn_in: 1500,
+        what_if_samples: 10,
+        band_samples: 10,
+        ..Default::default()
+    };
     let mut covered = 0;
     let mut widths = Vec::new();
     let seeds = 50;
     for seed in 0..seeds {
-        let rho = if seed % 2 == 0 { 0.0 } else { 0.5 };
+        let rho = [0.0, -0.3, 0.5][(seed % 3) as usize];
         let mut o = opts.clone();
         o.seed = 1000 + seed;
         let r = run(3, &synthetic(3, 109, 100 + seed, rho), &o);
@@ -156,7 +260,9 @@ fn case3_95_percent_interval_covers_the_true_eol_over_50_seeds() {
         widths.push(e.upper.unwrap() - e.lower.unwrap());
     }
     let picp = covered as f64 / seeds as f64;
-    println!("case 3 coverage of the 95 % EOL interval over {seeds} seeds: {covered}/{seeds} = {picp:.2}; widths {widths:?}");
+    println!(
+        "case 3 coverage of the 95 % EOL interval over {seeds} seeds: {covered}/{seeds} = {picp:.2}; widths {widths:?}"
+    );
     assert!(picp >= 0.9, "coverage {picp}");
 }
 
@@ -164,41 +270,115 @@ fn case3_95_percent_interval_covers_the_true_eol_over_50_seeds() {
 fn particle_filter_methods_on_case3() {
     let data = synthetic(3, 109, 1, 0.0);
     for method in [Method::Rpf, Method::Skpf] {
-        let r = run(3, &data, &PrognosisOptions { method, what_if_samples: 500, ..Default::default() });
+        let r = run(
+            3,
+            &data,
+            &PrognosisOptions {
+                method,
+                what_if_samples: 500,
+                ..Default::default()
+            },
+        );
         let eol = r.system.eol;
         assert!(within(eol.median.unwrap(), 364, 8), "{method:?}: {eol:?}");
-        assert!(eol.lower.unwrap() <= 366 && eol.upper.unwrap() >= 362, "{method:?}: {eol:?}");
+        assert!(
+            eol.lower.unwrap() <= 366 && eol.upper.unwrap() >= 362,
+            "{method:?}: {eol:?}"
+        );
         assert!(r.fit.effective_sample_size.unwrap() > 1000.0);
         assert_eq!(r.method, method);
     }
     // SIR never rejuvenates its static parameters: it collapses to very few distinct particles,
     // and its interval is much narrower than the regularized filter's.
-    let sir = run(3, &data, &PrognosisOptions { method: Method::Pf, what_if_samples: 100, ..Default::default() });
-    let rpf = run(3, &data, &PrognosisOptions { method: Method::Rpf, what_if_samples: 100, ..Default::default() });
+    let sir = run(
+        3,
+        &data,
+        &PrognosisOptions {
+            method: Method::Pf,
+            what_if_samples: 100,
+            ..Default::default()
+        },
+    );
+    let rpf = run(
+        3,
+        &data,
+        &PrognosisOptions {
+            method: Method::Rpf,
+            what_if_samples: 100,
+            ..Default::default()
+        },
+    );
     let width = |r: &PrognosisReport| r.system.eol.upper.unwrap() - r.system.eol.lower.unwrap();
-    assert!(width(&sir) < width(&rpf), "SIR {:?} vs RPF {:?}", sir.system.eol, rpf.system.eol);
+    assert!(
+        width(&sir) < width(&rpf),
+        "SIR {:?} vs RPF {:?}",
+        sir.system.eol,
+        rpf.system.eol
+    );
 }
 
 #[test]
 fn stored_posterior_redoes_what_if_and_rejects_bad_requests() {
     use motor_phm::core::prognosis::{PrognosisError, WhatIfOptions, WhatIfRequest, what_if};
     let s = spec(3);
-    let out = prognose_observations(&s, &synthetic(3, 109, 3, 0.0), &PrognosisOptions { samples: 3000, ..Default::default() }, &|_| true).unwrap();
-    let stored: motor_phm::core::degradation::HealthPosterior = serde_json::from_str(&serde_json::to_string(&out.posterior).unwrap()).unwrap();
-    let req: WhatIfRequest = serde_json::from_str(r#"{"replace": ["load_torque"], "mode": "restart"}"#).unwrap();
+    let out = prognose_observations(
+        &s,
+        &synthetic(3, 109, 3, 0.0),
+        &PrognosisOptions {
+            samples: 3000,
+            ..Default::default()
+        },
+        &|_| true,
+    )
+    .unwrap();
+    let stored: motor_phm::core::degradation::HealthPosterior =
+        serde_json::from_str(&serde_json::to_string(&out.posterior).unwrap()).unwrap();
+    let req: WhatIfRequest =
+        serde_json::from_str(r#"{"replace": ["load_torque"], "mode": "restart"}"#).unwrap();
     let w = what_if(&s, &stored, &req, &WhatIfOptions::default()).unwrap();
-    let in_report = what_if_median(&out.report, HealthParameter::LoadTorque, ReplacementMode::Restart);
-    assert!(w.system_eol.median.unwrap().abs_diff(in_report) <= 2, "{w:?} vs {in_report}");
+    let in_report = what_if_median(
+        &out.report,
+        HealthParameter::LoadTorque,
+        ReplacementMode::Restart,
+    );
+    assert!(
+        w.system_eol.median.unwrap().abs_diff(in_report) <= 2,
+        "{w:?} vs {in_report}"
+    );
     assert_eq!(w.samples, 3000);
     // Replacing later gives a later EOL than replacing now (restart mode).
-    let later = WhatIfRequest { at_cycle: Some(200), ..req.clone() };
+    let later = WhatIfRequest {
+        at_cycle: Some(200),
+        ..req.clone()
+    };
     let wl = what_if(&s, &stored, &later, &WhatIfOptions::default()).unwrap();
     assert!(wl.system_eol.median > w.system_eol.median);
-    let early = WhatIfRequest { at_cycle: Some(50), ..req.clone() };
-    assert!(matches!(what_if(&s, &stored, &early, &WhatIfOptions::default()), Err(PrognosisError::InvalidInput { field: "at_cycle", .. })));
-    let none = WhatIfRequest { replace: vec![], ..req };
-    assert!(matches!(what_if(&s, &stored, &none, &WhatIfOptions::default()), Err(PrognosisError::InvalidInput { field: "replace", .. })));
-    assert!(serde_json::from_str::<WhatIfRequest>(r#"{"replace": ["magnet"], "mode": "frozen"}"#).is_err());
+    let early = WhatIfRequest {
+        at_cycle: Some(50),
+        ..req.clone()
+    };
+    assert!(matches!(
+        what_if(&s, &stored, &early, &WhatIfOptions::default()),
+        Err(PrognosisError::InvalidInput {
+            field: "at_cycle",
+            ..
+        })
+    ));
+    let none = WhatIfRequest {
+        replace: vec![],
+        ..req
+    };
+    assert!(matches!(
+        what_if(&s, &stored, &none, &WhatIfOptions::default()),
+        Err(PrognosisError::InvalidInput {
+            field: "replace",
+            ..
+        })
+    ));
+    assert!(
+        serde_json::from_str::<WhatIfRequest>(r#"{"replace": ["magnet"], "mode": "frozen"}"#)
+            .is_err()
+    );
 }
 
 #[test]
@@ -206,7 +386,12 @@ fn prognosis_is_seeded_cancellable_and_validates_input() {
     use motor_phm::core::prognosis::PrognosisError;
     let s = spec(3);
     let data = synthetic(3, 60, 4, 0.0);
-    let opts = PrognosisOptions { samples: 500, mcmc_burn_in: 500, what_if_samples: 50, ..Default::default() };
+    let opts = PrognosisOptions {
+        samples: 500,
+        mcmc_burn_in: 500,
+        what_if_samples: 50,
+        ..Default::default()
+    };
     let a = prognose_observations(&s, &data, &opts, &|_| true).unwrap();
     let b = prognose_observations(&s, &data, &opts, &|_| true).unwrap();
     assert_eq!(a, b);
@@ -217,16 +402,124 @@ fn prognosis_is_seeded_cancellable_and_validates_input() {
     })
     .unwrap();
     let p = progress.into_inner();
-    assert!(p.windows(2).all(|w| w[0] <= w[1] + 1e-12) && *p.last().unwrap() == 1.0, "progress not monotone to 1");
-    assert_eq!(prognose_observations(&s, &data, &opts, &|f| f < 0.7), Err(PrognosisError::Cancelled));
+    assert!(
+        p.windows(2).all(|w| w[0] <= w[1] + 1e-12) && *p.last().unwrap() == 1.0,
+        "progress not monotone to 1"
+    );
+    assert_eq!(
+        prognose_observations(&s, &data, &opts, &|f| f < 0.7),
+        Err(PrognosisError::Cancelled)
+    );
     // A current cycle inside the data ignores later cycles.
-    let at40 = prognose_observations(&s, &data, &PrognosisOptions { current_cycle: Some(40), ..opts.clone() }, &|_| true).unwrap();
+    let at40 = prognose_observations(
+        &s,
+        &data,
+        &PrognosisOptions {
+            current_cycle: Some(40),
+            ..opts.clone()
+        },
+        &|_| true,
+    )
+    .unwrap();
     assert_eq!(at40.report.fit.observations, 41);
     assert_eq!(at40.report.current_cycle, 40);
-    let bad = PrognosisOptions { interval: 1.5, ..opts.clone() };
-    assert!(matches!(prognose_observations(&s, &data, &bad, &|_| true), Err(PrognosisError::InvalidInput { field: "interval", .. })));
-    assert!(matches!(prognose_observations(&s, &data[..3], &opts, &|_| true), Err(PrognosisError::TooFewObservations { .. })));
-    let mut nan = data.clone();
+    let bad = PrognosisOptions {
+        interval: 1.5,
+        ..opts.clone()
+    };
+    assert!(matches!(
+        prognose_observations(&s, &data, &bad, &|_| true),
+        Err(PrognosisError::InvalidInput {
+            field: "interval",
+            ..
+        })
+    ));
+    assert!(matches!(
+        prognose_observations(&s, &data[..3], &opts, &|_| true),
+        Err(PrognosisError::TooFewObservations { .. })
+    ));
+    let mut nan = data;
     nan[5].values[1] = f64::NAN;
-    assert!(matches!(prognose_observations(&s, &nan, &opts, &|_| true), Err(PrognosisError::InvalidInput { field: "observations", .. })));
+    assert!(matches!(
+        prognose_observations(&s, &nan, &opts, &|_| true),
+        Err(PrognosisError::InvalidInput {
+            field: "observations",
+            ..
+        })
+    ));
+}
+
+/// The real EKF on simulated noisy cycles of case 3 (Euler, noise 0.1 rad/s / 0.01 A, seed 1).
+fn ekf_estimates(
+    case: u8,
+    last: u32,
+    seed: u64,
+) -> Vec<(u32, motor_phm::core::estimate::CycleEstimate)> {
+    use motor_phm::core::estimate::{CycleData, estimate_cycle};
+    use motor_phm::core::physics::simulate::simulate_cycles;
+    let s = spec(case);
+    simulate_cycles(
+        &s.model,
+        &paper_case(case),
+        &s.cycle,
+        s.integrator,
+        s.measurement_noise_std,
+        seed,
+        last + 1,
+    )
+    .iter()
+    .map(|c| {
+        (
+            c.cycle,
+            estimate_cycle(&s, &CycleData::from_trajectory(&c.data)).unwrap(),
+        )
+    })
+    .collect()
+}
+
+#[test]
+fn case3_end_to_end_with_the_real_ekf_meets_every_check_of_the_issue() {
+    use motor_phm::core::prognosis::prognose;
+    let est = ekf_estimates(3, 109, 1);
+    let out = prognose(&spec(3), &est, &PrognosisOptions::default(), &|_| true).unwrap();
+    println!("{}", serde_json::to_string(&out.report.system).unwrap());
+    println!("{:?}", out.report.fit.noise_std);
+    println!("{:?}", out.report.fit.noise_correlation);
+    check_case3(&out.report);
+}
+
+#[test]
+fn case3_coverage_over_50_seeds_with_the_real_ekf() {
+    use motor_phm::core::prognosis::prognose;
+    let opts = PrognosisOptions {
+        samples: 4000,
+        mcmc_burn_in: 1500,
+        what_if_samples: 10,
+        band_samples: 10,
+        ..Default::default()
+    };
+    let seeds = 50u64;
+    let mut covered = 0;
+    let mut medians = Vec::new();
+    for seed in 0..seeds {
+        let est = ekf_estimates(3, 109, 500 + seed);
+        let r = prognose(
+            &spec(3),
+            &est,
+            &PrognosisOptions {
+                seed,
+                ..opts.clone()
+            },
+            &|_| true,
+        )
+        .unwrap()
+        .report;
+        covered += usize::from(r.system.eol.contains(364));
+        medians.push(r.system.eol.median.unwrap());
+    }
+    let picp = covered as f64 / seeds as f64;
+    println!(
+        "case 3, real EKF: 95 % EOL interval covers 364 in {covered}/{seeds} = {picp:.2}; medians {medians:?}"
+    );
+    assert!(picp >= 0.9, "coverage {picp}");
 }

@@ -4,8 +4,11 @@
 //! - `simulate --scenario FILE.json --out FILE.csv`
 //! - `estimate --motor MOTOR.json --cycles FILE.csv` (one JSON object per cycle per line, with
 //!   the integrator that produced it)
+//! - `prognose --motor MOTOR.json --cycles FILE.csv [--current-cycle N] [--method M] [--samples N]
+//!   [--seed S] [--interval L]` (one JSON document, see [`prognose`])
 
 pub mod csv;
+pub mod prognose;
 
 use crate::core::estimate::{CycleData, estimate_cycle};
 use crate::core::physics::simulate::simulate_cycles;
@@ -46,6 +49,9 @@ pub enum Command {
         #[arg(long)]
         cycles: PathBuf,
     },
+    /// Estimate every cycle, fit the degradation and predict system and component EOL/RUL;
+    /// prints one JSON document.
+    Prognose(prognose::PrognoseArgs),
 }
 
 /// Entry point of the binary: parses the arguments, runs, and maps errors to exit code 1
@@ -69,6 +75,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate { scenario, out } => simulate(&scenario, &out),
         Command::Estimate { motor, cycles } => estimate(&motor, &cycles),
+        Command::Prognose(args) => prognose::run(&args),
     }
 }
 

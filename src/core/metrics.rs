@@ -53,7 +53,10 @@ pub fn alpha_lambda_samples(samples: &[f64], truth: f64, alpha: f64, beta: f64) 
     if samples.is_empty() {
         return false;
     }
-    let inside = samples.iter().filter(|r| (1.0 - alpha) * truth <= **r && **r <= (1.0 + alpha) * truth).count();
+    let inside = samples
+        .iter()
+        .filter(|r| (1.0 - alpha) * truth <= **r && **r <= (1.0 + alpha) * truth)
+        .count();
     inside as f64 / samples.len() as f64 >= beta
 }
 
@@ -117,7 +120,11 @@ pub fn convergence(times: &[f64], metric: &[f64]) -> f64 {
 /// (d < 0) e^{−d/13} − 1, late (d ≥ 0) e^{d/10} − 1. Late predictions cost more.
 pub fn phm08_score(predicted: f64, truth: f64) -> f64 {
     let d = predicted - truth;
-    if d < 0.0 { (-d / 13.0).exp() - 1.0 } else { (d / 10.0).exp() - 1.0 }
+    if d < 0.0 {
+        (-d / 13.0).exp() - 1.0
+    } else {
+        (d / 10.0).exp() - 1.0
+    }
 }
 
 /// Sum of [`phm08_score`] over a run.
@@ -132,7 +139,11 @@ pub fn picp(intervals: &[(f64, f64)], truths: &[f64]) -> (f64, f64) {
     if n == 0 {
         return (f64::NAN, f64::NAN);
     }
-    let inside = intervals.iter().zip(truths).filter(|((l, u), y)| *l <= **y && **y <= *u).count();
+    let inside = intervals
+        .iter()
+        .zip(truths)
+        .filter(|((l, u), y)| *l <= **y && **y <= *u)
+        .count();
     let width = intervals[..n].iter().map(|(l, u)| u - l).sum::<f64>() / n as f64;
     (inside as f64 / n as f64, width)
 }
@@ -151,7 +162,12 @@ pub fn crps(samples: &[f64], y: f64) -> f64 {
     let nf = n as f64;
     let abs_err = s.iter().map(|x| (x - y).abs()).sum::<f64>() / nf;
     // Σ_{i,j} |x_i − x_j| = 2 Σ_i (2i − n − 1) x_(i), i = 1..n on sorted values.
-    let pairs: f64 = s.iter().enumerate().map(|(i, x)| (2.0 * (i as f64 + 1.0) - nf - 1.0) * x).sum::<f64>() * 2.0;
+    let pairs: f64 = s
+        .iter()
+        .enumerate()
+        .map(|(i, x)| (2.0 * (i as f64 + 1.0) - nf - 1.0) * x)
+        .sum::<f64>()
+        * 2.0;
     abs_err - 0.5 * pairs / (nf * nf)
 }
 
@@ -160,7 +176,11 @@ mod tests {
     use super::*;
 
     fn p(time: f64, predicted: f64, truth: f64) -> RulPrediction {
-        RulPrediction { time, predicted, truth }
+        RulPrediction {
+            time,
+            predicted,
+            truth,
+        }
     }
 
     #[test]
@@ -169,7 +189,11 @@ mod tests {
         assert!((phm08_score(110.0, 100.0) - (1f64.exp() - 1.0)).abs() < 1e-12); // 10 late
         assert_eq!(phm08_score(5.0, 5.0), 0.0);
         assert!(phm08_score(90.0, 100.0) < phm08_score(110.0, 100.0));
-        assert!((phm08_total(&[p(0.0, 87.0, 100.0), p(1.0, 110.0, 100.0)]) - 2.0 * (1f64.exp() - 1.0)).abs() < 1e-12);
+        assert!(
+            (phm08_total(&[p(0.0, 87.0, 100.0), p(1.0, 110.0, 100.0)]) - 2.0 * (1f64.exp() - 1.0))
+                .abs()
+                < 1e-12
+        );
     }
 
     #[test]
@@ -178,22 +202,40 @@ mod tests {
         assert!((relative_accuracy(&p(0.0, 120.0, 100.0)) - 0.8).abs() < 1e-12);
         let run = [p(0.0, 90.0, 100.0), p(50.0, 40.0, 50.0)]; // RA 0.9 and 0.8
         assert!((cumulative_relative_accuracy(&run, None) - 0.85).abs() < 1e-12);
-        assert!((cumulative_relative_accuracy(&run, Some(&[1.0, 3.0])) - (0.9 + 2.4) / 4.0).abs() < 1e-12);
+        assert!(
+            (cumulative_relative_accuracy(&run, Some(&[1.0, 3.0])) - (0.9 + 2.4) / 4.0).abs()
+                < 1e-12
+        );
     }
 
     #[test]
     fn alpha_lambda_cone() {
         assert!(alpha_lambda_point(&p(50.0, 45.0, 50.0), 0.2)); // [40, 60]
         assert!(!alpha_lambda_point(&p(50.0, 65.0, 50.0), 0.2));
-        assert!(alpha_lambda_samples(&[41.0, 45.0, 59.0, 70.0], 50.0, 0.2, 0.75));
-        assert!(!alpha_lambda_samples(&[41.0, 45.0, 61.0, 70.0], 50.0, 0.2, 0.75));
+        assert!(alpha_lambda_samples(
+            &[41.0, 45.0, 59.0, 70.0],
+            50.0,
+            0.2,
+            0.75
+        ));
+        assert!(!alpha_lambda_samples(
+            &[41.0, 45.0, 61.0, 70.0],
+            50.0,
+            0.2,
+            0.75
+        ));
         assert_eq!(lambda_time(20.0, 100.0, 0.5), 60.0);
     }
 
     #[test]
     fn prognostic_horizon_needs_the_run_to_stay_inside() {
         // EOL 100, α = 0.1 → bounds ±10 around r*.
-        let run = [p(10.0, 60.0, 90.0), p(20.0, 95.0, 80.0), p(30.0, 75.0, 70.0), p(40.0, 62.0, 60.0)];
+        let run = [
+            p(10.0, 60.0, 90.0),
+            p(20.0, 95.0, 80.0),
+            p(30.0, 75.0, 70.0),
+            p(40.0, 62.0, 60.0),
+        ];
         assert_eq!(prognostic_horizon(&run, 0.1, 100.0), Some(70.0));
         let leaves = [p(10.0, 90.0, 90.0), p(20.0, 95.0, 80.0)];
         assert_eq!(prognostic_horizon(&leaves, 0.1, 100.0), None);
@@ -205,7 +247,10 @@ mod tests {
         assert!((convergence(&[0.0, 10.0], &[2.0, 0.0]) - 26f64.sqrt()).abs() < 1e-12);
         // A metric that falls faster has its centroid nearer to t_P.
         let t = [0.0, 1.0, 2.0, 3.0, 4.0];
-        assert!(convergence(&t, &[4.0, 1.0, 0.5, 0.2, 0.0]) < convergence(&t, &[4.0, 3.0, 2.0, 1.0, 0.0]));
+        assert!(
+            convergence(&t, &[4.0, 1.0, 0.5, 0.2, 0.0])
+                < convergence(&t, &[4.0, 3.0, 2.0, 1.0, 0.0])
+        );
     }
 
     #[test]

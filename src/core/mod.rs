@@ -3,10 +3,10 @@
 //! Pure computation. Nothing here does I/O, spawns tasks or knows about storage or transport;
 //! randomness is always injected (a seed or an `&mut impl Rng`).
 
-pub mod estimate;
-pub mod physics;
-pub mod spec;
 pub mod degradation;
+pub mod estimate;
 pub mod metrics;
+pub mod physics;
 pub mod prognosis;
+pub mod spec;
 pub mod uncertain;

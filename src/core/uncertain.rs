@@ -29,7 +29,11 @@ impl Interval {
 
     /// The interval with `f` applied to the three numbers (monotone increasing `f` only).
     pub fn map(self, f: impl Fn(f64) -> f64) -> Self {
-        Self { median: f(self.median), lower: f(self.lower), upper: f(self.upper) }
+        Self {
+            median: f(self.median),
+            lower: f(self.lower),
+            upper: f(self.upper),
+        }
     }
 }
 
@@ -80,7 +84,11 @@ impl Samples {
     /// Median and central interval at `level` (e.g. 0.95 → 2.5 % and 97.5 % quantiles).
     pub fn interval(&self, level: f64) -> Option<Interval> {
         let a = (1.0 - level.clamp(0.0, 1.0)) / 2.0;
-        Some(Interval { median: self.quantile(0.5)?, lower: self.quantile(a)?, upper: self.quantile(1.0 - a)? })
+        Some(Interval {
+            median: self.quantile(0.5)?,
+            lower: self.quantile(a)?,
+            upper: self.quantile(1.0 - a)?,
+        })
     }
 
     /// Fraction of samples strictly greater than `x` (e.g. P(EOL > c + N): survival).

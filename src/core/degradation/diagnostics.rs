@@ -41,7 +41,12 @@ pub fn effective_sample_size(chains: &[Vec<f64>]) -> f64 {
         halves
             .iter()
             .zip(&means)
-            .map(|(c, mu)| (0..n - lag).map(|i| (c[i] - mu) * (c[i + lag] - mu)).sum::<f64>() / nf)
+            .map(|(c, mu)| {
+                (0..n - lag)
+                    .map(|i| (c[i] - mu) * (c[i + lag] - mu))
+                    .sum::<f64>()
+                    / nf
+            })
             .sum::<f64>()
             / m as f64
     };
@@ -69,7 +74,10 @@ pub fn effective_sample_size(chains: &[Vec<f64>]) -> f64 {
 
 fn split(chains: &[Vec<f64>]) -> Vec<Vec<f64>> {
     let n = chains.iter().map(Vec::len).min().unwrap_or(0) / 2;
-    chains.iter().flat_map(|c| [c[..n].to_vec(), c[n..2 * n].to_vec()]).collect()
+    chains
+        .iter()
+        .flat_map(|c| [c[..n].to_vec(), c[n..2 * n].to_vec()])
+        .collect()
 }
 
 /// (W, B): mean within-chain variance and n × variance of the chain means.
@@ -84,7 +92,15 @@ fn within_between(chains: &[Vec<f64>]) -> (f64, f64) {
         .map(|(c, mu)| c.iter().map(|x| (x - mu) * (x - mu)).sum::<f64>() / (n - 1.0))
         .sum::<f64>()
         / m;
-    let b = if m > 1.0 { n * means.iter().map(|mu| (mu - grand) * (mu - grand)).sum::<f64>() / (m - 1.0) } else { 0.0 };
+    let b = if m > 1.0 {
+        n * means
+            .iter()
+            .map(|mu| (mu - grand) * (mu - grand))
+            .sum::<f64>()
+            / (m - 1.0)
+    } else {
+        0.0
+    };
     (w, b)
 }
 
@@ -113,7 +129,10 @@ mod tests {
         let chains: Vec<Vec<f64>> = (0..4).map(|s| ar1(0.5, 5000, s)).collect();
         let ess = effective_sample_size(&chains);
         let expected = 20_000.0 / 3.0;
-        assert!((ess / expected - 1.0).abs() < 0.15, "ess {ess} vs {expected}");
+        assert!(
+            (ess / expected - 1.0).abs() < 0.15,
+            "ess {ess} vs {expected}"
+        );
         let iid: Vec<Vec<f64>> = (10..14).map(|s| ar1(0.0, 2000, s)).collect();
         let ess = effective_sample_size(&iid);
         assert!((ess / 8000.0 - 1.0).abs() < 0.15, "iid ess {ess}");
@@ -124,7 +143,7 @@ mod tests {
         let chains: Vec<Vec<f64>> = (0..4).map(|s| ar1(0.3, 2000, s)).collect();
         let r = split_r_hat(&chains);
         assert!((r - 1.0).abs() < 0.01, "r_hat {r}");
-        let mut shifted = chains.clone();
+        let mut shifted = chains;
         shifted[0].iter_mut().for_each(|x| *x += 3.0);
         assert!(split_r_hat(&shifted) > 1.2);
     }

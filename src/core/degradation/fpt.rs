@@ -28,7 +28,12 @@ pub struct NaiveBayesOptions {
 
 impl Default for NaiveBayesOptions {
     fn default() -> Self {
-        Self { normal_fraction: 0.3, degraded_fraction: 0.15, slope_window: 5, consecutive: 3 }
+        Self {
+            normal_fraction: 0.3,
+            degraded_fraction: 0.15,
+            slope_window: 5,
+            consecutive: 3,
+        }
     }
 }
 
@@ -50,8 +55,12 @@ impl NaiveBayes {
         let f = normal[0].len();
         let stats = |rows: &[Vec<f64>]| -> (Vec<f64>, Vec<f64>) {
             let n = rows.len() as f64;
-            let mean: Vec<f64> = (0..f).map(|k| rows.iter().map(|r| r[k]).sum::<f64>() / n).collect();
-            let var: Vec<f64> = (0..f).map(|k| rows.iter().map(|r| (r[k] - mean[k]).powi(2)).sum::<f64>() / n).collect();
+            let mean: Vec<f64> = (0..f)
+                .map(|k| rows.iter().map(|r| r[k]).sum::<f64>() / n)
+                .collect();
+            let var: Vec<f64> = (0..f)
+                .map(|k| rows.iter().map(|r| (r[k] - mean[k]).powi(2)).sum::<f64>() / n)
+                .collect();
             (mean, var)
         };
         let (m0, mut v0) = stats(normal);
@@ -62,7 +71,10 @@ impl NaiveBayes {
             v0[k] = v0[k].max(floor);
             v1[k] = v1[k].max(floor);
         }
-        Some(Self { mean: [m0, m1], variance: [v0, v1] })
+        Some(Self {
+            mean: [m0, m1],
+            variance: [v0, v1],
+        })
     }
 
     /// log p(x | class) up to the common constant.
@@ -83,12 +95,20 @@ impl NaiveBayes {
 }
 
 /// The two features of every cycle of `series` (see the module docs).
-pub fn features(series: &[(u32, f64)], sign: f64, baseline: f64, slope_window: usize) -> Vec<Vec<f64>> {
+pub fn features(
+    series: &[(u32, f64)],
+    sign: f64,
+    baseline: f64,
+    slope_window: usize,
+) -> Vec<Vec<f64>> {
     let w = slope_window.max(2);
     (0..series.len())
         .map(|k| {
             let lo = (k + 1).saturating_sub(w);
-            let (t, y): (Vec<f64>, Vec<f64>) = series[lo..=k].iter().map(|(c, v)| (f64::from(*c), *v)).unzip();
+            let (t, y): (Vec<f64>, Vec<f64>) = series[lo..=k]
+                .iter()
+                .map(|(c, v)| (f64::from(*c), *v))
+                .unzip();
             let slope = least_squares_line(&t, &y).map_or(0.0, |(_, b)| b);
             vec![sign * (series[k].1 - baseline), sign * slope]
         })
@@ -99,13 +119,21 @@ pub fn features(series: &[(u32, f64)], sign: f64, baseline: f64, slope_window: u
 /// degrading in direction `sign`. `None` if the series is too short (< 12 cycles), the trained
 /// degrading class does not deviate in the degrading direction, or no run of degrading cycles
 /// is found.
-pub fn first_prediction_time(series: &[(u32, f64)], sign: f64, opts: &NaiveBayesOptions) -> Option<u32> {
+pub fn first_prediction_time(
+    series: &[(u32, f64)],
+    sign: f64,
+    opts: &NaiveBayesOptions,
+) -> Option<u32> {
     let n = series.len();
     if n < 12 {
         return None;
     }
-    let n_normal = ((opts.normal_fraction * n as f64) as usize).max(5).min(n - 3);
-    let n_deg = ((opts.degraded_fraction * n as f64) as usize).max(3).min(n - n_normal);
+    let n_normal = ((opts.normal_fraction * n as f64) as usize)
+        .max(5)
+        .min(n - 3);
+    let n_deg = ((opts.degraded_fraction * n as f64) as usize)
+        .max(3)
+        .min(n - n_normal);
     let mut base: Vec<f64> = series[..n_normal].iter().map(|x| x.1).collect();
     base.sort_by(f64::total_cmp);
     let baseline = base[base.len() / 2];
@@ -117,7 +145,9 @@ pub fn first_prediction_time(series: &[(u32, f64)], sign: f64, opts: &NaiveBayes
     }
     let c = opts.consecutive.max(1);
     let labels: Vec<bool> = x.iter().map(|xi| nb.is_degrading(xi)).collect();
-    (0..=n - c).find(|&k| labels[k..k + c].iter().all(|l| *l)).map(|k| series[k].0)
+    (0..=n - c)
+        .find(|&k| labels[k..k + c].iter().all(|l| *l))
+        .map(|k| series[k].0)
 }
 
 #[cfg(test)]
@@ -135,7 +165,11 @@ mod tests {
         let series: Vec<(u32, f64)> = (0..48u32)
             .map(|k| {
                 let t = f64::from(k);
-                let decay = if t > 30.0 { 2e-3 * ((0.15 * (t - 30.0)).exp() - 1.0) } else { 0.0 };
+                let decay = if t > 30.0 {
+                    2e-3 * ((0.15 * (t - 30.0)).exp() - 1.0)
+                } else {
+                    0.0
+                };
                 (k, 0.24 - decay + noise.sample(&mut rng))
             })
             .collect();
@@ -147,7 +181,12 @@ mod tests {
     fn no_onset_in_a_flat_series() {
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let noise = Normal::new(0.0, 0.001).unwrap();
-        let series: Vec<(u32, f64)> = (0..100u32).map(|k| (k, 1.0 + noise.sample(&mut rng))).collect();
-        assert_eq!(first_prediction_time(&series, 1.0, &NaiveBayesOptions::default()), None);
+        let series: Vec<(u32, f64)> = (0..100u32)
+            .map(|k| (k, 1.0 + noise.sample(&mut rng)))
+            .collect();
+        assert_eq!(
+            first_prediction_time(&series, 1.0, &NaiveBayesOptions::default()),
+            None
+        );
     }
 }

@@ -44,7 +44,13 @@ pub struct McmcOptions {
 
 impl Default for McmcOptions {
     fn default() -> Self {
-        Self { samples: 10_000, chains: 4, burn_in: 2000, thin: 1, seed: 1 }
+        Self {
+            samples: 10_000,
+            chains: 4,
+            burn_in: 2000,
+            thin: 1,
+            seed: 1,
+        }
     }
 }
 
@@ -138,7 +144,10 @@ impl Target<'_> {
     /// Absolute θ of component j from the sampled vector (into `out`).
     fn theta(&self, x: &[f64], j: usize, out: &mut [f64]) {
         let o: usize = self.dims[..j].iter().sum();
-        self.components[j].model.model().from_local(&x[o..o + self.dims[j]], self.t_ref, out);
+        self.components[j]
+            .model
+            .model()
+            .to_absolute(&x[o..o + self.dims[j]], self.t_ref, out);
     }
 
     /// Lower Cholesky factor L of Σ from the sampled vector (row-major m × m).
@@ -199,7 +208,10 @@ pub fn fit_mcmc(
 ) -> Result<McmcFit, McmcError> {
     let m = components.len();
     if m == 0 || m > 3 {
-        return Err(McmcError::InvalidInput { field: "components", reason: format!("need 1 to 3 components, got {m}") });
+        return Err(McmcError::InvalidInput {
+            field: "components",
+            reason: format!("need 1 to 3 components, got {m}"),
+        });
     }
     if opts.chains < 2 || opts.samples < opts.chains || opts.thin == 0 {
         return Err(McmcError::InvalidInput {
@@ -207,17 +219,23 @@ pub fn fit_mcmc(
             reason: format!("need chains ≥ 2, samples ≥ chains and thin ≥ 1, got {opts:?}"),
         });
     }
-    check_observations(data, m).map_err(|reason| McmcError::InvalidInput { field: "observations", reason })?;
+    check_observations(data, m).map_err(|reason| McmcError::InvalidInput {
+        field: "observations",
+        reason,
+    })?;
     let dims: Vec<usize> = components.iter().map(|c| c.model.model().dim()).collect();
     let needed = dims.iter().max().copied().unwrap_or(0) + 2;
     if data.len() < needed {
-        return Err(McmcError::TooFewObservations { needed, got: data.len() });
+        return Err(McmcError::TooFewObservations {
+            needed,
+            got: data.len(),
+        });
     }
     let t: Vec<f64> = data.iter().map(|o| f64::from(o.cycle)).collect();
     let t_ref = (t.iter().sum::<f64>() / t.len() as f64).round();
     let target = Target {
         components,
-        t: t.clone(),
+        t,
         z: data.iter().map(|o| o.values.clone()).collect(),
         t_ref,
         model_dim: dims.iter().sum(),
@@ -233,10 +251,12 @@ pub fn fit_mcmc(
     for (j, c) in components.iter().enumerate() {
         let model = c.model.model();
         let (tj, yj) = series(data, j);
-        let theta = model.initial_guess(&tj, &yj).ok_or_else(|| McmcError::NoInitialGuess {
-            parameter: c.parameter.as_str().to_string(),
-            model: model.name(),
-        })?;
+        let theta = model
+            .initial_guess(&tj, &yj)
+            .ok_or_else(|| McmcError::NoInitialGuess {
+                parameter: c.parameter.as_str().to_string(),
+                model: model.name(),
+            })?;
         model.to_local(&theta, t_ref, &mut x0[o..o + dims[j]]);
         for (k, (tk, yk)) in tj.iter().zip(&yj).enumerate() {
             residuals[j][k] = yk - model.value(&theta, *tk);
@@ -247,13 +267,22 @@ pub fn fit_mcmc(
     let mut cov = DMatrix::<f64>::zeros(m, m);
     for a in 0..m {
         for b in 0..m {
-            cov[(a, b)] = residuals[a].iter().zip(&residuals[b]).map(|(x, y)| x * y).sum::<f64>() / n;
+            cov[(a, b)] = residuals[a]
+                .iter()
+                .zip(&residuals[b])
+                .map(|(x, y)| x * y)
+                .sum::<f64>()
+                / n;
         }
         // Floor: a perfect fit (noise-free data) must not give σ = 0.
         let floor = 1e-12 * target.z.iter().map(|z| z[a].abs()).fold(1e-300, f64::max);
         cov[(a, a)] = cov[(a, a)].max(floor * floor);
     }
-    let l = cov.clone().cholesky().map(|c| c.l()).unwrap_or_else(|| DMatrix::from_diagonal(&cov.diagonal().map(f64::sqrt)));
+    let l = cov
+        .clone()
+        .cholesky()
+        .map(|c| c.l())
+        .unwrap_or_else(|| DMatrix::from_diagonal(&cov.diagonal().map(f64::sqrt)));
     for j in 0..m {
         x0[target.model_dim + j] = l[(j, j)].ln();
     }
@@ -283,7 +312,9 @@ pub fn fit_mcmc(
         let mut best = (x0.clone(), lp0);
         for _ in 0..20 {
             let z = std_normal_vec(&mut rng, d);
-            let x: Vec<f64> = (0..d).map(|i| x0[i] + 2.0 * (0..=i).map(|j| chol0[(i, j)] * z[j]).sum::<f64>()).collect();
+            let x: Vec<f64> = (0..d)
+                .map(|i| x0[i] + 2.0 * (0..=i).map(|j| chol0[(i, j)] * z[j]).sum::<f64>())
+                .collect();
             let lp = target.log_density(&x);
             if lp.is_finite() {
                 best = (x, lp);
@@ -331,12 +362,18 @@ pub fn fit_mcmc(
                 let z = std_normal_vec(&mut rng, d);
                 let w: f64 = chi.sample(&mut rng);
                 let f = (nu / w).sqrt();
-                let y: Vec<f64> = (0..d).map(|i| mean[i] + f * (0..=i).map(|j| big[(i, j)] * z[j]).sum::<f64>()).collect();
+                let y: Vec<f64> = (0..d)
+                    .map(|i| mean[i] + f * (0..=i).map(|j| big[(i, j)] * z[j]).sum::<f64>())
+                    .collect();
                 let lq = |x: &[f64]| t_log_density(x, mean, big, nu);
                 (y.clone(), lq(&state[c]) - lq(&y))
             } else {
                 let z = std_normal_vec(&mut rng, d);
-                let y: Vec<f64> = (0..d).map(|i| state[c][i] + scale * (0..=i).map(|j| chol[(i, j)] * z[j]).sum::<f64>()).collect();
+                let y: Vec<f64> = (0..d)
+                    .map(|i| {
+                        state[c][i] + scale * (0..=i).map(|j| chol[(i, j)] * z[j]).sum::<f64>()
+                    })
+                    .collect();
                 (y, 0.0)
             };
             let lp = target.log_density(&y);
@@ -352,7 +389,7 @@ pub fn fit_mcmc(
             } else {
                 proposals += 1;
                 accepts += usize::from(accept);
-                if (iter - opts.burn_in) % opts.thin == 0 && kept[c].len() < per_chain {
+                if (iter - opts.burn_in).is_multiple_of(opts.thin) && kept[c].len() < per_chain {
                     kept[c].push(state[c].clone());
                 }
             }
@@ -399,7 +436,10 @@ pub fn fit_mcmc(
     let mut r_hats = Vec::with_capacity(d);
     let mut esss = Vec::with_capacity(d);
     for i in 0..d {
-        let per: Vec<Vec<f64>> = kept.iter().map(|ch| ch.iter().map(|x| x[i]).collect()).collect();
+        let per: Vec<Vec<f64>> = kept
+            .iter()
+            .map(|ch| ch.iter().map(|x| x[i]).collect())
+            .collect();
         r_hats.push(split_r_hat(&per));
         esss.push(effective_sample_size(&per));
     }
@@ -451,7 +491,10 @@ pub fn fit_mcmc(
             samples,
         },
         noise_std: stds.iter().map(|s| med(s)).collect(),
-        noise_correlation: corrs.iter().map(|row| row.iter().map(|c| med(c)).collect()).collect(),
+        noise_correlation: corrs
+            .iter()
+            .map(|row| row.iter().map(|c| med(c)).collect())
+            .collect(),
         diagnostics,
     })
 }
@@ -464,7 +507,10 @@ fn laplace_covariance(target: &Target<'_>, x0: &[f64], l: &DMatrix<f64>) -> DMat
     let m = target.m;
     let n = target.t.len();
     let sigma = l * l.transpose();
-    let sigma_inv = sigma.clone().try_inverse().unwrap_or_else(|| DMatrix::identity(m, m));
+    let sigma_inv = sigma
+        .clone()
+        .try_inverse()
+        .unwrap_or_else(|| DMatrix::identity(m, m));
     // Jacobian of μ (n·m rows) with respect to the model coordinates, by central differences.
     let mean_at = |x: &[f64]| -> Vec<f64> {
         let mut out = Vec::with_capacity(n * m);
@@ -496,9 +542,16 @@ fn laplace_covariance(target: &Target<'_>, x0: &[f64], l: &DMatrix<f64>) -> DMat
         info += jk.transpose() * &sigma_inv * jk;
     }
     let mut cov = DMatrix::<f64>::zeros(d, d);
-    let model_cov = info.clone().try_inverse().filter(|c| (0..md).all(|i| c[(i, i)] > 0.0)).unwrap_or_else(|| {
-        DMatrix::from_diagonal(&DVector::from_iterator(md, (0..md).map(|i| (1e-2 * x0[i].abs().max(1e-8)).powi(2))))
-    });
+    let model_cov = info
+        .clone()
+        .try_inverse()
+        .filter(|c| (0..md).all(|i| c[(i, i)] > 0.0))
+        .unwrap_or_else(|| {
+            DMatrix::from_diagonal(&DVector::from_iterator(
+                md,
+                (0..md).map(|i| (1e-2 * x0[i].abs().max(1e-8)).powi(2)),
+            ))
+        });
     cov.view_mut((0, 0), (md, md)).copy_from(&model_cov);
     let nf = n as f64;
     for j in 0..m {
@@ -543,7 +596,10 @@ fn mean_cov(xs: &[Vec<f64>]) -> (Vec<f64>, DMatrix<f64>) {
 pub(crate) fn robust_cholesky(c: &DMatrix<f64>) -> DMatrix<f64> {
     let d = c.nrows();
     let mut jitter = 0.0;
-    let scale = (0..d).map(|i| c[(i, i)].abs()).fold(0.0, f64::max).max(1e-300);
+    let scale = (0..d)
+        .map(|i| c[(i, i)].abs())
+        .fold(0.0, f64::max)
+        .max(1e-300);
     for _ in 0..30 {
         let mut a = c.clone();
         for i in 0..d {
@@ -552,9 +608,16 @@ pub(crate) fn robust_cholesky(c: &DMatrix<f64>) -> DMatrix<f64> {
         if let Some(ch) = a.cholesky() {
             return ch.l();
         }
-        jitter = if jitter == 0.0 { 1e-12 * scale } else { jitter * 10.0 };
+        jitter = if jitter == 0.0 {
+            1e-12 * scale
+        } else {
+            jitter * 10.0
+        };
     }
-    DMatrix::from_diagonal(&DVector::from_iterator(d, (0..d).map(|i| c[(i, i)].abs().sqrt().max(1e-12))))
+    DMatrix::from_diagonal(&DVector::from_iterator(
+        d,
+        (0..d).map(|i| c[(i, i)].abs().sqrt().max(1e-12)),
+    ))
 }
 
 fn std_normal_vec(rng: &mut ChaCha8Rng, d: usize) -> Vec<f64> {
@@ -588,47 +651,91 @@ mod tests {
         (0..110u32)
             .map(|k| {
                 let t = f64::from(k);
-                let (a, b): (f64, f64) = (StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng));
+                let (a, b): (f64, f64) = (
+                    StandardNormal.sample(&mut rng),
+                    StandardNormal.sample(&mut rng),
+                );
                 let e1 = 0.0012 * a;
                 let e2 = 0.0006 * (rho * a + (1.0 - rho * rho).sqrt() * b);
-                Observation { cycle: k, values: vec![1.28 - 5.7974e-4 * t + e1, 0.05 * (3.9e-3 * t).exp() + e2], covariance: None }
+                Observation {
+                    cycle: k,
+                    values: vec![1.28 - 5.7974e-4 * t + e1, 0.05 * (3.9e-3 * t).exp() + e2],
+                    covariance: None,
+                }
             })
             .collect()
     }
 
     fn case3_components() -> Vec<ComponentModel> {
         vec![
-            ComponentModel { parameter: HealthParameter::TorqueConstant, model: ModelKind::Linear },
-            ComponentModel { parameter: HealthParameter::LoadTorque, model: ModelKind::Exponential },
+            ComponentModel {
+                parameter: HealthParameter::TorqueConstant,
+                model: ModelKind::Linear,
+            },
+            ComponentModel {
+                parameter: HealthParameter::LoadTorque,
+                model: ModelKind::Exponential,
+            },
         ]
     }
 
     #[test]
     fn joint_fit_recovers_rates_and_noise_correlation_and_converges() {
         let data = synthetic(3, 0.8);
-        let opts = McmcOptions { samples: 4000, burn_in: 1500, ..Default::default() };
+        let opts = McmcOptions {
+            samples: 4000,
+            burn_in: 1500,
+            ..Default::default()
+        };
         let fit = fit_mcmc(&case3_components(), &data, &opts, &|_| true).unwrap();
         let d = &fit.diagnostics;
         assert!(d.max_split_r_hat < 1.05, "R-hat {}", d.max_split_r_hat);
-        assert!(d.min_effective_sample_size > 400.0, "ESS {}", d.min_effective_sample_size);
-        assert!(d.acceptance_rate > 0.1 && d.acceptance_rate < 0.95, "acceptance {}", d.acceptance_rate);
+        assert!(
+            d.min_effective_sample_size > 400.0,
+            "ESS {}",
+            d.min_effective_sample_size
+        );
+        assert!(
+            d.acceptance_rate > 0.1 && d.acceptance_rate < 0.95,
+            "acceptance {}",
+            d.acceptance_rate
+        );
         assert_eq!(fit.posterior.len(), 4000);
         // Rates within 4 posterior sd of the truth.
         for (idx, truth) in [(1usize, -5.7974e-4), (3, 3.9e-3)] {
             let v: Vec<f64> = fit.posterior.samples.iter().map(|s| s[idx]).collect();
             let mean = v.iter().sum::<f64>() / v.len() as f64;
             let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
-            assert!((mean - truth).abs() < 4.0 * sd, "param {idx}: {mean} ± {sd} vs {truth}");
+            assert!(
+                (mean - truth).abs() < 4.0 * sd,
+                "param {idx}: {mean} ± {sd} vs {truth}"
+            );
         }
-        assert!((fit.noise_std[0] / 0.0012 - 1.0).abs() < 0.2, "σ kT {}", fit.noise_std[0]);
-        assert!((fit.noise_std[1] / 0.0006 - 1.0).abs() < 0.2, "σ TL {}", fit.noise_std[1]);
-        assert!((fit.noise_correlation[0][1] - 0.8).abs() < 0.1, "ρ {}", fit.noise_correlation[0][1]);
+        assert!(
+            (fit.noise_std[0] / 0.0012 - 1.0).abs() < 0.2,
+            "σ kT {}",
+            fit.noise_std[0]
+        );
+        assert!(
+            (fit.noise_std[1] / 0.0006 - 1.0).abs() < 0.2,
+            "σ TL {}",
+            fit.noise_std[1]
+        );
+        assert!(
+            (fit.noise_correlation[0][1] - 0.8).abs() < 0.1,
+            "ρ {}",
+            fit.noise_correlation[0][1]
+        );
     }
 
     #[test]
     fn seeded_fits_are_reproducible_and_cancellable() {
         let data = synthetic(5, 0.0);
-        let opts = McmcOptions { samples: 400, burn_in: 300, ..Default::default() };
+        let opts = McmcOptions {
+            samples: 400,
+            burn_in: 300,
+            ..Default::default()
+        };
         let a = fit_mcmc(&case3_components(), &data, &opts, &|_| true).unwrap();
         let b = fit_mcmc(&case3_components(), &data, &opts, &|_| true).unwrap();
         assert_eq!(a.posterior.samples, b.posterior.samples);

@@ -31,7 +31,10 @@ pub struct ComponentModel {
 impl ComponentModel {
     /// The paper's default model for `parameter` ([`ModelKind::default_for`]).
     pub fn default_for(parameter: HealthParameter) -> Self {
-        Self { parameter, model: ModelKind::default_for(parameter) }
+        Self {
+            parameter,
+            model: ModelKind::default_for(parameter),
+        }
     }
 }
 
@@ -69,7 +72,10 @@ pub struct HealthPosterior {
 impl HealthPosterior {
     /// Offset of component `j`'s block in a sample.
     pub fn offset(&self, j: usize) -> usize {
-        self.components[..j].iter().map(|c| c.model.model().dim()).sum()
+        self.components[..j]
+            .iter()
+            .map(|c| c.model.model().dim())
+            .sum()
     }
 
     /// Component `j`'s absolute parameters in sample `s`.
@@ -96,20 +102,33 @@ impl HealthPosterior {
 
 /// Splits observations into per-component series (t, y).
 pub(crate) fn series(data: &[Observation], j: usize) -> (Vec<f64>, Vec<f64>) {
-    data.iter().map(|o| (f64::from(o.cycle), o.values[j])).unzip()
+    data.iter()
+        .map(|o| (f64::from(o.cycle), o.values[j]))
+        .unzip()
 }
 
 /// Checks that observations are finite, in increasing cycle order and of the right width.
 pub(crate) fn check_observations(data: &[Observation], m: usize) -> Result<(), String> {
     for (i, o) in data.iter().enumerate() {
         if o.values.len() != m {
-            return Err(format!("observation {i} (cycle {}) has {} values, expected {m}", o.cycle, o.values.len()));
+            return Err(format!(
+                "observation {i} (cycle {}) has {} values, expected {m}",
+                o.cycle,
+                o.values.len()
+            ));
         }
         if let Some(v) = o.values.iter().find(|v| !v.is_finite()) {
-            return Err(format!("observation {i} (cycle {}) has a non-finite value {v}", o.cycle));
+            return Err(format!(
+                "observation {i} (cycle {}) has a non-finite value {v}",
+                o.cycle
+            ));
         }
         if i > 0 && o.cycle <= data[i - 1].cycle {
-            return Err(format!("cycles must increase strictly: {} after {}", o.cycle, data[i - 1].cycle));
+            return Err(format!(
+                "cycles must increase strictly: {} after {}",
+                o.cycle,
+                data[i - 1].cycle
+            ));
         }
     }
     Ok(())

@@ -40,7 +40,7 @@ pub trait DegradationModel: Send + Sync {
     }
 
     /// Inverse of [`to_local`](Self::to_local).
-    fn from_local(&self, local: &[f64], t_ref: f64, theta: &mut [f64]) {
+    fn to_absolute(&self, local: &[f64], t_ref: f64, theta: &mut [f64]) {
         let _ = t_ref;
         theta.copy_from_slice(local);
     }
@@ -95,7 +95,9 @@ impl Prior {
                 let z: f64 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng);
                 mean + std * z
             }
-            Self::LogUniform { low, high } => (low.ln() + (high.ln() - low.ln()) * rng.random::<f64>()).exp(),
+            Self::LogUniform { low, high } => {
+                (low.ln() + (high.ln() - low.ln()) * rng.random::<f64>()).exp()
+            }
         }
     }
 
@@ -105,14 +107,22 @@ impl Prior {
     /// A description of the problem.
     pub fn validate(&self) -> Result<(), String> {
         match *self {
-            Self::Uniform { low, high } if !(low.is_finite() && high.is_finite() && low <= high) => {
-                Err(format!("uniform needs finite low ≤ high, got [{low}, {high}]"))
+            Self::Uniform { low, high }
+                if !(low.is_finite() && high.is_finite() && low <= high) =>
+            {
+                Err(format!(
+                    "uniform needs finite low ≤ high, got [{low}, {high}]"
+                ))
             }
             Self::Normal { mean, std } if !(mean.is_finite() && std.is_finite() && std > 0.0) => {
-                Err(format!("normal needs a finite mean and std > 0, got N({mean}, {std})"))
+                Err(format!(
+                    "normal needs a finite mean and std > 0, got N({mean}, {std})"
+                ))
             }
             Self::LogUniform { low, high } if !(low > 0.0 && high.is_finite() && low <= high) => {
-                Err(format!("log_uniform needs 0 < low ≤ high, got [{low}, {high}]"))
+                Err(format!(
+                    "log_uniform needs 0 < low ≤ high, got [{low}, {high}]"
+                ))
             }
             _ => Ok(()),
         }
@@ -141,7 +151,7 @@ impl DegradationModel for Linear {
         local[0] = theta[0] + theta[1] * t_ref;
         local[1] = theta[1];
     }
-    fn from_local(&self, local: &[f64], t_ref: f64, theta: &mut [f64]) {
+    fn to_absolute(&self, local: &[f64], t_ref: f64, theta: &mut [f64]) {
         theta[0] = local[0] - local[1] * t_ref;
         theta[1] = local[1];
     }
@@ -149,8 +159,18 @@ impl DegradationModel for Linear {
         let s = h0.abs().max(1e-12);
         // Rates up to 0.5 % of h0 per cycle in the degrading direction, a tenth of that the
         // other way (a filter must be able to see "no degradation").
-        let (lo, hi) = if sign < 0.0 { (-5e-3 * s, 5e-4 * s) } else { (-5e-4 * s, 5e-3 * s) };
-        vec![Prior::Normal { mean: h0, std: 0.05 * s }, Prior::Uniform { low: lo, high: hi }]
+        let (lo, hi) = if sign < 0.0 {
+            (-5e-3 * s, 5e-4 * s)
+        } else {
+            (-5e-4 * s, 5e-3 * s)
+        };
+        vec![
+            Prior::Normal {
+                mean: h0,
+                std: 0.05 * s,
+            },
+            Prior::Uniform { low: lo, high: hi },
+        ]
     }
 }
 
@@ -182,7 +202,7 @@ impl DegradationModel for Exponential {
         local[0] = theta[0] * (theta[1] * t_ref).exp();
         local[1] = theta[1];
     }
-    fn from_local(&self, local: &[f64], t_ref: f64, theta: &mut [f64]) {
+    fn to_absolute(&self, local: &[f64], t_ref: f64, theta: &mut [f64]) {
         theta[0] = local[0] * (-local[1] * t_ref).exp();
         theta[1] = local[1];
     }
@@ -192,8 +212,18 @@ impl DegradationModel for Exponential {
     }
     fn default_prior(&self, h0: f64, sign: f64) -> Vec<Prior> {
         let s = h0.abs().max(1e-12);
-        let (lo, hi) = if sign < 0.0 { (-2e-2, 2e-3) } else { (-2e-3, 2e-2) };
-        vec![Prior::Normal { mean: h0, std: 0.05 * s }, Prior::Uniform { low: lo, high: hi }]
+        let (lo, hi) = if sign < 0.0 {
+            (-2e-2, 2e-3)
+        } else {
+            (-2e-3, 2e-2)
+        };
+        vec![
+            Prior::Normal {
+                mean: h0,
+                std: 0.05 * s,
+            },
+            Prior::Uniform { low: lo, high: hi },
+        ]
     }
 }
 
@@ -221,21 +251,53 @@ impl DegradationModel for DoubleExponential {
         }
         let split = (n * 3) / 5;
         let base = Exponential.initial_guess(&t[..split], &y[..split])?;
-        let resid: Vec<f64> = t.iter().zip(y).map(|(ti, yi)| yi - Exponential.value(&base, *ti)).collect();
+        let resid: Vec<f64> = t
+            .iter()
+            .zip(y)
+            .map(|(ti, yi)| yi - Exponential.value(&base, *ti))
+            .collect();
         let tail = &resid[split..];
-        let sign = if tail.iter().sum::<f64>() < 0.0 { -1.0 } else { 1.0 };
-        let mag: Vec<f64> = tail.iter().map(|r| (sign * r).max(1e-12 * base[0].abs().max(1e-300))).collect();
-        let acc = Exponential.initial_guess(&t[split..], &mag).unwrap_or(vec![1e-6, 0.1]);
+        let sign = if tail.iter().sum::<f64>() < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        let mag: Vec<f64> = tail
+            .iter()
+            .map(|r| (sign * r).max(1e-12 * base[0].abs().max(1e-300)))
+            .collect();
+        let acc = Exponential
+            .initial_guess(&t[split..], &mag)
+            .unwrap_or(vec![1e-6, 0.1]);
         Some(vec![sign * acc[0], acc[1], base[0], base[1]])
     }
     fn default_prior(&self, h0: f64, sign: f64) -> Vec<Prior> {
         let s = h0.abs().max(1e-12);
-        let b1 = if sign < 0.0 { Prior::Uniform { low: -1e-3 * s, high: 0.0 } } else { Prior::Uniform { low: 0.0, high: 1e-3 * s } };
+        let b1 = if sign < 0.0 {
+            Prior::Uniform {
+                low: -1e-3 * s,
+                high: 0.0,
+            }
+        } else {
+            Prior::Uniform {
+                low: 0.0,
+                high: 1e-3 * s,
+            }
+        };
         vec![
             b1,
-            Prior::Uniform { low: 0.0, high: 0.2 },
-            Prior::Normal { mean: h0, std: 0.05 * s },
-            Prior::Uniform { low: -0.01, high: 0.01 },
+            Prior::Uniform {
+                low: 0.0,
+                high: 0.2,
+            },
+            Prior::Normal {
+                mean: h0,
+                std: 0.05 * s,
+            },
+            Prior::Uniform {
+                low: -0.01,
+                high: 0.01,
+            },
         ]
     }
 }
@@ -309,7 +371,7 @@ mod tests {
         Exponential.to_local(&theta, 110.0, &mut next);
         assert!((next[0] - (3.9e-3f64).exp() * local[0]).abs() < 1e-15);
         let mut back = [0.0; 2];
-        Exponential.from_local(&local, 109.0, &mut back);
+        Exponential.to_absolute(&local, 109.0, &mut back);
         assert!((back[0] - theta[0]).abs() < 1e-15 && back[1] == theta[1]);
         Linear.to_local(&[1.28, -5.8e-4], 100.0, &mut local);
         assert!((local[0] - (1.28 - 0.058)).abs() < 1e-12);

@@ -119,9 +119,15 @@ impl ComponentPrior {
         let s = nominal.abs().max(1e-12);
         Self {
             nominal,
-            local: component.model.model().default_prior(nominal, component.parameter.degradation_sign()),
+            local: component
+                .model
+                .model()
+                .default_prior(nominal, component.parameter.degradation_sign()),
             fixed_level: false,
-            noise_std: Prior::LogUniform { low: 1e-4 * s, high: 5e-2 * s },
+            noise_std: Prior::LogUniform {
+                low: 1e-4 * s,
+                high: 5e-2 * s,
+            },
         }
     }
 }
@@ -210,28 +216,68 @@ impl ParticleFilter {
     ///
     /// # Errors
     /// [`PfError::InvalidInput`] for inconsistent components/priors or settings.
-    pub fn new(kind: PfKind, components: Vec<ComponentModel>, priors: Vec<ComponentPrior>, options: ParticleOptions) -> Result<Self, PfError> {
+    pub fn new(
+        kind: PfKind,
+        components: Vec<ComponentModel>,
+        priors: Vec<ComponentPrior>,
+        options: ParticleOptions,
+    ) -> Result<Self, PfError> {
         let bad = |field, reason: String| Err(PfError::InvalidInput { field, reason });
         if components.is_empty() || components.len() > 3 {
-            return bad("components", format!("need 1 to 3, got {}", components.len()));
+            return bad(
+                "components",
+                format!("need 1 to 3, got {}", components.len()),
+            );
         }
         if priors.len() != components.len() {
-            return bad("priors", format!("{} priors for {} components", priors.len(), components.len()));
+            return bad(
+                "priors",
+                format!(
+                    "{} priors for {} components",
+                    priors.len(),
+                    components.len()
+                ),
+            );
         }
         for (c, p) in components.iter().zip(&priors) {
             if p.local.len() != c.model.model().dim() {
-                return bad("priors", format!("{}: {} priors for {} parameters", c.parameter, p.local.len(), c.model.model().dim()));
+                return bad(
+                    "priors",
+                    format!(
+                        "{}: {} priors for {} parameters",
+                        c.parameter,
+                        p.local.len(),
+                        c.model.model().dim()
+                    ),
+                );
             }
             for pr in p.local.iter().chain(std::iter::once(&p.noise_std)) {
-                pr.validate().map_err(|reason| PfError::InvalidInput { field: "priors", reason })?;
+                pr.validate().map_err(|reason| PfError::InvalidInput {
+                    field: "priors",
+                    reason,
+                })?;
             }
         }
         let o = &options;
-        if o.particles < 10 || !(o.resample_below > 0.0 && o.resample_below <= 1.0) || !(o.discount > 0.5 && o.discount <= 1.0) {
-            return bad("options", format!("need particles ≥ 10, resample_below in (0, 1], discount in (0.5, 1]; got {o:?}"));
+        if o.particles < 10
+            || !(o.resample_below > 0.0 && o.resample_below <= 1.0)
+            || !(o.discount > 0.5 && o.discount <= 1.0)
+        {
+            return bad(
+                "options",
+                format!(
+                    "need particles ≥ 10, resample_below in (0, 1], discount in (0.5, 1]; got {o:?}"
+                ),
+            );
         }
-        if !(o.shift_scale.is_finite() && o.shift_scale > 0.0) || o.shift_cycles == 0 || !(o.initial_level_std.is_finite() && o.initial_level_std > 0.0) {
-            return bad("options", "shift_scale > 0, shift_cycles ≥ 1 and initial_level_std > 0 are required".into());
+        if !(o.shift_scale.is_finite() && o.shift_scale > 0.0)
+            || o.shift_cycles == 0
+            || !(o.initial_level_std.is_finite() && o.initial_level_std > 0.0)
+        {
+            return bad(
+                "options",
+                "shift_scale > 0, shift_cycles ≥ 1 and initial_level_std > 0 are required".into(),
+            );
         }
         Ok(Self {
             kind,
@@ -254,7 +300,10 @@ impl ParticleFilter {
     }
 
     fn dims(&self) -> Vec<usize> {
-        self.components.iter().map(|c| c.model.model().dim()).collect()
+        self.components
+            .iter()
+            .map(|c| c.model.model().dim())
+            .collect()
     }
 
     /// Width D of one particle.
@@ -274,7 +323,11 @@ impl ParticleFilter {
 
     /// Effective sample size 1/Σ w² of the current weights.
     pub fn effective_sample_size(&self) -> f64 {
-        1.0 / self.log_weights.iter().map(|l| (2.0 * l).exp()).sum::<f64>()
+        1.0 / self
+            .log_weights
+            .iter()
+            .map(|l| (2.0 * l).exp())
+            .sum::<f64>()
     }
 
     fn rng_for(&self, cycle: u32) -> ChaCha8Rng {
@@ -312,7 +365,7 @@ impl ParticleFilter {
                 } else {
                     // Absolute parameters (the prior is on them directly).
                     let mut theta = vec![0.0; dj];
-                    model.from_local(&local0, 0.0, &mut theta);
+                    model.to_absolute(&local0, 0.0, &mut theta);
                     model.to_local(&theta, t0, &mut row[o..o + dj]);
                 }
                 row[md + j] = p.noise_std.sample(rng).max(1e-300).ln();
@@ -337,13 +390,21 @@ impl ParticleFilter {
     /// likelihood (the filter is left unchanged).
     pub fn step(&mut self, observation: &Observation) -> Result<StepReport, PfError> {
         let m = self.m();
-        super::check_observations(std::slice::from_ref(observation), m).map_err(|reason| PfError::InvalidInput { field: "observation", reason })?;
+        super::check_observations(std::slice::from_ref(observation), m).map_err(|reason| {
+            PfError::InvalidInput {
+                field: "observation",
+                reason,
+            }
+        })?;
         if let Some(c) = self.current_cycle
             && observation.cycle <= c
         {
             return Err(PfError::InvalidInput {
                 field: "observation.cycle",
-                reason: format!("cycle {} is not after the filter's cycle {c}", observation.cycle),
+                reason: format!(
+                    "cycle {} is not after the filter's cycle {c}",
+                    observation.cycle
+                ),
             });
         }
         let mut rng = self.rng_for(observation.cycle);
@@ -358,15 +419,27 @@ impl ParticleFilter {
         let corr_chol = correlation_cholesky(observation.covariance.as_deref(), m);
         let loglik = next.log_likelihoods(observation, &corr_chol);
         // Eq 18 with the predicted weights: d = −ln Σ w_i L_i.
-        let joint: Vec<f64> = next.log_weights.iter().zip(&loglik).map(|(w, l)| w + l).collect();
+        let joint: Vec<f64> = next
+            .log_weights
+            .iter()
+            .zip(&loglik)
+            .map(|(w, l)| w + l)
+            .collect();
         let log_pred = log_sum_exp(&joint);
         if !log_pred.is_finite() {
-            return Err(PfError::ParticleDegeneracy { cycle: observation.cycle });
+            return Err(PfError::ParticleDegeneracy {
+                cycle: observation.cycle,
+            });
         }
         let d_k = -log_pred;
         let threshold = next.threshold_now();
         let anomaly = next.kind == PfKind::ShiftingKernel && threshold.is_some_and(|thr| d_k > thr);
-        let point = DecisionPoint { cycle: observation.cycle, value: d_k, threshold, anomaly };
+        let point = DecisionPoint {
+            cycle: observation.cycle,
+            value: d_k,
+            threshold,
+            anomaly,
+        };
         next.decision.push(point);
         if anomaly {
             next.anomalies.push(observation.cycle);
@@ -380,21 +453,35 @@ impl ParticleFilter {
         let shifting = next.kind == PfKind::ShiftingKernel && next.shift_remaining > 0;
         let resample = ess < next.options.resample_below * next.len() as f64 || shifting;
         if resample {
-            let shift = if shifting { Some(next.shift_sd.clone()) } else { None };
+            let shift = if shifting {
+                Some(next.shift_sd.clone())
+            } else {
+                None
+            };
             next.resample_and_jitter(&mut rng, shift.as_deref());
         }
         if shifting {
             next.shift_remaining -= 1;
         }
         *self = next;
-        Ok(StepReport { cycle: observation.cycle, decision: point, effective_sample_size: ess, resampled: resample })
+        Ok(StepReport {
+            cycle: observation.cycle,
+            decision: point,
+            effective_sample_size: ess,
+            resampled: resample,
+        })
     }
 
     fn threshold_now(&self) -> Option<f64> {
         match self.options.decision_threshold {
             DecisionThreshold::Absolute(v) => Some(v),
             DecisionThreshold::AboveBaseline(delta) => {
-                let normal: Vec<f64> = self.decision.iter().filter(|p| !p.anomaly).map(|p| p.value).collect();
+                let normal: Vec<f64> = self
+                    .decision
+                    .iter()
+                    .filter(|p| !p.anomaly)
+                    .map(|p| p.value)
+                    .collect();
                 if normal.len() < 10 {
                     return None;
                 }
@@ -414,7 +501,7 @@ impl ParticleFilter {
             for (j, c) in self.components.iter().enumerate() {
                 let model = c.model.model();
                 let dj = dims[j];
-                model.from_local(&row[o..o + dj], t_old, &mut theta[..dj]);
+                model.to_absolute(&row[o..o + dj], t_old, &mut theta[..dj]);
                 model.to_local(&theta[..dj], t_new, &mut row[o..o + dj]);
                 o += dj;
             }
@@ -443,7 +530,7 @@ impl ParticleFilter {
                         row[o]
                     } else {
                         let model = c.model.model();
-                        model.from_local(&row[o..o + dj], t, &mut theta[..dj]);
+                        model.to_absolute(&row[o..o + dj], t, &mut theta[..dj]);
                         model.value(&theta[..dj], t)
                     };
                     let ls = row[md + j];
@@ -456,7 +543,10 @@ impl ParticleFilter {
                     q += u[j] * u[j];
                     o += dj;
                 }
-                let v = -0.5 * q - log_sigma - log_det_r - 0.5 * m as f64 * (2.0 * std::f64::consts::PI).ln();
+                let v = -0.5 * q
+                    - log_sigma
+                    - log_det_r
+                    - 0.5 * m as f64 * (2.0 * std::f64::consts::PI).ln();
                 if v.is_nan() { f64::NEG_INFINITY } else { v }
             })
             .collect()
@@ -483,7 +573,7 @@ impl ParticleFilter {
             let model = c.model.model();
             let dj = dims[j];
             let value_at = |local: &[f64], when: f64, theta: &mut [f64]| {
-                model.from_local(local, t, theta);
+                model.to_absolute(local, t, theta);
                 model.value(theta, when)
             };
             let local = mean[o..o + dj].to_vec();
@@ -500,8 +590,14 @@ impl ParticleFilter {
                 let mut down = local.clone();
                 up[k] += h;
                 down[k] -= h;
-                let s = (value_at(&up, t + horizon, &mut theta[..dj]) - value_at(&down, t + horizon, &mut theta[..dj])) / (2.0 * h);
-                sd[o + k] = if s.abs() > 0.0 && s.is_finite() { self.options.shift_scale * e / s.abs() } else { 0.0 };
+                let s = (value_at(&up, t + horizon, &mut theta[..dj])
+                    - value_at(&down, t + horizon, &mut theta[..dj]))
+                    / (2.0 * h);
+                sd[o + k] = if s.abs() > 0.0 && s.is_finite() {
+                    self.options.shift_scale * e / s.abs()
+                } else {
+                    0.0
+                };
             }
             o += dj;
         }
@@ -554,7 +650,12 @@ impl ParticleFilter {
         Ok((0..self.m())
             .map(|j| {
                 let model = self.components[j].model.model();
-                post.samples.iter().enumerate().map(|(s, _)| model.value(post.theta(s, j), t)).sum::<f64>() / post.len() as f64
+                post.samples
+                    .iter()
+                    .enumerate()
+                    .map(|(s, _)| model.value(post.theta(s, j), t))
+                    .sum::<f64>()
+                    / post.len() as f64
             })
             .collect())
     }
@@ -581,13 +682,22 @@ impl ParticleFilter {
                 let mut theta = vec![0.0; md];
                 let mut o = 0;
                 for (j, c) in self.components.iter().enumerate() {
-                    c.model.model().from_local(&row[o..o + dims[j]], t, &mut theta[o..o + dims[j]]);
+                    c.model.model().to_absolute(
+                        &row[o..o + dims[j]],
+                        t,
+                        &mut theta[o..o + dims[j]],
+                    );
                     o += dims[j];
                 }
                 theta
             })
             .collect();
-        Ok(HealthPosterior { components: self.components.clone(), fit_start: first, current_cycle: cur, samples: out })
+        Ok(HealthPosterior {
+            components: self.components.clone(),
+            fit_start: first,
+            current_cycle: cur,
+            samples: out,
+        })
     }
 
     /// Weighted median of each component's observation-noise σ.
@@ -596,14 +706,20 @@ impl ParticleFilter {
         let md: usize = self.dims().iter().sum();
         (0..self.m())
             .map(|j| {
-                let mut v: Vec<(f64, f64)> = self.particles.chunks_exact(d).zip(&self.log_weights).map(|(r, l)| (r[md + j].exp(), l.exp())).collect();
+                let mut v: Vec<(f64, f64)> = self
+                    .particles
+                    .chunks_exact(d)
+                    .zip(&self.log_weights)
+                    .map(|(r, l)| (r[md + j].exp(), l.exp()))
+                    .collect();
                 v.sort_by(|a, b| a.0.total_cmp(&b.0));
                 let mut acc = 0.0;
-                v.iter().find(|(_, w)| {
-                    acc += w;
-                    acc >= 0.5
-                })
-                .map_or(f64::NAN, |x| x.0)
+                v.iter()
+                    .find(|(_, w)| {
+                        acc += w;
+                        acc >= 0.5
+                    })
+                    .map_or(f64::NAN, |x| x.0)
             })
             .collect()
     }
@@ -683,7 +799,13 @@ fn correlation_cholesky(covariance: Option<&[Vec<f64>]>, m: usize) -> [[f64; 3];
     for a in 0..m {
         for b in 0..m {
             let denom = (c[a][a] * c[b][b]).sqrt();
-            r[(a, b)] = if a == b { 1.0 } else if denom > 0.0 && denom.is_finite() { (c[a][b] / denom).clamp(-0.999, 0.999) } else { 0.0 };
+            r[(a, b)] = if a == b {
+                1.0
+            } else if denom > 0.0 && denom.is_finite() {
+                (c[a][b] / denom).clamp(-0.999, 0.999)
+            } else {
+                0.0
+            };
         }
     }
     if let Some(ch) = r.cholesky() {
@@ -720,11 +842,22 @@ mod tests {
 
     #[test]
     fn filter_state_round_trips_through_json_and_replays_identically() {
-        let comp = ComponentModel { parameter: HealthParameter::LoadTorque, model: ModelKind::Exponential };
+        let comp = ComponentModel {
+            parameter: HealthParameter::LoadTorque,
+            model: ModelKind::Exponential,
+        };
         let prior = ComponentPrior::default_for(&comp, 0.05);
-        let opts = ParticleOptions { particles: 300, ..Default::default() };
-        let mut a = ParticleFilter::new(PfKind::Regularized, vec![comp], vec![prior], opts).unwrap();
-        let obs = |k: u32| Observation { cycle: k, values: vec![0.05 * (3.9e-3 * f64::from(k)).exp()], covariance: None };
+        let opts = ParticleOptions {
+            particles: 300,
+            ..Default::default()
+        };
+        let mut a =
+            ParticleFilter::new(PfKind::Regularized, vec![comp], vec![prior], opts).unwrap();
+        let obs = |k: u32| Observation {
+            cycle: k,
+            values: vec![0.05 * (3.9e-3 * f64::from(k)).exp()],
+            covariance: None,
+        };
         for k in 0..5 {
             a.step(&obs(k)).unwrap();
         }

@@ -38,7 +38,10 @@ pub(crate) struct Scenario {
 
 impl Scenario {
     pub fn none(m: usize) -> Self {
-        Self { at: u32::MAX, treatment: vec![Treatment::Fitted; m] }
+        Self {
+            at: u32::MAX,
+            treatment: vec![Treatment::Fitted; m],
+        }
     }
 }
 
@@ -55,12 +58,25 @@ pub(crate) struct Engine<'a> {
 }
 
 impl<'a> Engine<'a> {
-    pub fn new(perf: Performance, nominal: MotorParams, threshold: f64, posterior: &'a HealthPosterior) -> Self {
+    pub fn new(
+        perf: Performance,
+        nominal: MotorParams,
+        threshold: f64,
+        posterior: &'a HealthPosterior,
+    ) -> Self {
         let m = posterior.components.len();
         Self {
-            initial: posterior.components.iter().map(|c| nominal.get(c.parameter)).collect(),
+            initial: posterior
+                .components
+                .iter()
+                .map(|c| nominal.get(c.parameter))
+                .collect(),
             offsets: (0..m).map(|j| posterior.offset(j)).collect(),
-            dims: posterior.components.iter().map(|c| c.model.model().dim()).collect(),
+            dims: posterior
+                .components
+                .iter()
+                .map(|c| c.model.model().dim())
+                .collect(),
             perf,
             nominal,
             threshold,
@@ -78,7 +94,14 @@ impl<'a> Engine<'a> {
             match scenario.treatment[j] {
                 Treatment::Fitted => {}
                 Treatment::Frozen => return self.initial[j],
-                Treatment::Restart => return model.restarted_value(theta, self.initial[j], f64::from(scenario.at), t),
+                Treatment::Restart => {
+                    return model.restarted_value(
+                        theta,
+                        self.initial[j],
+                        f64::from(scenario.at),
+                        t,
+                    );
+                }
             }
         }
         model.value(theta, t)
@@ -95,14 +118,28 @@ impl<'a> Engine<'a> {
     }
 
     /// First cycle in [start, end] at which sample s's S is below the threshold.
-    pub fn system_eol(&self, s: usize, scenario: &Scenario, start: u32, end: u32, guess: u32) -> Option<u32> {
-        first_failure(start, end, guess, |t| self.performance(s, scenario, t) < self.threshold)
+    pub fn system_eol(
+        &self,
+        s: usize,
+        scenario: &Scenario,
+        start: u32,
+        end: u32,
+        guess: u32,
+    ) -> Option<u32> {
+        first_failure(start, end, guess, |t| {
+            self.performance(s, scenario, t) < self.threshold
+        })
     }
 }
 
 /// Smallest t in [start, end] with `failed(t)`, assuming `failed` switches once from false to
 /// true (see the module docs); `guess` is where the search starts.
-pub(crate) fn first_failure(start: u32, end: u32, guess: u32, mut failed: impl FnMut(u32) -> bool) -> Option<u32> {
+pub(crate) fn first_failure(
+    start: u32,
+    end: u32,
+    guess: u32,
+    mut failed: impl FnMut(u32) -> bool,
+) -> Option<u32> {
     if failed(start) {
         return Some(start);
     }

@@ -25,8 +25,11 @@ mod engine;
 
 use crate::core::degradation::fpt::{NaiveBayesOptions, first_prediction_time};
 use crate::core::degradation::mcmc::{McmcDiagnostics, McmcError, McmcOptions, fit_mcmc};
-use crate::core::degradation::particle::{ComponentPrior, DecisionPoint, ParticleFilter, ParticleOptions, PfError, PfKind};
+use crate::core::degradation::particle::{
+    ComponentPrior, DecisionPoint, ParticleFilter, ParticleOptions, PfError, PfKind,
+};
 use crate::core::degradation::{ComponentModel, HealthPosterior, ModelKind, Observation};
+use crate::core::estimate::CycleEstimate;
 use crate::core::physics::{HealthParameter, Integrator};
 use crate::core::spec::MotorSpec;
 use crate::core::uncertain::{Interval, Samples};
@@ -62,7 +65,9 @@ impl Method {
 
     /// Parses the CLI name.
     pub fn parse(name: &str) -> Option<Self> {
-        [Self::Mcmc, Self::Pf, Self::Rpf, Self::Skpf].into_iter().find(|m| m.as_str() == name)
+        [Self::Mcmc, Self::Pf, Self::Rpf, Self::Skpf]
+            .into_iter()
+            .find(|m| m.as_str() == name)
     }
 }
 
@@ -165,7 +170,10 @@ pub struct CycleInterval {
 impl CycleInterval {
     /// Type-1 quantiles of cycle samples (`None` = beyond the horizon, sorts last).
     pub fn from_samples(values: &[Option<u32>], level: f64) -> Self {
-        let mut v: Vec<u64> = values.iter().map(|x| x.map_or(u64::MAX, u64::from)).collect();
+        let mut v: Vec<u64> = values
+            .iter()
+            .map(|x| x.map_or(u64::MAX, u64::from))
+            .collect();
         v.sort_unstable();
         let q = |p: f64| -> Option<u32> {
             if v.is_empty() {
@@ -175,7 +183,11 @@ impl CycleInterval {
             u32::try_from(v[k]).ok()
         };
         let a = (1.0 - level) / 2.0;
-        Self { median: q(0.5), lower: q(a), upper: q(1.0 - a) }
+        Self {
+            median: q(0.5),
+            lower: q(a),
+            upper: q(1.0 - a),
+        }
     }
 
     /// True if `x` is inside [lower, upper] (an open upper bound counts as +∞).
@@ -185,7 +197,11 @@ impl CycleInterval {
 
     fn minus(self, c: u32) -> Self {
         let f = |x: Option<u32>| x.map(|v| v.saturating_sub(c));
-        Self { median: f(self.median), lower: f(self.lower), upper: f(self.upper) }
+        Self {
+            median: f(self.median),
+            lower: f(self.lower),
+            upper: f(self.upper),
+        }
     }
 }
 
@@ -409,17 +425,25 @@ impl From<McmcError> for PrognosisError {
     fn from(e: McmcError) -> Self {
         match e {
             McmcError::Cancelled => Self::Cancelled,
-            McmcError::TooFewObservations { needed, got } => Self::TooFewObservations { needed, got },
+            McmcError::TooFewObservations { needed, got } => {
+                Self::TooFewObservations { needed, got }
+            }
             other => Self::Mcmc(other),
         }
     }
 }
 
 /// The motor's components with the chosen models.
-pub fn components_for(spec: &MotorSpec, models: &BTreeMap<HealthParameter, ModelKind>) -> Vec<ComponentModel> {
+pub fn components_for(
+    spec: &MotorSpec,
+    models: &BTreeMap<HealthParameter, ModelKind>,
+) -> Vec<ComponentModel> {
     spec.health_parameters
         .iter()
-        .map(|p| ComponentModel { parameter: *p, model: models.get(p).copied().unwrap_or(ModelKind::default_for(*p)) })
+        .map(|p| ComponentModel {
+            parameter: *p,
+            model: models.get(p).copied().unwrap_or(ModelKind::default_for(*p)),
+        })
         .collect()
 }
 
@@ -434,14 +458,20 @@ pub fn particle_filter_for(
     options: ParticleOptions,
 ) -> Result<ParticleFilter, PfError> {
     let components = components_for(spec, models);
-    let priors = components.iter().map(|c| ComponentPrior::default_for(c, spec.model.get(c.parameter))).collect();
+    let priors = components
+        .iter()
+        .map(|c| ComponentPrior::default_for(c, spec.model.get(c.parameter)))
+        .collect();
     ParticleFilter::new(kind, components, priors, options)
 }
 
 fn validate_options(opts: &PrognosisOptions) -> Result<(), PrognosisError> {
     let bad = |field, reason: String| Err(PrognosisError::InvalidInput { field, reason });
     if !(opts.interval > 0.0 && opts.interval < 1.0) {
-        return bad("interval", format!("must be in (0, 1), got {}", opts.interval));
+        return bad(
+            "interval",
+            format!("must be in (0, 1), got {}", opts.interval),
+        );
     }
     if opts.samples < 10 {
         return bad("samples", format!("must be ≥ 10, got {}", opts.samples));
@@ -450,7 +480,10 @@ fn validate_options(opts: &PrognosisOptions) -> Result<(), PrognosisError> {
         return bad("horizon", "must be ≥ 1".into());
     }
     if opts.band_samples == 0 || opts.band_points < 2 || opts.what_if_samples == 0 {
-        return bad("band_samples", "band_samples ≥ 1, band_points ≥ 2 and what_if_samples ≥ 1 are required".into());
+        return bad(
+            "band_samples",
+            "band_samples ≥ 1, band_points ≥ 2 and what_if_samples ≥ 1 are required".into(),
+        );
     }
     Ok(())
 }
@@ -470,11 +503,22 @@ pub fn prognose_observations(
 ) -> Result<Prognosis, PrognosisError> {
     validate_options(opts)?;
     let m = spec.health_parameters.len();
-    crate::core::degradation::check_observations(observations, m)
-        .map_err(|reason| PrognosisError::InvalidInput { field: "observations", reason })?;
-    let last = observations.last().ok_or(PrognosisError::TooFewObservations { needed: 4, got: 0 })?.cycle;
+    crate::core::degradation::check_observations(observations, m).map_err(|reason| {
+        PrognosisError::InvalidInput {
+            field: "observations",
+            reason,
+        }
+    })?;
+    let last = observations
+        .last()
+        .ok_or(PrognosisError::TooFewObservations { needed: 4, got: 0 })?
+        .cycle;
     let current = opts.current_cycle.unwrap_or(last);
-    let mut data: Vec<Observation> = observations.iter().filter(|o| o.cycle <= current).cloned().collect();
+    let mut data: Vec<Observation> = observations
+        .iter()
+        .filter(|o| o.cycle <= current)
+        .cloned()
+        .collect();
     let components = components_for(spec, &opts.models);
 
     let fpt = match opts.first_prediction_time {
@@ -483,7 +527,11 @@ pub fn prognose_observations(
         FirstPredictionTime::Auto => (0..m)
             .filter_map(|j| {
                 let series: Vec<(u32, f64)> = data.iter().map(|o| (o.cycle, o.values[j])).collect();
-                first_prediction_time(&series, components[j].parameter.degradation_sign(), &NaiveBayesOptions::default())
+                first_prediction_time(
+                    &series,
+                    components[j].parameter.degradation_sign(),
+                    &NaiveBayesOptions::default(),
+                )
             })
             .min(),
     };
@@ -492,19 +540,32 @@ pub fn prognose_observations(
     }
     let needed = 4;
     if data.len() < needed {
-        return Err(PrognosisError::TooFewObservations { needed, got: data.len() });
+        return Err(PrognosisError::TooFewObservations {
+            needed,
+            got: data.len(),
+        });
     }
     let fit_progress = |f: f64| progress(0.6 * f);
     let (mut posterior, fit) = match opts.method {
         Method::Mcmc => {
-            let mo = McmcOptions { samples: opts.samples, chains: opts.mcmc_chains, burn_in: opts.mcmc_burn_in, thin: 1, seed: opts.seed };
+            let mo = McmcOptions {
+                samples: opts.samples,
+                chains: opts.mcmc_chains,
+                burn_in: opts.mcmc_burn_in,
+                thin: 1,
+                seed: opts.seed,
+            };
             let fit = fit_mcmc(&components, &data, &mo, &fit_progress)?;
             let summary = FitSummary {
                 method: opts.method,
                 fit_start: data[0].cycle,
                 observations: data.len(),
                 samples: fit.posterior.len(),
-                noise_std: components.iter().map(|c| c.parameter).zip(fit.noise_std.iter().copied()).collect(),
+                noise_std: components
+                    .iter()
+                    .map(|c| c.parameter)
+                    .zip(fit.noise_std.iter().copied())
+                    .collect(),
                 mcmc: Some(fit.diagnostics),
                 noise_correlation: Some(fit.noise_correlation),
                 effective_sample_size: None,
@@ -519,7 +580,11 @@ pub fn prognose_observations(
                 Method::Rpf => PfKind::Regularized,
                 _ => PfKind::ShiftingKernel,
             };
-            let po = ParticleOptions { particles: opts.samples, seed: opts.seed, ..opts.particle.clone() };
+            let po = ParticleOptions {
+                particles: opts.samples,
+                seed: opts.seed,
+                ..opts.particle.clone()
+            };
             let mut pf = particle_filter_for(spec, kind, &opts.models, po)?;
             for (k, o) in data.iter().enumerate() {
                 pf.step(o)?;
@@ -532,7 +597,11 @@ pub fn prognose_observations(
                 fit_start: data[0].cycle,
                 observations: data.len(),
                 samples: opts.samples,
-                noise_std: components.iter().map(|c| c.parameter).zip(pf.noise_std()).collect(),
+                noise_std: components
+                    .iter()
+                    .map(|c| c.parameter)
+                    .zip(pf.noise_std())
+                    .collect(),
                 mcmc: None,
                 noise_correlation: None,
                 effective_sample_size: Some(pf.effective_sample_size()),
@@ -545,6 +614,59 @@ pub fn prognose_observations(
     posterior.current_cycle = current;
     let report = report_from_posterior(spec, &posterior, opts, fit, &|f| progress(0.6 + 0.4 * f))?;
     Ok(Prognosis { report, posterior })
+}
+
+/// The observation of one cycle from its EKF estimate: the means in `spec.health_parameters`
+/// order, with the estimate's covariance.
+///
+/// # Errors
+/// [`PrognosisError::InvalidInput`] if the estimate lacks one of the motor's parameters.
+pub fn observation_from_estimate(
+    spec: &MotorSpec,
+    cycle: u32,
+    estimate: &CycleEstimate,
+) -> Result<Observation, PrognosisError> {
+    let values = spec
+        .health_parameters
+        .iter()
+        .map(|p| {
+            estimate
+                .mean(*p)
+                .ok_or_else(|| PrognosisError::InvalidInput {
+                    field: "estimates",
+                    reason: format!("the estimate of cycle {cycle} has no {p}"),
+                })
+        })
+        .collect::<Result<Vec<f64>, _>>()?;
+    let m = values.len();
+    let covariance = (estimate.covariance.len() == m
+        && estimate.covariance.iter().all(|r| r.len() == m))
+    .then(|| estimate.covariance.clone());
+    Ok(Observation {
+        cycle,
+        values,
+        covariance,
+    })
+}
+
+/// Fits and reports from the per-cycle EKF estimates of a motor (what the CLI `prognose` and
+/// the service call). `estimates` must be in increasing cycle order; see
+/// [`prognose_observations`] for the rest.
+///
+/// # Errors
+/// As [`prognose_observations`], plus [`PrognosisError::InvalidInput`] for an estimate that
+/// lacks a health parameter of the motor.
+pub fn prognose(
+    spec: &MotorSpec,
+    estimates: &[(u32, CycleEstimate)],
+    opts: &PrognosisOptions,
+    progress: &dyn Fn(f64) -> bool,
+) -> Result<Prognosis, PrognosisError> {
+    let observations = estimates
+        .iter()
+        .map(|(c, e)| observation_from_estimate(spec, *c, e))
+        .collect::<Result<Vec<_>, _>>()?;
+    prognose_observations(spec, &observations, opts, progress)
 }
 
 fn pick(n: usize, k: usize) -> Vec<usize> {
@@ -593,7 +715,10 @@ pub fn report_from_posterior(
         eol.push(e);
     }
     let eol_interval = CycleInterval::from_samples(&eol, level);
-    let eol_f: Vec<f64> = eol.iter().map(|e| e.map_or(f64::INFINITY, f64::from)).collect();
+    let eol_f: Vec<f64> = eol
+        .iter()
+        .map(|e| e.map_or(f64::INFINITY, f64::from))
+        .collect();
     let eol_samples = Samples::new(eol_f);
     let system = SystemPrognosis {
         initial: s0,
@@ -604,7 +729,10 @@ pub fn report_from_posterior(
         survival: opts
             .survival_horizons
             .iter()
-            .map(|&c| Survival { cycles: c, probability: eol_samples.fraction_above(f64::from(current) + f64::from(c)) })
+            .map(|&c| Survival {
+                cycles: c,
+                probability: eol_samples.fraction_above(f64::from(current) + f64::from(c)),
+            })
             .collect(),
         beyond_horizon: eol.iter().filter(|e| e.is_none()).count() as f64 / n as f64,
     };
@@ -614,7 +742,9 @@ pub fn report_from_posterior(
     for (j, c) in posterior.components.iter().enumerate() {
         let p = c.parameter;
         let h0 = spec.model.get(p);
-        let now: Vec<f64> = (0..n).map(|s| engine.component(s, j, &none, f64::from(current))).collect();
+        let now: Vec<f64> = (0..n)
+            .map(|s| engine.component(s, j, &none, f64::from(current)))
+            .collect();
         let h_now = Samples::new(now).median().unwrap_or(f64::NAN);
         let thr = perf.component_threshold(&spec.model, p, threshold).ok();
         let (eol_c, rul_c, hi) = match thr {
@@ -623,7 +753,9 @@ pub fn report_from_posterior(
                 let mut g = current.saturating_add(1);
                 let e: Vec<Option<u32>> = (0..n)
                     .map(|s| {
-                        let r = engine::first_failure(current, end, g, |t| sign * (engine.component(s, j, &none, f64::from(t)) - thr) > 0.0);
+                        let r = engine::first_failure(current, end, g, |t| {
+                            sign * (engine.component(s, j, &none, f64::from(t)) - thr) > 0.0
+                        });
                         if let Some(r) = r {
                             g = r;
                         }
@@ -631,12 +763,25 @@ pub fn report_from_posterior(
                     })
                     .collect();
                 let ci = CycleInterval::from_samples(&e, level);
-                let hi = if h0 != thr { Some((h0 - h_now) / (h0 - thr)) } else { None };
+                let hi = if h0 != thr {
+                    Some((h0 - h_now) / (h0 - thr))
+                } else {
+                    None
+                };
                 (Some(ci), Some(ci.minus(current)), hi)
             }
             None => (None, None, None),
         };
-        components.push(ComponentPrognosis { parameter: p, model: c.model, initial: h0, current: h_now, threshold: thr, health_index: hi, eol: eol_c, rul: rul_c });
+        components.push(ComponentPrognosis {
+            parameter: p,
+            model: c.model,
+            initial: h0,
+            current: h_now,
+            threshold: thr,
+            health_index: hi,
+            eol: eol_c,
+            rul: rul_c,
+        });
     }
     let critical_component = components
         .iter()
@@ -648,7 +793,11 @@ pub fn report_from_posterior(
     }
 
     // What-if: every single component and all together, both modes.
-    let mut sets: Vec<Vec<HealthParameter>> = posterior.components.iter().map(|c| vec![c.parameter]).collect();
+    let mut sets: Vec<Vec<HealthParameter>> = posterior
+        .components
+        .iter()
+        .map(|c| vec![c.parameter])
+        .collect();
     if m > 1 {
         sets.push(posterior.components.iter().map(|c| c.parameter).collect());
     }
@@ -660,7 +809,9 @@ pub fn report_from_posterior(
             if !progress(0.55 + 0.35 * what_if.len() as f64 / total as f64) {
                 return Err(PrognosisError::Cancelled);
             }
-            what_if.push(run_what_if(&engine, &eol, &subset, set, mode, current, end, level));
+            what_if.push(run_what_if(
+                &engine, &eol, &subset, set, mode, current, end, level,
+            ));
         }
     }
     let replacement_ranking = [ReplacementMode::Frozen, ReplacementMode::Restart]
@@ -669,10 +820,19 @@ pub fn report_from_posterior(
             let mut singles: Vec<(f64, HealthParameter)> = what_if
                 .iter()
                 .filter(|w| w.mode == mode && w.replace.len() == 1)
-                .map(|w| (w.added_life.map_or(f64::NEG_INFINITY, |a| a.median), w.replace[0]))
+                .map(|w| {
+                    (
+                        w.added_life.map_or(f64::NEG_INFINITY, |a| a.median),
+                        w.replace[0],
+                    )
+                })
                 .collect();
             singles.sort_by(|a, b| b.0.total_cmp(&a.0));
-            ReplacementRanking { mode, ranked: singles.iter().map(|x| x.1).collect(), added_life_median: singles.iter().map(|x| x.0).collect() }
+            ReplacementRanking {
+                mode,
+                ranked: singles.iter().map(|x| x.1).collect(),
+                added_life_median: singles.iter().map(|x| x.0).collect(),
+            }
         })
         .collect();
 
@@ -680,16 +840,26 @@ pub fn report_from_posterior(
     let band_idx = pick(n, opts.band_samples);
     let last_finite = eol.iter().flatten().copied().max().unwrap_or(current);
     let band_end = eol_interval.upper.unwrap_or(last_finite).max(current + 1);
-    let band_end = band_end.saturating_add((band_end - posterior.fit_start.min(band_end)) / 10 + 1).min(end);
+    let band_end = band_end
+        .saturating_add((band_end - posterior.fit_start.min(band_end)) / 10 + 1)
+        .min(end);
     let start = posterior.fit_start.min(current);
     let span = band_end - start;
     let stride = (span.div_ceil(opts.band_points as u32 - 1)).max(1);
     let mut points = Vec::new();
     let mut t = start;
     loop {
-        let vals: Vec<f64> = band_idx.iter().map(|&s| engine.performance(s, &none, t)).collect();
+        let vals: Vec<f64> = band_idx
+            .iter()
+            .map(|&s| engine.performance(s, &none, t))
+            .collect();
         if let Some(iv) = Samples::new(vals).interval(level) {
-            points.push(BandPoint { cycle: t, median: iv.median, lower: iv.lower, upper: iv.upper });
+            points.push(BandPoint {
+                cycle: t,
+                median: iv.median,
+                lower: iv.lower,
+                upper: iv.upper,
+            });
         }
         if t >= band_end {
             break;
@@ -710,7 +880,11 @@ pub fn report_from_posterior(
         critical_component,
         what_if,
         replacement_ranking,
-        performance_band: PerformanceBand { samples: band_idx.len(), stride, points },
+        performance_band: PerformanceBand {
+            samples: band_idx.len(),
+            stride,
+            points,
+        },
         fit,
     })
 }
@@ -773,18 +947,32 @@ fn run_what_if(
 
 fn check_posterior(spec: &MotorSpec, posterior: &HealthPosterior) -> Result<(), PrognosisError> {
     if posterior.is_empty() {
-        return Err(PrognosisError::InvalidInput { field: "posterior", reason: "has no samples".into() });
-    }
-    let d = posterior.dim();
-    if let Some((i, s)) = posterior.samples.iter().enumerate().find(|(_, s)| s.len() != d || s.iter().any(|v| !v.is_finite())) {
         return Err(PrognosisError::InvalidInput {
             field: "posterior",
-            reason: format!("sample {i} has {} values (expected {d}) or a non-finite one", s.len()),
+            reason: "has no samples".into(),
+        });
+    }
+    let d = posterior.dim();
+    if let Some((i, s)) = posterior
+        .samples
+        .iter()
+        .enumerate()
+        .find(|(_, s)| s.len() != d || s.iter().any(|v| !v.is_finite()))
+    {
+        return Err(PrognosisError::InvalidInput {
+            field: "posterior",
+            reason: format!(
+                "sample {i} has {} values (expected {d}) or a non-finite one",
+                s.len()
+            ),
         });
     }
     for c in &posterior.components {
         if !spec.health_parameters.contains(&c.parameter) {
-            return Err(PrognosisError::InvalidInput { field: "posterior", reason: format!("{} is not a health parameter of the motor", c.parameter) });
+            return Err(PrognosisError::InvalidInput {
+                field: "posterior",
+                reason: format!("{} is not a health parameter of the motor", c.parameter),
+            });
         }
     }
     Ok(())
@@ -797,14 +985,23 @@ fn check_posterior(spec: &MotorSpec, posterior: &HealthPosterior) -> Result<(), 
 ///
 /// # Panics
 /// If `j` is not a component index of the posterior.
-pub fn component_crossings(posterior: &HealthPosterior, j: usize, threshold: f64, sign: f64, from: u32, horizon: u32) -> Vec<Option<u32>> {
+pub fn component_crossings(
+    posterior: &HealthPosterior,
+    j: usize,
+    threshold: f64,
+    sign: f64,
+    from: u32,
+    horizon: u32,
+) -> Vec<Option<u32>> {
     let model = posterior.components[j].model.model();
     let end = from.saturating_add(horizon);
     let mut guess = from.saturating_add(1);
     (0..posterior.len())
         .map(|s| {
             let theta = posterior.theta(s, j);
-            let r = engine::first_failure(from, end, guess, |t| sign * (model.value(theta, f64::from(t)) - threshold) > 0.0);
+            let r = engine::first_failure(from, end, guess, |t| {
+                sign * (model.value(theta, f64::from(t)) - threshold) > 0.0
+            });
             if let Some(r) = r {
                 guess = r;
             }
@@ -827,7 +1024,11 @@ pub struct WhatIfOptions {
 
 impl Default for WhatIfOptions {
     fn default() -> Self {
-        Self { interval: 0.95, horizon: 5000, samples: None }
+        Self {
+            interval: 0.95,
+            horizon: 5000,
+            samples: None,
+        }
     }
 }
 
@@ -837,22 +1038,40 @@ impl Default for WhatIfOptions {
 /// [`PrognosisError::InvalidInput`] if `replace` is empty or names a parameter that is not in
 /// the posterior, if `at_cycle` is before the posterior's current cycle, or the posterior is
 /// unusable.
-pub fn what_if(spec: &MotorSpec, posterior: &HealthPosterior, request: &WhatIfRequest, opts: &WhatIfOptions) -> Result<WhatIfResult, PrognosisError> {
+pub fn what_if(
+    spec: &MotorSpec,
+    posterior: &HealthPosterior,
+    request: &WhatIfRequest,
+    opts: &WhatIfOptions,
+) -> Result<WhatIfResult, PrognosisError> {
     check_posterior(spec, posterior)?;
     let bad = |field, reason: String| Err(PrognosisError::InvalidInput { field, reason });
     if request.replace.is_empty() {
         return bad("replace", "name at least one component".into());
     }
-    if let Some(p) = request.replace.iter().find(|p| !posterior.components.iter().any(|c| c.parameter == **p)) {
-        return bad("replace", format!("{p} is not a fitted component of this motor"));
+    if let Some(p) = request
+        .replace
+        .iter()
+        .find(|p| !posterior.components.iter().any(|c| c.parameter == **p))
+    {
+        return bad(
+            "replace",
+            format!("{p} is not a fitted component of this motor"),
+        );
     }
     if !(opts.interval > 0.0 && opts.interval < 1.0) {
-        return bad("interval", format!("must be in (0, 1), got {}", opts.interval));
+        return bad(
+            "interval",
+            format!("must be in (0, 1), got {}", opts.interval),
+        );
     }
     let current = posterior.current_cycle;
     let at = request.at_cycle.unwrap_or(current);
     if at < current {
-        return bad("at_cycle", format!("{at} is before the fit's current cycle {current}"));
+        return bad(
+            "at_cycle",
+            format!("{at} is before the fit's current cycle {current}"),
+        );
     }
     let (_, threshold) = spec.initial_performance_and_threshold();
     let engine = Engine::new(spec.performance_model(), spec.model, threshold, posterior);
@@ -868,5 +1087,14 @@ pub fn what_if(spec: &MotorSpec, posterior: &HealthPosterior, request: &WhatIfRe
             g = e;
         }
     }
-    Ok(run_what_if(&engine, &base, &subset, &request.replace, request.mode, at, at.saturating_add(opts.horizon), opts.interval))
+    Ok(run_what_if(
+        &engine,
+        &base,
+        &subset,
+        &request.replace,
+        request.mode,
+        at,
+        at.saturating_add(opts.horizon),
+        opts.interval,
+    ))
 }
