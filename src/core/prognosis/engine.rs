@@ -117,68 +117,99 @@ impl<'a> Engine<'a> {
         self.perf.evaluate(&p)
     }
 
-    /// First cycle in [start, end] at which sample s's S is below the threshold.
+    /// First cycle in [start, end] at which sample s's S is below the threshold (see
+    /// [`first_failure`] for `guess` and `start_failed`).
     pub fn system_eol(
         &self,
         s: usize,
         scenario: &Scenario,
         start: u32,
         end: u32,
-        guess: u32,
+        guess: Guess,
+        start_failed: Option<bool>,
     ) -> Option<u32> {
-        first_failure(start, end, guess, |t| {
+        first_failure(start, end, guess, start_failed, |t| {
             self.performance(s, scenario, t) < self.threshold
         })
     }
 }
 
+/// Where the crossing search of a sample starts: near the previous sample's crossing, or, if
+/// the previous sample never failed, by probing the end of the horizon first (one evaluation
+/// for a sample that does not fail either).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Guess {
+    /// Start at this cycle.
+    Near(u32),
+    /// Probe the horizon end first.
+    Never,
+}
+
+impl Guess {
+    /// The guess for the next sample after a search returned `r`.
+    pub fn after(r: Option<u32>) -> Self {
+        r.map_or(Self::Never, Self::Near)
+    }
+}
+
 /// Smallest t in [start, end] with `failed(t)`, assuming `failed` switches once from false to
-/// true (see the module docs); `guess` is where the search starts.
+/// true (see the module docs). `start_failed` is `failed(start)` if the caller knows it.
 pub(crate) fn first_failure(
     start: u32,
     end: u32,
-    guess: u32,
+    guess: Guess,
+    start_failed: Option<bool>,
     mut failed: impl FnMut(u32) -> bool,
 ) -> Option<u32> {
-    if failed(start) {
+    if start_failed.unwrap_or_else(|| failed(start)) {
         return Some(start);
     }
     if start >= end {
         return None;
     }
     let mut good = start;
-    let g = guess.clamp(start + 1, end);
     let mut bad;
-    if failed(g) {
-        bad = g;
-        let mut step = 4u32;
-        while bad - good > 1 {
-            let q = bad.saturating_sub(step);
-            if q <= good {
-                break;
-            }
-            if failed(q) {
-                bad = q;
-                step = step.saturating_mul(2);
-            } else {
-                good = q;
-                break;
-            }
-        }
-    } else {
-        good = g;
-        let mut step = 4u32;
-        loop {
-            if good >= end {
+    match guess {
+        Guess::Never => {
+            if !failed(end) {
                 return None;
             }
-            let q = good.saturating_add(step).min(end);
-            if failed(q) {
-                bad = q;
-                break;
+            bad = end;
+        }
+        Guess::Near(guess) => {
+            let g = guess.clamp(start + 1, end);
+            if failed(g) {
+                bad = g;
+                let mut step = 4u32;
+                while bad - good > 1 {
+                    let q = bad.saturating_sub(step);
+                    if q <= good {
+                        break;
+                    }
+                    if failed(q) {
+                        bad = q;
+                        step = step.saturating_mul(2);
+                    } else {
+                        good = q;
+                        break;
+                    }
+                }
+            } else {
+                good = g;
+                let mut step = 4u32;
+                loop {
+                    if good >= end {
+                        return None;
+                    }
+                    let q = good.saturating_add(step).min(end);
+                    if failed(q) {
+                        bad = q;
+                        break;
+                    }
+                    good = q;
+                    step = step.saturating_mul(2);
+                }
             }
-            good = q;
-            step = step.saturating_mul(2);
         }
     }
     while bad - good > 1 {
@@ -201,7 +232,7 @@ mod tests {
         for truth in [0u32, 1, 5, 37, 364, 999, 1000] {
             for guess in [0u32, 3, 360, 370, 2000] {
                 let mut evals = 0;
-                let r = first_failure(0, 1000, guess, |t| {
+                let r = first_failure(0, 1000, Guess::Near(guess), None, |t| {
                     evals += 1;
                     t >= truth
                 });
@@ -209,12 +240,31 @@ mod tests {
                 assert!(evals <= 25, "{evals} evaluations");
             }
         }
-        assert_eq!(first_failure(0, 1000, 10, |t| t >= 5000), None);
+        assert_eq!(
+            first_failure(0, 1000, Guess::Near(10), None, |t| t >= 5000),
+            None
+        );
+        // After a sample that never failed: one probe at the end decides a non-failing sample,
+        // and a failing one is still found exactly.
         let mut evals = 0;
-        first_failure(109, 5000, 366, |t| {
+        let never = first_failure(0, 1000, Guess::Never, Some(false), |t| {
+            evals += 1;
+            t >= 5000
+        });
+        assert_eq!((never, evals), (None, 1));
+        assert_eq!(
+            first_failure(0, 1000, Guess::Never, Some(false), |t| t >= 377),
+            Some(377)
+        );
+        assert_eq!(
+            first_failure(0, 1000, Guess::Near(3), Some(true), |_| false),
+            Some(0)
+        );
+        let mut evals = 0;
+        first_failure(109, 5000, Guess::Near(366), Some(false), |t| {
             evals += 1;
             t >= 364
         });
-        assert!(evals <= 6, "near guess: {evals}");
+        assert!(evals <= 5, "near guess: {evals}");
     }
 }

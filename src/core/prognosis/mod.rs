@@ -33,7 +33,7 @@ use crate::core::estimate::CycleEstimate;
 use crate::core::physics::{HealthParameter, Integrator};
 use crate::core::spec::MotorSpec;
 use crate::core::uncertain::{Interval, Samples};
-use engine::{Engine, Scenario, Treatment};
+use engine::{Engine, Guess, Scenario, Treatment};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -122,7 +122,7 @@ pub struct PrognosisOptions {
     pub survival_horizons: Vec<u32>,
     /// Samples used for the S band (default 200).
     pub band_samples: usize,
-    /// Maximum number of cycles in the S band (default 100; the stride is chosen to fit).
+    /// Maximum number of cycles in the S band (default 60; the stride is chosen to fit).
     pub band_points: usize,
     /// Samples used for each what-if scenario (default 2000).
     pub what_if_samples: usize,
@@ -147,7 +147,7 @@ impl Default for PrognosisOptions {
             horizon: 5000,
             survival_horizons: vec![10, 50, 100],
             band_samples: 200,
-            band_points: 100,
+            band_points: 60,
             what_if_samples: 2000,
             mcmc_chains: 4,
             mcmc_burn_in: 2000,
@@ -702,16 +702,15 @@ pub fn report_from_posterior(
     // System EOL per sample (and S now).
     let mut eol: Vec<Option<u32>> = Vec::with_capacity(n);
     let mut s_now = Vec::with_capacity(n);
-    let mut guess = current.saturating_add(1);
+    let mut guess = Guess::Near(current.saturating_add(1));
     for s in 0..n {
         if s % 512 == 0 && !progress(0.5 * s as f64 / n as f64) {
             return Err(PrognosisError::Cancelled);
         }
-        s_now.push(engine.performance(s, &none, current));
-        let e = engine.system_eol(s, &none, current, end, guess);
-        if let Some(e) = e {
-            guess = e;
-        }
+        let now = engine.performance(s, &none, current);
+        s_now.push(now);
+        let e = engine.system_eol(s, &none, current, end, guess, Some(now < threshold));
+        guess = Guess::after(e);
         eol.push(e);
     }
     let eol_interval = CycleInterval::from_samples(&eol, level);
@@ -750,15 +749,13 @@ pub fn report_from_posterior(
         let (eol_c, rul_c, hi) = match thr {
             Some(thr) => {
                 let sign = p.degradation_sign();
-                let mut g = current.saturating_add(1);
+                let mut g = Guess::Near(current.saturating_add(1));
                 let e: Vec<Option<u32>> = (0..n)
                     .map(|s| {
-                        let r = engine::first_failure(current, end, g, |t| {
+                        let r = engine::first_failure(current, end, g, None, |t| {
                             sign * (engine.component(s, j, &none, f64::from(t)) - thr) > 0.0
                         });
-                        if let Some(r) = r {
-                            g = r;
-                        }
+                        g = Guess::after(r);
                         r
                     })
                     .collect();
@@ -916,18 +913,19 @@ fn run_what_if(
         })
         .collect();
     let scenario = Scenario { at, treatment };
-    let mut guess = at.saturating_add(1);
+    let mut guess = Guess::Near(at.saturating_add(1));
     let mut new_eol = Vec::with_capacity(subset.len());
     let mut added = Vec::new();
     for &s in subset {
         // Failing before the replacement: the replacement comes too late.
         let e = match base_eol[s] {
             Some(b) if b < at => Some(b),
-            _ => engine.system_eol(s, &scenario, at, end, guess),
+            _ => {
+                let e = engine.system_eol(s, &scenario, at, end, guess, None);
+                guess = Guess::after(e);
+                e
+            }
         };
-        if let Some(e) = e {
-            guess = e;
-        }
         if let (Some(e), Some(b)) = (e, base_eol[s]) {
             added.push(f64::from(e) - f64::from(b));
         }
@@ -995,16 +993,14 @@ pub fn component_crossings(
 ) -> Vec<Option<u32>> {
     let model = posterior.components[j].model.model();
     let end = from.saturating_add(horizon);
-    let mut guess = from.saturating_add(1);
+    let mut guess = Guess::Near(from.saturating_add(1));
     (0..posterior.len())
         .map(|s| {
             let theta = posterior.theta(s, j);
-            let r = engine::first_failure(from, end, guess, |t| {
+            let r = engine::first_failure(from, end, guess, None, |t| {
                 sign * (model.value(theta, f64::from(t)) - threshold) > 0.0
             });
-            if let Some(r) = r {
-                guess = r;
-            }
+            guess = Guess::after(r);
             r
         })
         .collect()
@@ -1080,12 +1076,10 @@ pub fn what_if(
     let end = current.saturating_add(opts.horizon);
     let none = Scenario::none(posterior.components.len());
     let mut base = vec![None; n];
-    let mut g = current.saturating_add(1);
+    let mut g = Guess::Near(current.saturating_add(1));
     for &s in &subset {
-        base[s] = engine.system_eol(s, &none, current, end, g);
-        if let Some(e) = base[s] {
-            g = e;
-        }
+        base[s] = engine.system_eol(s, &none, current, end, g, None);
+        g = Guess::after(base[s]);
     }
     Ok(run_what_if(
         &engine,
