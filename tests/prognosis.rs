@@ -523,3 +523,135 @@ fn case3_coverage_over_50_seeds_with_the_real_ekf() {
     );
     assert!(picp >= 0.9, "coverage {picp}");
 }
+
+#[test]
+fn incremental_particle_filter_matches_the_batch_fit_through_stored_state() {
+    use motor_phm::core::degradation::particle::{ParticleFilter, ParticleOptions, PfKind};
+    use motor_phm::core::prognosis::{
+        observation_from_estimate, particle_filter_for, prognose, rul_summary,
+    };
+    use std::collections::BTreeMap;
+    let s = spec(3);
+    let est = ekf_estimates(3, 109, 2);
+    let samples = 3000;
+    let batch = prognose(
+        &s,
+        &est,
+        &PrognosisOptions {
+            method: Method::Skpf,
+            samples,
+            seed: 9,
+            what_if_samples: 50,
+            ..Default::default()
+        },
+        &|_| true,
+    )
+    .unwrap();
+    // The service: one upload per cycle, the filter state stored as JSON in between.
+    let pf = particle_filter_for(
+        &s,
+        PfKind::ShiftingKernel,
+        &BTreeMap::new(),
+        ParticleOptions {
+            particles: samples,
+            seed: 9,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let mut stored = serde_json::to_string(&pf).unwrap();
+    for (cycle, e) in &est {
+        let mut pf: ParticleFilter = serde_json::from_str(&stored).unwrap();
+        pf.step(&observation_from_estimate(&s, *cycle, e).unwrap())
+            .unwrap();
+        stored = serde_json::to_string(&pf).unwrap();
+    }
+    let pf: ParticleFilter = serde_json::from_str(&stored).unwrap();
+    assert_eq!(
+        pf.posterior(samples).unwrap(),
+        batch.posterior,
+        "incremental and batch filters differ"
+    );
+    let quick = rul_summary(&s, &pf, 500, 0.95).unwrap();
+    let full = batch.report.system.eol;
+    assert_eq!(quick.current_cycle, 109);
+    assert!(
+        quick
+            .system_eol
+            .median
+            .unwrap()
+            .abs_diff(full.median.unwrap())
+            <= 2,
+        "{quick:?} vs {full:?}"
+    );
+    assert!(quick.system_eol.contains(364), "{quick:?}");
+    assert!((quick.performance - 0.9263).abs() < 2e-3);
+    assert_eq!(quick.components.len(), 2);
+}
+
+#[test]
+fn first_prediction_time_starts_the_fit_at_the_onset() {
+    use motor_phm::core::physics::simulate::DegradationScenario;
+    use motor_phm::core::prognosis::FirstPredictionTime;
+    use std::collections::BTreeMap;
+    // A bearing that is healthy until cycle 80, then degrades exponentially.
+    let s = spec(2);
+    let deg = BTreeMap::from([(
+        HealthParameter::LoadTorque,
+        DegradationScenario::Exponential {
+            rate: 8e-3,
+            onset: 80.0,
+        },
+    )]);
+    let perf = s.performance_model();
+    let (_, thr) = s.initial_performance_and_threshold();
+    let truth = (0..5000u32)
+        .find(|&t| perf.evaluate(&health_at(&s.model, &deg, f64::from(t))) < thr)
+        .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let data: Vec<Observation> = (0..=200u32)
+        .map(|k| {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            Observation {
+                cycle: k,
+                values: vec![health_at(&s.model, &deg, f64::from(k)).load_torque + 0.0006 * z],
+                covariance: None,
+            }
+        })
+        .collect();
+    let base = PrognosisOptions {
+        samples: 3000,
+        what_if_samples: 50,
+        ..Default::default()
+    };
+    let auto = prognose_observations(
+        &s,
+        &data,
+        &PrognosisOptions {
+            first_prediction_time: FirstPredictionTime::Auto,
+            ..base.clone()
+        },
+        &|_| true,
+    )
+    .unwrap()
+    .report;
+    let off = prognose_observations(&s, &data, &base, &|_| true)
+        .unwrap()
+        .report;
+    let fpt = auto.fit.fit_start;
+    println!(
+        "true EOL {truth}; FPT {fpt}: {:?}; from cycle 0: {:?}",
+        auto.system.eol, off.system.eol
+    );
+    assert!((80..=110).contains(&fpt), "FPT {fpt}");
+    let err = |r: &PrognosisReport| r.system.eol.median.unwrap().abs_diff(truth);
+    assert!(
+        err(&auto) < err(&off),
+        "the fit from the FPT must beat the fit from cycle 0"
+    );
+    assert!(
+        auto.system.eol.contains(truth),
+        "{:?} vs {truth}",
+        auto.system.eol
+    );
+}

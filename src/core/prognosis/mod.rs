@@ -124,7 +124,7 @@ pub struct PrognosisOptions {
     pub band_samples: usize,
     /// Maximum number of cycles in the S band (default 60; the stride is chosen to fit).
     pub band_points: usize,
-    /// Samples used for each what-if scenario (default 2000).
+    /// Samples used for each what-if scenario (default 1000).
     pub what_if_samples: usize,
     /// MCMC chains (default 4) and burn-in per chain (default 2000).
     pub mcmc_chains: usize,
@@ -148,7 +148,7 @@ impl Default for PrognosisOptions {
             survival_horizons: vec![10, 50, 100],
             band_samples: 200,
             band_points: 60,
-            what_if_samples: 2000,
+            what_if_samples: 1000,
             mcmc_chains: 4,
             mcmc_burn_in: 2000,
             particle: ParticleOptions::default(),
@@ -1004,6 +1004,121 @@ pub fn component_crossings(
             r
         })
         .collect()
+}
+
+/// A quick RUL summary of an incrementally stepped particle filter (the service's per-upload
+/// answer), from an evenly spaced subsample of its particles.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RulSummary {
+    /// The filter's current cycle.
+    pub current_cycle: u32,
+    /// Interval level.
+    pub interval: f64,
+    /// Posterior median of S now.
+    pub performance: f64,
+    /// System EOL.
+    pub system_eol: CycleInterval,
+    /// System RUL.
+    pub system_rul: CycleInterval,
+    /// Per component: (parameter, posterior median now, component EOL if it has a threshold).
+    pub components: Vec<ComponentNow>,
+    /// Effective sample size of the cloud.
+    pub effective_sample_size: f64,
+    /// True if the last step was flagged as an anomaly (SKPF).
+    pub anomaly: bool,
+    /// Particles used for the summary.
+    pub samples: usize,
+}
+
+/// One component of a [`RulSummary`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ComponentNow {
+    /// The parameter.
+    pub parameter: HealthParameter,
+    /// Posterior median now.
+    pub current: f64,
+    /// Component EOL (`None` if the parameter alone cannot fail the system).
+    pub eol: Option<CycleInterval>,
+}
+
+/// System and component EOL from the current particles of `filter` (`samples` of them, e.g.
+/// 500: ≈ 5-10 ms in a release build for the Sect. 3 motor).
+///
+/// # Errors
+/// [`PrognosisError::Filter`] before the first step; [`PrognosisError::InvalidInput`] for a
+/// filter whose components are not the motor's or a bad `interval`.
+pub fn rul_summary(
+    spec: &MotorSpec,
+    filter: &ParticleFilter,
+    samples: usize,
+    interval: f64,
+) -> Result<RulSummary, PrognosisError> {
+    if !(interval > 0.0 && interval < 1.0) {
+        return Err(PrognosisError::InvalidInput {
+            field: "interval",
+            reason: format!("must be in (0, 1), got {interval}"),
+        });
+    }
+    let posterior = filter.posterior(samples.max(1))?;
+    check_posterior(spec, &posterior)?;
+    let current = posterior.current_cycle;
+    let (_, threshold) = spec.initial_performance_and_threshold();
+    let perf = spec.performance_model();
+    let engine = Engine::new(perf.clone(), spec.model, threshold, &posterior);
+    let none = Scenario::none(posterior.components.len());
+    let end = current.saturating_add(5000);
+    let mut guess = Guess::Near(current.saturating_add(1));
+    let mut s_now = Vec::with_capacity(posterior.len());
+    let eol: Vec<Option<u32>> = (0..posterior.len())
+        .map(|s| {
+            let now = engine.performance(s, &none, current);
+            s_now.push(now);
+            let e = engine.system_eol(s, &none, current, end, guess, Some(now < threshold));
+            guess = Guess::after(e);
+            e
+        })
+        .collect();
+    let system_eol = CycleInterval::from_samples(&eol, interval);
+    let components = posterior
+        .components
+        .iter()
+        .enumerate()
+        .map(|(j, c)| {
+            let now: Vec<f64> = (0..posterior.len())
+                .map(|s| engine.component(s, j, &none, f64::from(current)))
+                .collect();
+            let eol = perf
+                .component_threshold(&spec.model, c.parameter, threshold)
+                .ok()
+                .map(|thr| {
+                    let e = component_crossings(
+                        &posterior,
+                        j,
+                        thr,
+                        c.parameter.degradation_sign(),
+                        current,
+                        5000,
+                    );
+                    CycleInterval::from_samples(&e, interval)
+                });
+            ComponentNow {
+                parameter: c.parameter,
+                current: Samples::new(now).median().unwrap_or(f64::NAN),
+                eol,
+            }
+        })
+        .collect();
+    Ok(RulSummary {
+        current_cycle: current,
+        interval,
+        performance: Samples::new(s_now).median().unwrap_or(f64::NAN),
+        system_eol,
+        system_rul: system_eol.minus(current),
+        components,
+        effective_sample_size: filter.effective_sample_size(),
+        anomaly: filter.decision.last().is_some_and(|d| d.anomaly),
+        samples: posterior.len(),
+    })
 }
 
 /// Options of a standalone what-if.
