@@ -655,3 +655,67 @@ fn first_prediction_time_starts_the_fit_at_the_onset() {
         auto.system.eol
     );
 }
+
+#[test]
+fn three_health_parameters_with_a_stable_friction() {
+    use motor_phm::core::prognosis::prognose;
+    // All three parameters estimated; only k_T and T_L degrade (case 3), b stays nominal.
+    let s = MotorSpec::from_json(
+        &MOTOR.replace("HP", r#"["torque_constant", "load_torque", "friction"]"#),
+    )
+    .unwrap();
+    use motor_phm::core::estimate::{CycleData, estimate_cycle};
+    use motor_phm::core::physics::simulate::simulate_cycles;
+    let est: Vec<_> = simulate_cycles(
+        &s.model,
+        &paper_case(3),
+        &s.cycle,
+        s.integrator,
+        s.measurement_noise_std,
+        3,
+        110,
+    )
+    .iter()
+    .map(|c| {
+        (
+            c.cycle,
+            estimate_cycle(&s, &CycleData::from_trajectory(&c.data)).unwrap(),
+        )
+    })
+    .collect();
+    let r = prognose(
+        &s,
+        &est,
+        &PrognosisOptions {
+            samples: 4000,
+            what_if_samples: 300,
+            ..Default::default()
+        },
+        &|_| true,
+    )
+    .unwrap()
+    .report;
+    // T_L and b are nearly confounded in one cycle (both load the shaft at steady speed): the
+    // intervals widen, but must still hold the truth, and the chains must still agree.
+    assert!(r.system.eol.contains(364), "{:?}", r.system.eol);
+    let d = r.fit.mcmc.as_ref().unwrap();
+    assert!(
+        d.max_split_r_hat < 1.05 && d.min_effective_sample_size > 100.0,
+        "{d:?}"
+    );
+    assert_eq!(
+        d.parameter_names.len(),
+        2 + 2 + 2 + 6,
+        "3 models × 2 + 3×3 noise Cholesky"
+    );
+    assert!(within(
+        r.components[0].eol.unwrap().median.unwrap(),
+        682,
+        15
+    ));
+    assert!(r.components[1].eol.unwrap().contains(526));
+    // Higher friction raises the current and with it the peak torque: b alone never fails S.
+    assert_eq!(r.components[2].parameter, HealthParameter::Friction);
+    assert!(r.components[2].threshold.is_none() && r.components[2].eol.is_none());
+    assert_eq!(r.critical_component, Some(HealthParameter::LoadTorque));
+}
