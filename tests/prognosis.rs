@@ -490,7 +490,7 @@ fn case3_end_to_end_with_the_real_ekf_meets_every_check_of_the_issue() {
 
 #[test]
 fn case3_coverage_over_50_seeds_with_the_real_ekf() {
-    use motor_phm::core::prognosis::prognose;
+    use motor_phm::core::prognosis::{prognose, report_from_posterior};
     let opts = PrognosisOptions {
         samples: 4000,
         mcmc_burn_in: 1500,
@@ -499,11 +499,11 @@ fn case3_coverage_over_50_seeds_with_the_real_ekf() {
         ..Default::default()
     };
     let seeds = 50u64;
-    let mut covered = 0;
+    let (mut covered, mut covered_50) = (0, 0);
     let mut medians = Vec::new();
     for seed in 0..seeds {
         let est = ekf_estimates(3, 109, 500 + seed);
-        let r = prognose(
+        let out = prognose(
             &spec(3),
             &est,
             &PrognosisOptions {
@@ -512,16 +512,28 @@ fn case3_coverage_over_50_seeds_with_the_real_ekf() {
             },
             &|_| true,
         )
-        .unwrap()
-        .report;
+        .unwrap();
+        let r = &out.report;
         covered += usize::from(r.system.eol.contains(364));
         medians.push(r.system.eol.median.unwrap());
+        // Calibration check at another level from the same posterior.
+        let half = PrognosisOptions {
+            interval: 0.5,
+            ..opts.clone()
+        };
+        let r50 = report_from_posterior(&spec(3), &out.posterior, &half, r.fit.clone(), &|_| true)
+            .unwrap();
+        covered_50 += usize::from(r50.system.eol.contains(364));
     }
     let picp = covered as f64 / seeds as f64;
+    let picp_50 = covered_50 as f64 / seeds as f64;
     println!(
-        "case 3, real EKF: 95 % EOL interval covers 364 in {covered}/{seeds} = {picp:.2}; medians {medians:?}"
+        "case 3, real EKF: the 95 % EOL interval covers 364 in {covered}/{seeds} = {picp:.2}, the 50 % one in {covered_50}/{seeds} = {picp_50:.2}; medians {medians:?}"
     );
-    assert!(picp >= 0.9, "coverage {picp}");
+    assert!(picp >= 0.9, "95 % coverage {picp}");
+    // Integer EOL bounds are inclusive, so intervals cover somewhat more than their level; a
+    // 50 % interval covering almost always (or rarely) would mean a mis-scaled posterior.
+    assert!((0.3..=0.9).contains(&picp_50), "50 % coverage {picp_50}");
 }
 
 #[test]
