@@ -310,6 +310,17 @@ fn particle_filter_methods_on_case3() {
     );
     let width = |r: &PrognosisReport| r.system.eol.upper.unwrap() - r.system.eol.lower.unwrap();
     assert!(
+        sir.fit.distinct_particles.unwrap() < 100,
+        "{:?}",
+        sir.fit.distinct_particles
+    );
+    assert!(
+        sir.fit.warnings.iter().any(|w| w.contains("collapsed")),
+        "{:?}",
+        sir.fit.warnings
+    );
+    assert!(rpf.fit.warnings.is_empty(), "{:?}", rpf.fit.warnings);
+    assert!(
         width(&sir) < width(&rpf),
         "SIR {:?} vs RPF {:?}",
         sir.system.eol,

@@ -700,6 +700,22 @@ impl ParticleFilter {
         })
     }
 
+    /// Number of distinct particles (bitwise) with non-zero weight: SIR without rejuvenation
+    /// collapses to a few.
+    pub fn distinct_particles(&self) -> usize {
+        let d = self.width();
+        let mut rows: Vec<Vec<u64>> = self
+            .particles
+            .chunks_exact(d)
+            .zip(&self.log_weights)
+            .filter(|(_, lw)| lw.is_finite())
+            .map(|(r, _)| r.iter().map(|x| x.to_bits()).collect())
+            .collect();
+        rows.sort_unstable();
+        rows.dedup();
+        rows.len()
+    }
+
     /// Weighted median of each component's observation-noise σ.
     pub fn noise_std(&self) -> Vec<f64> {
         let d = self.width();

@@ -337,6 +337,69 @@ pub struct FitSummary {
     /// Decision-function history (SKPF only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub decision: Option<Vec<DecisionPoint>>,
+    /// Distinct particles in the final cloud (particle filters only): a few means the cloud has
+    /// collapsed (SIR) and the intervals are too narrow.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distinct_particles: Option<usize>,
+    /// Human-readable warnings about the fit (non-convergence, a collapsed cloud, …).
+    #[serde(default)]
+    pub warnings: Vec<String>,
+}
+
+impl FitSummary {
+    /// The summary of a particle filter's fit (for [`report_from_posterior`] on an
+    /// incrementally stepped filter), after `observations` steps.
+    pub fn from_filter(method: Method, pf: &ParticleFilter, observations: usize) -> Self {
+        let skpf = pf.kind == PfKind::ShiftingKernel;
+        let mut s = Self {
+            method,
+            fit_start: pf.first_cycle.unwrap_or(0),
+            observations,
+            samples: pf.len(),
+            noise_std: pf
+                .components
+                .iter()
+                .map(|c| c.parameter)
+                .zip(pf.noise_std())
+                .collect(),
+            mcmc: None,
+            noise_correlation: None,
+            effective_sample_size: Some(pf.effective_sample_size()),
+            anomalies: skpf.then(|| pf.anomalies.clone()),
+            decision: skpf.then(|| pf.decision.clone()),
+            distinct_particles: Some(pf.distinct_particles()),
+            warnings: Vec::new(),
+        };
+        s.add_warnings();
+        s
+    }
+
+    /// Warnings from the diagnostics: split R-hat above 1.05, ESS below 400 (MCMC); fewer
+    /// distinct particles than 1 % of the cloud (particle filters).
+    fn add_warnings(&mut self) {
+        if let Some(d) = &self.mcmc {
+            if d.max_split_r_hat > 1.05 || d.max_split_r_hat.is_nan() {
+                self.warnings.push(format!(
+                    "MCMC not converged: max split R-hat {:.3} > 1.05; use more burn-in or samples",
+                    d.max_split_r_hat
+                ));
+            }
+            if d.min_effective_sample_size < 400.0 || d.min_effective_sample_size.is_nan() {
+                self.warnings.push(format!(
+                    "MCMC effective sample size {:.0} < 400: interval bounds are noisy",
+                    d.min_effective_sample_size
+                ));
+            }
+        }
+        if let Some(k) = self.distinct_particles
+            && (k as f64) < 0.01 * self.samples as f64
+        {
+            self.warnings.push(format!(
+                "the particle cloud has collapsed to {k} distinct particles of {}: the intervals are too narrow (use rpf or skpf)",
+                self.samples
+            ));
+        }
+    }
 }
 
 /// The prognosis document (the CLI's JSON output).
@@ -571,6 +634,8 @@ pub fn prognose_observations(
                 effective_sample_size: None,
                 anomalies: None,
                 decision: None,
+                distinct_particles: None,
+                warnings: Vec::new(),
             };
             (fit.posterior, summary)
         }
@@ -592,26 +657,15 @@ pub fn prognose_observations(
                     return Err(PrognosisError::Cancelled);
                 }
             }
-            let summary = FitSummary {
-                method: opts.method,
-                fit_start: data[0].cycle,
-                observations: data.len(),
-                samples: opts.samples,
-                noise_std: components
-                    .iter()
-                    .map(|c| c.parameter)
-                    .zip(pf.noise_std())
-                    .collect(),
-                mcmc: None,
-                noise_correlation: None,
-                effective_sample_size: Some(pf.effective_sample_size()),
-                anomalies: (kind == PfKind::ShiftingKernel).then(|| pf.anomalies.clone()),
-                decision: (kind == PfKind::ShiftingKernel).then(|| pf.decision.clone()),
-            };
+            let summary = FitSummary::from_filter(opts.method, &pf, data.len());
             (pf.posterior(opts.samples)?, summary)
         }
     };
     posterior.current_cycle = current;
+    let mut fit = fit;
+    if fit.mcmc.is_some() {
+        fit.add_warnings();
+    }
     let report = report_from_posterior(spec, &posterior, opts, fit, &|f| progress(0.6 + 0.4 * f))?;
     Ok(Prognosis { report, posterior })
 }
