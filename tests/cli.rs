@@ -103,3 +103,29 @@ fn bad_inputs_are_clear_errors_naming_field_or_line() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("line 3") && err.contains("current"), "{err}");
 }
+
+#[test]
+fn demo_runs_the_pipeline_on_the_embedded_default() {
+    let out = Command::new(BIN)
+        .args(["demo", "--case", "2", "--samples", "2000"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["truth"]["eol"], 622);
+    let median = doc["prognosis"]["system"]["eol"]["median"]
+        .as_i64()
+        .unwrap();
+    assert!((median - 622).abs() <= 20, "case 2 EOL median {median}");
+    assert_eq!(doc["prognosis"]["current_cycle"], 109);
+    let bad = Command::new(BIN)
+        .args(["demo", "--case", "4"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--case"));
+}

@@ -8,6 +8,7 @@
 //!   [--seed S] [--interval L]` (one JSON document, see [`prognose`])
 
 pub mod csv;
+pub mod demo;
 pub mod prognose;
 
 use crate::core::estimate::{CycleData, estimate_cycle};
@@ -52,6 +53,9 @@ pub enum Command {
     /// Estimate every cycle, fit the degradation and predict system and component EOL/RUL;
     /// prints one JSON document.
     Prognose(prognose::PrognoseArgs),
+    /// The whole offline pipeline on the embedded default (the paper's Sect. 3 motor, case 3
+    /// to cycle 109): simulate, estimate, fit, predict; prints the prognosis and the truth.
+    Demo(demo::DemoArgs),
 }
 
 /// Entry point of the binary: parses the arguments, runs, and maps errors to exit code 1
@@ -76,6 +80,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Simulate { scenario, out } => simulate(&scenario, &out),
         Command::Estimate { motor, cycles } => estimate(&motor, &cycles),
         Command::Prognose(args) => prognose::run(&args),
+        Command::Demo(args) => demo::run(&args),
     }
 }
 
