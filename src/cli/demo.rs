@@ -5,20 +5,9 @@
 use crate::core::estimate::{CycleData, estimate_cycle};
 use crate::core::physics::simulate::{health_at, paper_case, simulate_cycles};
 use crate::core::prognosis::{Method, PrognosisOptions, prognose};
-use crate::core::spec::MotorSpec;
+use crate::core::spec::{MotorSpec, PAPER_SECT3_MOTOR};
 use anyhow::{Context, Result, bail};
 use std::io::Write;
-
-/// The paper's Sect. 3 motor (Table 1) as a MOTOR.json document.
-pub const PAPER_MOTOR: &str = r#"{"name": "paper-sect3",
- "model": {"resistance": 11.2, "inductance": 0.1215, "inertia": 0.022145,
-           "friction": 0.002953, "torque_constant": 1.28, "load_torque": 0.05},
- "health_parameters": ["torque_constant", "load_torque"],
- "performance": {"kind": "max_output_torque"},
- "failure": {"fraction_of_initial": 0.7},
- "integrator": "euler",
- "cycle": {"dt": 0.005, "duration": 3.0, "voltage": {"kind": "step", "level": 10.0, "on_until": 1.5}},
- "measurement_noise_std": {"speed": 0.1, "current": 0.01}}"#;
 
 /// Arguments of `demo`.
 #[derive(Debug, clap::Args)]
@@ -48,7 +37,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     if !(1..=3).contains(&args.case) {
         bail!("--case must be 1, 2 or 3, got {}", args.case);
     }
-    let spec = MotorSpec::from_json(PAPER_MOTOR).context("embedded motor")?;
+    let spec = MotorSpec::from_json(PAPER_SECT3_MOTOR).context("embedded motor")?;
     let degradation = paper_case(args.case);
     let cycles = simulate_cycles(
         &spec.model,

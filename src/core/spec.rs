@@ -337,11 +337,9 @@ impl ScenarioSpec {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    pub(crate) const CASE3: &str = r#"{"name": "sim-case3",
+/// The paper's Sect. 3 motor (Table 1) as a MOTOR.json document: the embedded default of
+/// `motor-phm demo` and the document of the issue's CLI contract.
+pub const PAPER_SECT3_MOTOR: &str = r#"{"name": "sim-case3",
  "model": {"resistance": 11.2, "inductance": 0.1215, "inertia": 0.022145,
            "friction": 0.002953, "torque_constant": 1.28, "load_torque": 0.05},
  "health_parameters": ["torque_constant", "load_torque"],
@@ -350,6 +348,12 @@ mod tests {
  "integrator": "euler",
  "cycle": {"dt": 0.005, "duration": 3.0, "voltage": {"kind": "step", "level": 10.0, "on_until": 1.5}},
  "measurement_noise_std": {"speed": 0.1, "current": 0.01}}"#;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CASE3: &str = PAPER_SECT3_MOTOR;
 
     #[test]
     fn parses_the_issue_document() {
