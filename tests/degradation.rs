@@ -28,7 +28,8 @@ fn flat_then_accelerating(t: f64) -> f64 {
     }
 }
 
-fn run_filter(kind: PfKind, seed: u64) -> ParticleFilter {
+/// Runs the filter over cycles 0..=160; returns it and the mean |state − truth| over 125..=160.
+fn run_filter(kind: PfKind, seed: u64) -> (ParticleFilter, f64) {
     let comp = ComponentModel {
         parameter: HealthParameter::Friction,
         model: ModelKind::Linear,
@@ -42,20 +43,22 @@ fn run_filter(kind: PfKind, seed: u64) -> ParticleFilter {
     let mut pf = ParticleFilter::new(kind, vec![comp], vec![prior], opts).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let noise = Normal::new(0.0, 0.002).unwrap();
+    let mut errors = Vec::new();
     for k in 0..=160u32 {
-        pf.step(&obs(
-            k,
-            flat_then_accelerating(f64::from(k)) + noise.sample(&mut rng),
-        ))
-        .unwrap();
+        let truth = flat_then_accelerating(f64::from(k));
+        pf.step(&obs(k, truth + noise.sample(&mut rng))).unwrap();
+        if k >= 125 {
+            errors.push((pf.current_state_mean().unwrap()[0] - truth).abs());
+        }
     }
-    pf
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    (pf, mean)
 }
 
 #[test]
 fn skpf_flags_the_change_within_20_cycles_and_adapts() {
     for seed in [1, 2, 3] {
-        let pf = run_filter(PfKind::ShiftingKernel, seed);
+        let (pf, err_sk) = run_filter(PfKind::ShiftingKernel, seed);
         let first_after = pf.anomalies.iter().copied().find(|&c| c > 100);
         let before = pf.anomalies.iter().filter(|&&c| c <= 100).count();
         println!("seed {seed}: anomalies {:?}", pf.anomalies);
@@ -83,18 +86,16 @@ fn skpf_flags_the_change_within_20_cycles_and_adapts() {
             d(125..160) > d(50..100),
             "d_k does not rise after the change"
         );
-        // Adapted: the state at cycle 160 tracks the truth far better than the plain RPF's.
-        let rpf = run_filter(PfKind::Regularized, seed);
-        let truth = flat_then_accelerating(160.0);
-        let err_sk = (pf.current_state_mean().unwrap()[0] - truth).abs();
-        let err_rpf = (rpf.current_state_mean().unwrap()[0] - truth).abs();
-        println!("seed {seed}: |error| SKPF {err_sk:.5}, RPF {err_rpf:.5}");
+        // Adapted: over cycles 125-160 the state tracks the accelerating truth (0.02 per cycle
+        // by the end, 10 σ) far better than the plain RPF's, which keeps the flat trend.
+        let (_, err_rpf) = run_filter(PfKind::Regularized, seed);
+        println!("seed {seed}: mean |error| 125-160: SKPF {err_sk:.5}, RPF {err_rpf:.5}");
         assert!(
-            err_sk < 0.01,
-            "seed {seed}: SKPF state error {err_sk} (noise σ 0.002)"
+            err_sk < 0.006,
+            "seed {seed}: SKPF tracking error {err_sk} (noise σ 0.002)"
         );
         assert!(
-            err_sk < err_rpf,
+            5.0 * err_sk < err_rpf,
             "seed {seed}: SKPF {err_sk} vs RPF {err_rpf}"
         );
     }

@@ -742,3 +742,39 @@ fn three_health_parameters_with_a_stable_friction() {
     assert!(r.components[2].threshold.is_none() && r.components[2].eol.is_none());
     assert_eq!(r.critical_component, Some(HealthParameter::LoadTorque));
 }
+
+#[test]
+fn skpf_with_the_real_ekf_is_not_derailed_by_outlying_estimates() {
+    use motor_phm::core::prognosis::prognose;
+    let mut flagged = 0;
+    for (case, truth) in [(1u8, 682u32), (2, 622), (3, 364)] {
+        for seed in [1u64, 2] {
+            let est = ekf_estimates(case, 109, seed);
+            let o = PrognosisOptions {
+                method: Method::Skpf,
+                seed,
+                what_if_samples: 10,
+                ..Default::default()
+            };
+            let r = prognose(&spec(case), &est, &o, &|_| true).unwrap().report;
+            let e = r.system.eol;
+            let anomalies = r.fit.anomalies.as_ref().unwrap();
+            println!("case {case} seed {seed}: {e:?}, anomalies {anomalies:?}");
+            flagged += anomalies.len();
+            assert!(
+                e.contains(truth),
+                "case {case} seed {seed}: {e:?} vs {truth}"
+            );
+            assert!(
+                e.upper.unwrap() - e.lower.unwrap() < truth / 10,
+                "case {case} seed {seed}: {e:?}"
+            );
+        }
+    }
+    // The EKF estimates have occasional outliers: some cycles are flagged (eq 18), but a single
+    // flag does not shift the kernel.
+    assert!(
+        flagged > 0,
+        "no cycle flagged: the check would not exercise the outlier path"
+    );
+}

@@ -38,7 +38,8 @@ pub enum PfKind {
     /// eq 18; when d_k exceeds the threshold the cycle is flagged as an anomaly and for the next
     /// `shift_cycles` cycles the resampling kernel is shifted: widened on the state and the rates
     /// by the amount that would explain the innovation (see [`ParticleOptions::shift_scale`]), so
-    /// the cloud moves to the new degradation trend.
+    /// the cloud moves to the new degradation trend (after `shift_after` consecutive
+    /// anomalies).
     ShiftingKernel,
 }
 
@@ -66,13 +67,16 @@ pub struct ParticleOptions {
     pub discount: f64,
     /// SKPF decision threshold (default: 4 nats above the baseline).
     pub decision_threshold: DecisionThreshold,
-    /// SKPF: size of the shifted kernel (default 1). After an anomaly with innovation
-    /// e = z − (predicted mean), every rate coordinate is jittered with std
+    /// SKPF: size of the shifted kernel (default 1). After an anomaly with excess innovation
+    /// e = max(0, |z − predicted mean| − 2σ), every rate coordinate is jittered with std
     /// `shift_scale` × |e| / |∂h(t + shift_cycles)/∂rate| (the rate change that would explain
     /// the innovation over `shift_cycles` cycles) and the state with std `shift_scale` × |e|.
     pub shift_scale: f64,
     /// SKPF: cycles the shifted kernel stays on after an anomaly (default 5).
     pub shift_cycles: u32,
+    /// SKPF: consecutive anomalous cycles before the kernel shifts (default 2). Every crossing
+    /// is flagged, but a single outlying estimate does not move the cloud.
+    pub shift_after: u32,
     /// Relative std of the initial state around the first observation (default 0.01 of the
     /// nominal value).
     pub initial_level_std: f64,
@@ -89,6 +93,7 @@ impl Default for ParticleOptions {
             decision_threshold: DecisionThreshold::AboveBaseline(4.0),
             shift_scale: 1.0,
             shift_cycles: 5,
+            shift_after: 2,
             initial_level_std: 0.01,
             seed: 1,
         }
@@ -443,8 +448,11 @@ impl ParticleFilter {
         next.decision.push(point);
         if anomaly {
             next.anomalies.push(observation.cycle);
-            next.shift_remaining = next.options.shift_cycles;
-            next.shift_sd = next.shifted_kernel(observation);
+            let run = next.decision.iter().rev().take_while(|p| p.anomaly).count();
+            if run >= next.options.shift_after.max(1) as usize {
+                next.shift_remaining = next.options.shift_cycles;
+                next.shift_sd = next.shifted_kernel(observation);
+            }
         }
         for (w, j) in next.log_weights.iter_mut().zip(&joint) {
             *w = j - log_pred;
@@ -566,6 +574,7 @@ impl ParticleFilter {
                 mean[k] += w * row[k];
             }
         }
+        let sigma = self.noise_std();
         let mut sd = vec![0.0; d];
         let mut o = 0;
         let mut theta = [0.0; 8];
@@ -577,7 +586,11 @@ impl ParticleFilter {
                 model.value(theta, when)
             };
             let local = mean[o..o + dj].to_vec();
-            let e = (obs.values[j] - value_at(&local, t, &mut theta[..dj])).abs();
+            // Only the part of the innovation that the noise does not explain (beyond 2σ)
+            // shifts the kernel: a false alarm at 3σ barely moves the cloud, a new trend does.
+            let e = ((obs.values[j] - value_at(&local, t, &mut theta[..dj])).abs()
+                - 2.0 * sigma[j])
+                .max(0.0);
             let anchored = is_anchored(c);
             for k in 0..dj {
                 if anchored && k == 0 {
