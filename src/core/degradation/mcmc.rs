@@ -17,6 +17,12 @@
 //! half random-walk, half independence Metropolis-Hastings from a multivariate t₅ fitted to the
 //! burn-in; both leave the posterior invariant, and the independence move gives nearly
 //! independent draws when the posterior is close to Gaussian (linear and exponential models).
+//!
+//! Limitation: with flat priors the double exponential (eq 23) is weakly identified on a short
+//! series whose acceleration is only starting (amplitude and rate of the accelerating term trade
+//! off along a ridge); the chains then disagree and the diagnostics say so (split R-hat > 1.05,
+//! reported as a warning by the prognosis). Use the regularized particle filter with a proper
+//! prior for that model, as the paper does (Sect. 5.4.2).
 
 use super::diagnostics::{effective_sample_size, split_r_hat};
 use super::{ComponentModel, HealthPosterior, Observation, check_observations, series};
