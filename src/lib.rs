@@ -9,6 +9,13 @@
 //! # Layout
 //! - [`core`]: pure numerics (physics, estimation, degradation, prognosis, metrics). No I/O,
 //!   no async, no storage, no transport: a test fails if it reaches for tokio, sqlx, axum or tonic.
+//! - [`store`]: SQLite persistence (sqlx); returns plain domain records.
+//! - [`app`]: the use cases shared by both transports, the durable job runner, `AppError`.
+//! - [`http`]: the axum REST adapter (`/v1`, OpenAPI, Swagger UI, `/healthz`).
+//! - [`grpc`]: the tonic adapter (`motor_phm.v1.MotorPhm`, health, reflection).
+//! - [`server`]: configuration, startup of both listeners, graceful shutdown.
+//!
+//! Dependencies point one way: `http`/`grpc` → `app` → (`store`, `core`).
 //!
 //! # Notation
 //! | symbol | name in the API | meaning |
@@ -24,4 +31,6 @@
 //! | h | `health` | health parameters, a subset of {k_T, T_L, b} |
 //! | S | `performance` | system performance of one cycle, S = sys(x) |
 
+pub mod app;
 pub mod core;
+pub mod store;

@@ -1,0 +1,176 @@
+//! The application error and its one classification.
+//!
+//! Every failure of a use case is an [`AppError`]; [`AppError::kind`] classifies it once into an
+//! [`ErrorKind`], and each transport maps the kind (never the variant) to its status: HTTP in
+//! `http::error`, gRPC in `grpc::error`. Internal errors keep their cause for the log but
+//! never show it to a client.
+
+use crate::core::spec::SpecError;
+use crate::store::StoreError;
+
+/// The classes of failure a client can see.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ErrorKind {
+    /// The request is malformed: bad JSON, bad shape, non-finite values, unknown names.
+    InvalidInput,
+    /// A motor, fleet or job that does not exist.
+    NotFound,
+    /// The request contradicts stored state (a cycle re-uploaded with different samples, a
+    /// retired motor, cancelling a finished job).
+    Conflict,
+    /// Valid input on which the numerics cannot produce an answer (covariance not positive
+    /// definite, no estimates to fit, threshold never reached).
+    Infeasible,
+    /// Over capacity (job queue full); retry later.
+    Busy,
+    /// A bug or an infrastructure failure; details are logged, not returned.
+    Internal,
+}
+
+impl ErrorKind {
+    /// Every kind, for tests that walk the mappings.
+    pub const ALL: [ErrorKind; 6] =
+        [Self::InvalidInput, Self::NotFound, Self::Conflict, Self::Infeasible, Self::Busy, Self::Internal];
+
+    /// Stable snake_case name used in error bodies (`invalid_input`, …).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::InvalidInput => "invalid_input",
+            Self::NotFound => "not_found",
+            Self::Conflict => "conflict",
+            Self::Infeasible => "infeasible",
+            Self::Busy => "busy",
+            Self::Internal => "internal",
+        }
+    }
+}
+
+/// A failed use case.
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    /// Bad input; `field` is the JSON path of the offending value (`speed[12]`, `model.dt`,
+    /// `line 7`), `reason` what is wrong with it.
+    #[error("{field}: {reason}")]
+    InvalidInput {
+        /// Offending field.
+        field: String,
+        /// Problem.
+        reason: String,
+    },
+    /// Unknown resource.
+    #[error("{what} {id} not found")]
+    NotFound {
+        /// Resource type (`motor`, `fleet`, `job`).
+        what: &'static str,
+        /// Its id.
+        id: String,
+    },
+    /// Contradicts stored state.
+    #[error("{reason}")]
+    Conflict {
+        /// Field the conflict is about, if any.
+        field: Option<String>,
+        /// Explanation.
+        reason: String,
+    },
+    /// The numerics cannot answer.
+    #[error("{reason}")]
+    Infeasible {
+        /// Explanation.
+        reason: String,
+    },
+    /// Over capacity.
+    #[error("{reason}")]
+    Busy {
+        /// Explanation.
+        reason: String,
+        /// Suggested wait before retrying (s).
+        retry_after_secs: u32,
+    },
+    /// Internal failure. The text is for the log only.
+    #[error("internal error: {0}")]
+    Internal(String),
+}
+
+impl AppError {
+    /// Classifies the error.
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            Self::InvalidInput { .. } => ErrorKind::InvalidInput,
+            Self::NotFound { .. } => ErrorKind::NotFound,
+            Self::Conflict { .. } => ErrorKind::Conflict,
+            Self::Infeasible { .. } => ErrorKind::Infeasible,
+            Self::Busy { .. } => ErrorKind::Busy,
+            Self::Internal(_) => ErrorKind::Internal,
+        }
+    }
+
+    /// Bad input on `field`.
+    pub fn invalid(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self::InvalidInput { field: field.into(), reason: reason.into() }
+    }
+
+    /// Unknown resource.
+    pub fn not_found(what: &'static str, id: impl ToString) -> Self {
+        Self::NotFound { what, id: id.to_string() }
+    }
+
+    /// Conflict with stored state.
+    pub fn conflict(field: Option<&str>, reason: impl Into<String>) -> Self {
+        Self::Conflict { field: field.map(str::to_owned), reason: reason.into() }
+    }
+
+    /// The numerics cannot answer.
+    pub fn infeasible(reason: impl Into<String>) -> Self {
+        Self::Infeasible { reason: reason.into() }
+    }
+
+    /// Internal failure (logged, never shown).
+    pub fn internal(cause: impl std::fmt::Display) -> Self {
+        Self::Internal(cause.to_string())
+    }
+
+    /// The field the error is about, if any.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            Self::InvalidInput { field, .. } => Some(field),
+            Self::Conflict { field, .. } => field.as_deref(),
+            _ => None,
+        }
+    }
+
+    /// The message a client may see: the reason for client errors, a generic text for
+    /// internal ones.
+    pub fn public_message(&self) -> String {
+        match self {
+            Self::InvalidInput { reason, .. } => reason.clone(),
+            Self::Internal(_) => "internal error".to_owned(),
+            other => other.to_string(),
+        }
+    }
+}
+
+impl From<SpecError> for AppError {
+    fn from(e: SpecError) -> Self {
+        Self::InvalidInput { field: e.field, reason: e.reason }
+    }
+}
+
+impl From<StoreError> for AppError {
+    fn from(e: StoreError) -> Self {
+        match e {
+            StoreError::Duplicate(what) => Self::conflict(None, format!("{what} already exists")),
+            StoreError::QueueFull { capacity } => Self::Busy {
+                reason: format!("the job queue is full ({capacity} jobs queued); retry later"),
+                retry_after_secs: 5,
+            },
+            other => Self::internal(other),
+        }
+    }
+}
+
+impl From<tokio::task::JoinError> for AppError {
+    fn from(e: tokio::task::JoinError) -> Self {
+        Self::internal(format!("worker task failed: {e}"))
+    }
+}

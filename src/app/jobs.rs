@@ -1,0 +1,283 @@
+//! Durable prognosis jobs and the bounded worker pool that runs them.
+//!
+//! A job is a row in SQLite. The dispatcher claims the oldest queued job with one atomic
+//! `UPDATE … RETURNING` whenever a worker permit is free, runs the fit on a blocking thread,
+//! streams progress back to the row, and finishes the row with the result. Cancellation is a
+//! flag the fit sees at its next progress report. On shutdown the dispatcher stops claiming
+//! and running fits are stopped and put back in the queue; after a crash, [`App::start`]
+//! re-queues rows left `running`. The seed is fixed when the job is created, so a rerun
+//! computes the same result, and a job only ever finishes once (the finishing `UPDATE`
+//! requires `status = 'running'`).
+
+use super::numerics::{self, METHODS, PrognosisOutcome, PrognosisParams, ReportSummary};
+use super::{App, AppError};
+use crate::store::{Job, JobStatus};
+use serde::Deserialize;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::{Notify, Semaphore, broadcast};
+use tokio_util::sync::CancellationToken;
+
+/// The request of `POST /v1/motors/{id}/prognoses`; every field is optional.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PrognosisRequest {
+    /// `mcmc` (default), `pf`, `rpf` or `skpf`.
+    pub method: Option<String>,
+    /// Posterior samples (default 10000, 100..=100000).
+    pub samples: Option<u32>,
+    /// Seed (default: drawn at creation and stored with the job).
+    pub seed: Option<u64>,
+    /// Interval level (default 0.95).
+    pub interval: Option<f64>,
+    /// Predict from this cycle (default: the last uploaded).
+    pub current_cycle: Option<u32>,
+}
+
+impl PrognosisRequest {
+    /// Validates and fills the defaults.
+    ///
+    /// # Errors
+    /// [`AppError::InvalidInput`] naming the field.
+    pub fn into_params(self) -> Result<PrognosisParams, AppError> {
+        let method = self.method.unwrap_or_else(|| "mcmc".to_owned());
+        if !METHODS.contains(&method.as_str()) {
+            return Err(AppError::invalid("method", format!("{method:?} is not one of mcmc, pf, rpf, skpf")));
+        }
+        let samples = self.samples.unwrap_or(10_000);
+        if !(100..=100_000).contains(&samples) {
+            return Err(AppError::invalid("samples", format!("must be within 100..=100000, got {samples}")));
+        }
+        let interval = self.interval.unwrap_or(0.95);
+        if !(interval > 0.0 && interval < 1.0) {
+            return Err(AppError::invalid("interval", format!("must be in (0, 1), got {interval}")));
+        }
+        let seed = self.seed.unwrap_or_else(fresh_seed);
+        Ok(PrognosisParams { method, samples, seed, interval, current_cycle: self.current_cycle })
+    }
+}
+
+fn fresh_seed() -> u64 {
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    // SplitMix64 finaliser: nearby clocks give unrelated seeds.
+    let mut z = (nanos as u64).wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    (z ^ (z >> 31)) >> 11 // keep it within 2^53 so JSON clients read it exactly
+}
+
+/// The worker pool and dispatcher.
+pub struct JobRunner {
+    workers: usize,
+    capacity: u32,
+    permits: Arc<Semaphore>,
+    wake: Arc<Notify>,
+    shutdown: CancellationToken,
+    cancel_flags: Mutex<HashMap<i64, Arc<AtomicBool>>>,
+    events: broadcast::Sender<i64>,
+}
+
+impl JobRunner {
+    /// A runner with `workers` concurrent fits and a queue of `capacity` jobs.
+    pub fn new(workers: usize, capacity: u32) -> Self {
+        let workers = workers.max(1);
+        Self {
+            workers,
+            capacity,
+            permits: Arc::new(Semaphore::new(workers)),
+            wake: Arc::new(Notify::new()),
+            shutdown: CancellationToken::new(),
+            cancel_flags: Mutex::new(HashMap::new()),
+            events: broadcast::channel(1024).0,
+        }
+    }
+
+    /// Starts the dispatcher task.
+    pub fn start(&self, app: App) {
+        let wake = self.wake.clone();
+        let shutdown = self.shutdown.clone();
+        let permits = self.permits.clone();
+        tokio::spawn(async move {
+            loop {
+                loop {
+                    if shutdown.is_cancelled() {
+                        return;
+                    }
+                    let Ok(permit) = permits.clone().try_acquire_owned() else { break };
+                    match app.store().claim_next_job().await {
+                        Ok(Some(job)) => {
+                            let app = app.clone();
+                            tokio::spawn(async move {
+                                app.run_job(job).await;
+                                drop(permit);
+                                app.jobs().wake.notify_one();
+                            });
+                        }
+                        Ok(None) => break,
+                        Err(e) => {
+                            tracing::error!(error = %e, "claiming a job failed");
+                            break;
+                        }
+                    }
+                }
+                // Poll now and then as well: another process may have queued jobs.
+                tokio::select! {
+                    () = shutdown.cancelled() => return,
+                    () = wake.notified() => {}
+                    () = tokio::time::sleep(Duration::from_secs(2)) => {}
+                }
+            }
+        });
+    }
+
+    /// Stops claiming, stops running fits (they are re-queued) and waits up to `grace`.
+    pub async fn shutdown(&self, grace: Duration) {
+        self.shutdown.cancel();
+        let all = u32::try_from(self.workers).unwrap_or(u32::MAX);
+        if tokio::time::timeout(grace, self.permits.acquire_many(all)).await.is_err() {
+            tracing::warn!("jobs still running at shutdown; they will be re-queued at the next start");
+        }
+    }
+
+    /// Subscribes to job change events (the job id of every progress or status change).
+    pub fn subscribe(&self) -> broadcast::Receiver<i64> {
+        self.events.subscribe()
+    }
+
+    fn notify_change(&self, job_id: i64) {
+        let _ = self.events.send(job_id);
+    }
+}
+
+impl App {
+    /// Queues a prognosis of a motor.
+    ///
+    /// # Errors
+    /// [`AppError::NotFound`], [`AppError::InvalidInput`], [`AppError::Conflict`] (retired
+    /// motor), [`AppError::Infeasible`] (no cycles yet), [`AppError::Busy`] (queue full).
+    pub async fn start_prognosis(&self, motor_id: i64, request: PrognosisRequest) -> Result<Job, AppError> {
+        let entry = self.motor_entry(motor_id).await?;
+        if entry.row.retired_at.is_some() {
+            return Err(AppError::conflict(None, format!("motor {motor_id} is retired")));
+        }
+        let params = request.into_params()?;
+        if self.store().last_cycle(motor_id).await?.is_none() {
+            return Err(AppError::infeasible(format!("motor {motor_id} has no cycles yet: upload cycles before a prognosis")));
+        }
+        let value = serde_json::to_value(&params).map_err(AppError::internal)?;
+        let job = self.store().create_job(motor_id, &value, self.jobs().capacity).await?;
+        self.jobs().wake.notify_one();
+        self.jobs().notify_change(job.job_id);
+        Ok(job)
+    }
+
+    /// One job.
+    ///
+    /// # Errors
+    /// [`AppError::NotFound`].
+    pub async fn get_job(&self, job_id: i64) -> Result<Job, AppError> {
+        self.store().get_job(job_id).await?.ok_or_else(|| AppError::not_found("job", job_id))
+    }
+
+    /// Jobs of a motor, newest first.
+    ///
+    /// # Errors
+    /// [`AppError::NotFound`].
+    pub async fn list_jobs(&self, motor_id: i64, limit: u32) -> Result<Vec<Job>, AppError> {
+        super::motors::check_limit(limit)?;
+        self.motor_entry(motor_id).await?;
+        Ok(self.store().list_jobs(motor_id, limit).await?)
+    }
+
+    /// Cancels a queued or running job.
+    ///
+    /// # Errors
+    /// [`AppError::NotFound`]; [`AppError::Conflict`] if the job already finished.
+    pub async fn cancel_job(&self, job_id: i64) -> Result<Job, AppError> {
+        let job = self.get_job(job_id).await?;
+        if job.status.is_terminal() {
+            return Err(AppError::conflict(None, format!("job {job_id} already {}", job.status.as_str())));
+        }
+        let job = self.store().cancel_job(job_id).await?.ok_or_else(|| AppError::not_found("job", job_id))?;
+        if let Some(flag) = self.jobs().cancel_flags.lock().unwrap_or_else(|p| p.into_inner()).get(&job_id) {
+            flag.store(true, Ordering::Relaxed);
+        }
+        self.jobs().notify_change(job_id);
+        Ok(job)
+    }
+
+    /// Subscribes to job change events.
+    pub fn job_events(&self) -> broadcast::Receiver<i64> {
+        self.jobs().subscribe()
+    }
+
+    async fn run_job(&self, job: Job) {
+        let job_id = job.job_id;
+        tracing::info!(job_id, attempt = job.attempts, "job started");
+        let cancel = Arc::new(AtomicBool::new(job.cancel_requested));
+        self.jobs().cancel_flags.lock().unwrap_or_else(|p| p.into_inner()).insert(job_id, cancel.clone());
+        self.jobs().notify_change(job_id);
+        let outcome = self.execute(&job, cancel.clone()).await;
+        self.jobs().cancel_flags.lock().unwrap_or_else(|p| p.into_inner()).remove(&job_id);
+        let store = self.store();
+        let written = match outcome {
+            Ok(PrognosisOutcome::Done(result)) => match ReportSummary::of(&result) {
+                Ok(summary) => store.succeed_job(&job, &result, summary.current_cycle, summary.system.rul.lower).await.map(|_| ()),
+                Err(e) => {
+                    tracing::error!(job_id, error = %e, "prognosis document lacks its summary");
+                    store.finish_job(job_id, JobStatus::Failed, Some("internal error")).await
+                }
+            },
+            Ok(PrognosisOutcome::Stopped) if cancel.load(Ordering::Relaxed) => {
+                store.finish_job(job_id, JobStatus::Cancelled, Some("cancelled by request")).await
+            }
+            // Stopped for a shutdown: back to the queue, to be rerun from the start.
+            Ok(PrognosisOutcome::Stopped) => store.requeue_job(job_id).await,
+            Err(e) => {
+                if matches!(e, AppError::Internal(_)) {
+                    tracing::error!(job_id, error = %e, "job failed");
+                }
+                store.finish_job(job_id, JobStatus::Failed, Some(&e.public_message())).await
+            }
+        };
+        if let Err(e) = written {
+            tracing::error!(job_id, error = %e, "recording the job outcome failed; it will be re-queued at the next start");
+        }
+        tracing::info!(job_id, "job ended");
+        self.jobs().notify_change(job_id);
+    }
+
+    async fn execute(&self, job: &Job, cancel: Arc<AtomicBool>) -> Result<PrognosisOutcome, AppError> {
+        let params: PrognosisParams =
+            serde_json::from_value(job.params.clone()).map_err(|e| AppError::internal(format!("job params: {e}")))?;
+        let entry = self.motor_entry(job.motor_id).await?;
+        let estimates = self.all_estimates(job.motor_id, params.current_cycle).await?;
+        let shutdown = self.jobs().shutdown.clone();
+        let (tx, mut rx) = tokio::sync::watch::channel(0.0f64);
+        // Progress writer: at most ~10 writes per second, whatever the fit reports.
+        let app = self.clone();
+        let job_id = job.job_id;
+        let writer = tokio::spawn(async move {
+            while rx.changed().await.is_ok() {
+                let p = *rx.borrow_and_update();
+                if let Err(e) = app.store().set_job_progress(job_id, p).await {
+                    tracing::warn!(job_id, error = %e, "progress update failed");
+                }
+                app.jobs().notify_change(job_id);
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        });
+        let result = tokio::task::spawn_blocking(move || {
+            let mut progress = |p: f64| {
+                let _ = tx.send(p);
+                !(cancel.load(Ordering::Relaxed) || shutdown.is_cancelled())
+            };
+            numerics::run_prognosis(&entry.spec, &estimates, &params, &mut progress)
+        })
+        .await;
+        let _ = writer.await;
+        result?
+    }
+}

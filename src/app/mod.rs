@@ -1,0 +1,189 @@
+//! The application layer: one use-case function per operation, shared by REST and gRPC.
+//!
+//! Transports parse their wire format into the plain inputs below, call one method of
+//! [`App`], and render its output or its [`AppError`]. Nothing here knows HTTP or protobuf.
+//! CPU work (the EKF on upload, prognosis fits) runs off the async runtime on blocking
+//! threads; long fits are durable jobs (see [`jobs`]).
+
+pub mod error;
+pub mod jobs;
+pub mod motors;
+pub mod numerics;
+pub mod planning;
+pub mod rul;
+pub mod uploads;
+
+pub use error::{AppError, ErrorKind};
+
+use crate::core::spec::MotorSpec;
+use crate::store::{Motor, Store};
+use jobs::JobRunner;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, RwLock};
+
+/// Limits and pool sizes of the application layer.
+#[derive(Clone, Debug)]
+pub struct AppConfig {
+    /// Prognosis jobs running at once (each on its own blocking thread).
+    pub workers: usize,
+    /// Jobs that may wait in the queue before `POST …/prognoses` answers Busy.
+    pub queue_capacity: u32,
+    /// Cycles in one batch upload (CSV or gRPC stream).
+    pub max_cycles_per_upload: usize,
+    /// Samples per cycle.
+    pub max_samples_per_cycle: usize,
+}
+
+impl Default for AppConfig {
+    fn default() -> Self {
+        Self { workers: 2, queue_capacity: 64, max_cycles_per_upload: 10_000, max_samples_per_cycle: 1_000_000 }
+    }
+}
+
+/// Live-RUL options of a motor (`"auto_prognosis"` in the create request).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AutoPrognosis {
+    /// Particle-filter variant: `pf`, `rpf` or `skpf`.
+    pub method: String,
+    /// Particles (default 2000).
+    #[serde(default = "default_particles")]
+    pub samples: u32,
+    /// Seed (default 1).
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// Interval level (default 0.95).
+    #[serde(default = "default_interval")]
+    pub interval: f64,
+}
+
+fn default_particles() -> u32 {
+    2000
+}
+fn default_seed() -> u64 {
+    1
+}
+fn default_interval() -> f64 {
+    0.95
+}
+
+/// A motor as the use cases see it: the row plus its parsed spec.
+#[derive(Clone, Debug)]
+pub struct MotorEntry {
+    /// The stored row.
+    pub row: Motor,
+    /// The parsed spec.
+    pub spec: MotorSpec,
+    /// Live-RUL options.
+    pub auto_prognosis: Option<AutoPrognosis>,
+}
+
+/// Shared state of the use cases. Cheap to clone.
+#[derive(Clone)]
+pub struct App {
+    inner: Arc<Inner>,
+}
+
+struct Inner {
+    store: Store,
+    config: AppConfig,
+    /// Parsed motors, so an upload does not re-read and re-parse the spec. Entries are
+    /// replaced on retire; motors are never edited otherwise.
+    motors: RwLock<HashMap<i64, Arc<MotorEntry>>>,
+    /// One async lock per motor: uploads of one motor are serialised (the duplicate check,
+    /// the insert and the live-filter step must see each other), motors run in parallel.
+    upload_locks: Mutex<HashMap<i64, Arc<tokio::sync::Mutex<()>>>>,
+    jobs: JobRunner,
+}
+
+impl App {
+    /// Builds the application over an open store. Call [`App::start`] to run jobs.
+    pub fn new(store: Store, config: AppConfig) -> Self {
+        let jobs = JobRunner::new(config.workers, config.queue_capacity);
+        Self {
+            inner: Arc::new(Inner {
+                store,
+                config,
+                motors: RwLock::new(HashMap::new()),
+                upload_locks: Mutex::new(HashMap::new()),
+                jobs,
+            }),
+        }
+    }
+
+    /// Re-queues jobs interrupted by a previous process and starts the job dispatcher.
+    ///
+    /// # Errors
+    /// Database errors.
+    pub async fn start(&self) -> Result<(), AppError> {
+        let requeued = self.inner.store.recover_jobs().await?;
+        if requeued > 0 {
+            tracing::info!(requeued, "re-queued jobs interrupted by the previous run");
+        }
+        self.inner.jobs.start(self.clone());
+        Ok(())
+    }
+
+    /// Stops claiming jobs, asks running fits to stop (they go back to the queue) and waits
+    /// up to `grace` for them.
+    pub async fn shutdown(&self, grace: std::time::Duration) {
+        self.inner.jobs.shutdown(grace).await;
+    }
+
+    /// The store.
+    pub fn store(&self) -> &Store {
+        &self.inner.store
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &AppConfig {
+        &self.inner.config
+    }
+
+    pub(crate) fn jobs(&self) -> &JobRunner {
+        &self.inner.jobs
+    }
+
+    /// Readiness: the database answers.
+    ///
+    /// # Errors
+    /// [`AppError::Internal`] if it does not.
+    pub async fn health(&self) -> Result<(), AppError> {
+        self.inner.store.ping().await.map_err(AppError::from)
+    }
+
+    /// The motor, from the cache or the store.
+    ///
+    /// # Errors
+    /// [`AppError::NotFound`].
+    pub async fn motor_entry(&self, motor_id: i64) -> Result<Arc<MotorEntry>, AppError> {
+        if let Some(e) = self.inner.motors.read().unwrap_or_else(|p| p.into_inner()).get(&motor_id) {
+            return Ok(e.clone());
+        }
+        let row = self.inner.store.get_motor(motor_id).await?.ok_or_else(|| AppError::not_found("motor", motor_id))?;
+        let entry = Arc::new(entry_of(row)?);
+        self.inner.motors.write().unwrap_or_else(|p| p.into_inner()).insert(motor_id, entry.clone());
+        Ok(entry)
+    }
+
+    fn forget_motor(&self, motor_id: i64) {
+        self.inner.motors.write().unwrap_or_else(|p| p.into_inner()).remove(&motor_id);
+    }
+
+    fn upload_lock(&self, motor_id: i64) -> Arc<tokio::sync::Mutex<()>> {
+        self.inner.upload_locks.lock().unwrap_or_else(|p| p.into_inner()).entry(motor_id).or_default().clone()
+    }
+}
+
+fn entry_of(row: Motor) -> Result<MotorEntry, AppError> {
+    // Stored specs were validated at creation; a failure here is a corrupt row, not bad input.
+    let spec = MotorSpec::from_value(row.spec.clone()).map_err(|e| AppError::internal(format!("stored spec of motor {}: {e}", row.motor_id)))?;
+    let auto_prognosis = row
+        .auto_prognosis
+        .clone()
+        .map(serde_json::from_value)
+        .transpose()
+        .map_err(|e| AppError::internal(format!("stored auto_prognosis of motor {}: {e}", row.motor_id)))?;
+    Ok(MotorEntry { row, spec, auto_prognosis })
+}

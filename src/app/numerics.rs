@@ -1,0 +1,306 @@
+//! The seam between the service and the numerics core.
+//!
+//! Every call from `app` into `crate::core` goes through this module, so the job runner,
+//! the store and both transports depend on a handful of functions whose signatures are
+//! owned here: per-cycle estimation, CSV parsing, the prognosis fit, what-if and the live
+//! particle filter. The prognosis result crosses the seam as the CLI's JSON document
+//! ([`serde_json::Value`]); the service reads only the few fields it indexes
+//! ([`ReportSummary`]).
+
+use super::error::AppError;
+use crate::core::physics::HealthParameter;
+use crate::core::spec::MotorSpec;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use std::collections::BTreeMap;
+
+/// Mean and standard deviation of one health parameter.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MeanStd {
+    /// Mean.
+    pub mean: f64,
+    /// Standard deviation.
+    pub std: f64,
+}
+
+/// One cycle of measurements.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CycleData {
+    /// Sample period (s).
+    pub dt: f64,
+    /// Voltage (V).
+    pub voltage: Vec<f64>,
+    /// Current (A).
+    pub current: Vec<f64>,
+    /// Speed (rad/s).
+    pub speed: Vec<f64>,
+}
+
+/// The health estimate of one cycle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CycleEstimate {
+    /// Health parameters.
+    pub health: BTreeMap<HealthParameter, MeanStd>,
+    /// Performance S.
+    pub performance: f64,
+    /// Covariance of the health parameters.
+    pub covariance: Vec<Vec<f64>>,
+}
+
+/// Validates a cycle's samples (lengths equal, non-empty, finite, dt > 0).
+///
+/// # Errors
+/// [`AppError::InvalidInput`] naming the field (`speed[3]`, `dt`, …).
+pub fn validate_cycle(data: &CycleData) -> Result<(), AppError> {
+    if !data.dt.is_finite() || data.dt <= 0.0 {
+        return Err(AppError::invalid("dt", format!("must be a finite number > 0, got {}", data.dt)));
+    }
+    let n = data.voltage.len();
+    if n == 0 {
+        return Err(AppError::invalid("voltage", "must hold at least one sample"));
+    }
+    for (name, v) in [("current", &data.current), ("speed", &data.speed)] {
+        if v.len() != n {
+            return Err(AppError::invalid(name, format!("has {} samples but voltage has {n}: all channels must have the same length", v.len())));
+        }
+    }
+    for (name, v) in [("voltage", &data.voltage), ("current", &data.current), ("speed", &data.speed)] {
+        if let Some(k) = v.iter().position(|x| !x.is_finite()) {
+            return Err(AppError::invalid(format!("{name}[{k}]"), format!("must be a finite number, got {}", v[k])));
+        }
+    }
+    Ok(())
+}
+
+/// Runs the motor's online estimator over one cycle.
+///
+/// # Errors
+/// [`AppError::InvalidInput`] for bad samples, [`AppError::Infeasible`] when the filter
+/// diverges.
+pub fn estimate_cycle(_spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimate, AppError> {
+    validate_cycle(data)?;
+    // Wired to `crate::core::estimate::estimate_cycle` once the EKF is merged (issue 2).
+    Err(AppError::infeasible("the health estimator is not part of this build"))
+}
+
+/// What the service indexes from a prognosis document.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+pub struct ReportSummary {
+    /// Cycle the prognosis was computed at.
+    pub current_cycle: u32,
+    /// Interval level of the bounds.
+    #[serde(default)]
+    pub interval: Option<f64>,
+    /// System EOL/RUL.
+    pub system: SystemSummary,
+}
+
+/// System part of the summary.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+pub struct SystemSummary {
+    /// System end of life (cycle).
+    pub eol: Quantiles,
+    /// System remaining useful life (cycles).
+    pub rul: Quantiles,
+}
+
+/// Median and interval bounds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Quantiles {
+    /// Median.
+    pub median: f64,
+    /// Lower bound.
+    pub lower: f64,
+    /// Upper bound.
+    pub upper: f64,
+}
+
+impl ReportSummary {
+    /// Reads the summary out of a prognosis document.
+    ///
+    /// # Errors
+    /// [`AppError::Internal`] if the document lacks the fields (a core/service mismatch).
+    pub fn of(report: &Value) -> Result<Self, AppError> {
+        serde_json::from_value(report.clone()).map_err(|e| AppError::internal(format!("prognosis document: {e}")))
+    }
+}
+
+/// Parses the CLI's cycle CSV (`cycle,time,voltage,current,speed`, one row per sample, rows
+/// of a cycle contiguous). The sample period of a cycle is taken from its time column, which
+/// must be uniformly spaced.
+///
+/// # Errors
+/// [`AppError::InvalidInput`] with field `line N` (1-based, the header is line 1).
+pub fn parse_cycles_csv(text: &str) -> Result<Vec<(u32, CycleData)>, AppError> {
+    const HEADER: [&str; 5] = ["cycle", "time", "voltage", "current", "speed"];
+    let mut lines = text.lines().enumerate();
+    let Some((_, header)) = lines.next() else {
+        return Err(AppError::invalid("line 1", "empty CSV: expected the header cycle,time,voltage,current,speed"));
+    };
+    let cols: Vec<&str> = header.trim().trim_start_matches('\u{feff}').split(',').map(str::trim).collect();
+    if cols != HEADER {
+        return Err(AppError::invalid("line 1", format!("bad header {header:?}: expected cycle,time,voltage,current,speed")));
+    }
+    let mut out: Vec<(u32, CycleData, Vec<f64>)> = Vec::new();
+    for (i, line) in lines {
+        let lineno = i + 1;
+        let line = line.trim();
+        if line.is_empty() {
+            continue;
+        }
+        let bad = |reason: String| AppError::invalid(format!("line {lineno}"), reason);
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        if fields.len() != 5 {
+            return Err(bad(format!("expected 5 columns, found {}", fields.len())));
+        }
+        let cycle: u32 = fields[0].parse().map_err(|_| bad(format!("cycle {:?} is not a non-negative integer", fields[0])))?;
+        let mut nums = [0.0; 4];
+        for (k, name) in HEADER[1..].iter().enumerate() {
+            let v: f64 = fields[k + 1].parse().map_err(|_| bad(format!("{name} {:?} is not a number", fields[k + 1])))?;
+            if !v.is_finite() {
+                return Err(bad(format!("{name} must be finite, got {v}")));
+            }
+            nums[k] = v;
+        }
+        let [t, v, c, s] = nums;
+        match out.last_mut() {
+            Some((last, data, times)) if *last == cycle => {
+                if t <= *times.last().unwrap_or(&f64::NEG_INFINITY) {
+                    return Err(bad(format!("time {t} does not increase within cycle {cycle}")));
+                }
+                times.push(t);
+                data.voltage.push(v);
+                data.current.push(c);
+                data.speed.push(s);
+            }
+            _ => {
+                if out.iter().any(|(c0, _, _)| *c0 == cycle) {
+                    return Err(bad(format!("cycle {cycle} appears again after other cycles: rows of a cycle must be contiguous")));
+                }
+                out.push((cycle, CycleData { dt: 0.0, voltage: vec![v], current: vec![c], speed: vec![s] }, vec![t]));
+            }
+        }
+    }
+    if out.is_empty() {
+        return Err(AppError::invalid("line 2", "the CSV has a header but no rows"));
+    }
+    out.into_iter()
+        .map(|(cycle, mut data, times)| {
+            let n = times.len();
+            if n < 2 {
+                return Err(AppError::invalid(format!("cycle {cycle}"), "needs at least 2 samples to know its sample period"));
+            }
+            let dt = (times[n - 1] - times[0]) / (n - 1) as f64;
+            let first = times[1] - times[0];
+            if ((first - dt) / dt).abs() > 1e-6 {
+                return Err(AppError::invalid(format!("cycle {cycle}"), "time column is not uniformly spaced"));
+            }
+            data.dt = dt;
+            Ok((cycle, data))
+        })
+        .collect()
+}
+
+/// Options of a prognosis fit, as stored with the job (the seed is always fixed before the
+/// job is queued, so a rerun after a restart is bit-identical).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PrognosisParams {
+    /// `mcmc`, `pf`, `rpf` or `skpf`.
+    pub method: String,
+    /// Posterior samples / particles.
+    pub samples: u32,
+    /// Seed of the random streams.
+    pub seed: u64,
+    /// Predictive interval level in (0, 1).
+    pub interval: f64,
+    /// Predict from this cycle (default: the last uploaded one).
+    #[serde(default)]
+    pub current_cycle: Option<u32>,
+}
+
+/// The fitting methods the core offers.
+pub const METHODS: [&str; 4] = ["mcmc", "pf", "rpf", "skpf"];
+
+/// Runs a prognosis fit. `progress` receives 0..1 and returns false to stop early.
+///
+/// # Errors
+/// [`AppError::Infeasible`] when the fit cannot answer; [`AppError::Conflict`] is never
+/// returned. A stop requested through `progress` gives [`Stopped`] through
+/// [`PrognosisOutcome`].
+pub fn run_prognosis(
+    _spec: &MotorSpec,
+    estimates: &[(u32, CycleEstimate)],
+    _params: &PrognosisParams,
+    progress: &mut dyn FnMut(f64) -> bool,
+) -> Result<PrognosisOutcome, AppError> {
+    if estimates.is_empty() {
+        return Err(AppError::infeasible("the motor has no cycle estimates to fit"));
+    }
+    if !progress(0.0) {
+        return Ok(PrognosisOutcome::Stopped);
+    }
+    // Wired to `crate::core::prognosis` once it is merged (issue 3).
+    Err(AppError::infeasible("the prognosis engine is not part of this build"))
+}
+
+/// A stop requested through the progress callback.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Stopped;
+
+/// Result of [`run_prognosis`].
+#[derive(Clone, Debug, PartialEq)]
+pub enum PrognosisOutcome {
+    /// The prognosis document.
+    Done(Value),
+    /// The callback asked to stop.
+    Stopped,
+}
+
+/// Advances a motor's incremental particle filter over `new` cycle estimates (ascending,
+/// all newer than the state's last cycle) from its persisted `state` (`None`: start a filter
+/// from `history`, the estimates stored so far). Returns the new state and, when the filter
+/// has enough data to predict, the prognosis document.
+///
+/// # Errors
+/// [`AppError::Infeasible`] when the filter degenerates.
+pub fn live_step(
+    _spec: &MotorSpec,
+    _options: &super::AutoPrognosis,
+    _state: Option<Value>,
+    _history: &[(u32, CycleEstimate)],
+    _new: &[(u32, CycleEstimate)],
+) -> Result<Option<(Value, Option<Value>)>, AppError> {
+    // Wired to the core's incremental particle filter once it is merged (issue 3); until
+    // then there is no live filter and uploads only store estimates.
+    Ok(None)
+}
+
+/// A what-if replacement request, validated.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WhatIf {
+    /// Components (health parameters) replaced.
+    pub replace: Vec<HealthParameter>,
+    /// `frozen` or `restart`.
+    pub mode: String,
+    /// Replacement cycle (default: the fit's current cycle).
+    pub at_cycle: Option<u32>,
+}
+
+/// Runs a what-if on the fit described by `params` (the latest succeeded job's options, so
+/// the same seed reproduces the same posterior).
+///
+/// # Errors
+/// [`AppError::Infeasible`] when the fit cannot answer.
+pub fn what_if(
+    _spec: &MotorSpec,
+    estimates: &[(u32, CycleEstimate)],
+    _params: &PrognosisParams,
+    _request: &WhatIf,
+) -> Result<Value, AppError> {
+    if estimates.is_empty() {
+        return Err(AppError::infeasible("the motor has no cycle estimates to fit"));
+    }
+    // Wired to the core's what-if entry point once it is merged (issue 3).
+    Err(AppError::infeasible("the prognosis engine is not part of this build"))
+}

@@ -1,0 +1,196 @@
+//! Cycle upload (EKF on every new cycle before the answer) and the health history.
+
+use super::numerics::{self, CycleData, CycleEstimate};
+use super::{App, AppError, motors::check_limit};
+use crate::store::{CycleSamples, NewCycle, StoredEstimate, encode_f64s};
+use serde::Serialize;
+use serde_json::Value;
+use std::collections::BTreeSet;
+
+/// One uploaded cycle.
+#[derive(Clone, Debug)]
+pub struct CycleInput {
+    /// Cycle index.
+    pub cycle: u32,
+    /// Samples.
+    pub data: CycleData,
+}
+
+/// What happened to one uploaded cycle.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CycleResult {
+    /// Cycle index.
+    pub cycle: u32,
+    /// Health estimate (new, or the stored one for an identical re-upload).
+    #[serde(flatten)]
+    pub estimate: CycleEstimate,
+    /// False when the cycle was already stored with the same samples (no-op).
+    pub created: bool,
+}
+
+/// The answer of an upload.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UploadOutcome {
+    /// Per cycle, in upload order.
+    pub cycles: Vec<CycleResult>,
+    /// Fresh live prognosis, when the motor has `auto_prognosis` and the filter advanced.
+    pub rul: Option<Value>,
+}
+
+/// Where a batch error points: a single JSON cycle uses plain field names (`speed[3]`), a
+/// batch prefixes the cycle (`cycles[4].speed[3]`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FieldPrefix {
+    /// Single cycle.
+    None,
+    /// Batch: prefix with the position in the batch.
+    Batch,
+}
+
+fn prefixed(prefix: FieldPrefix, index: usize, e: AppError) -> AppError {
+    match (prefix, e) {
+        (FieldPrefix::Batch, AppError::InvalidInput { field, reason }) => AppError::invalid(format!("cycles[{index}].{field}"), reason),
+        (_, e) => e,
+    }
+}
+
+fn samples_of(cycle: u32, d: &CycleData) -> CycleSamples {
+    CycleSamples { cycle, dt: d.dt, voltage: encode_f64s(&d.voltage), current: encode_f64s(&d.current), speed: encode_f64s(&d.speed) }
+}
+
+impl App {
+    /// Uploads cycles of one motor: validates every cycle, runs the EKF on the new ones and
+    /// stores them all in one transaction (all or nothing). A cycle already stored with the
+    /// same samples is a no-op that returns its stored estimate; with different samples it is
+    /// a [`AppError::Conflict`]. Cycles may arrive in any order. When the motor has live RUL,
+    /// its particle filter then advances over the new cycles newer than its last one.
+    ///
+    /// # Errors
+    /// [`AppError::NotFound`], [`AppError::InvalidInput`] (field named), [`AppError::Conflict`].
+    pub async fn upload_cycles(&self, motor_id: i64, inputs: Vec<CycleInput>, prefix: FieldPrefix) -> Result<UploadOutcome, AppError> {
+        let entry = self.motor_entry(motor_id).await?;
+        if entry.row.retired_at.is_some() {
+            return Err(AppError::conflict(None, format!("motor {motor_id} is retired and accepts no cycles")));
+        }
+        if inputs.is_empty() {
+            return Err(AppError::invalid("cycles", "the upload holds no cycle"));
+        }
+        let cfg = self.config();
+        if inputs.len() > cfg.max_cycles_per_upload {
+            return Err(AppError::invalid("cycles", format!("at most {} cycles per upload, got {}", cfg.max_cycles_per_upload, inputs.len())));
+        }
+        let mut seen = BTreeSet::new();
+        for (i, c) in inputs.iter().enumerate() {
+            if !seen.insert(c.cycle) {
+                return Err(prefixed(prefix, i, AppError::invalid("cycle", format!("cycle {} appears twice in the upload", c.cycle))));
+            }
+            if c.data.voltage.len() > cfg.max_samples_per_cycle {
+                return Err(prefixed(prefix, i, AppError::invalid("voltage", format!("at most {} samples per cycle", cfg.max_samples_per_cycle))));
+            }
+            numerics::validate_cycle(&c.data).map_err(|e| prefixed(prefix, i, e))?;
+        }
+
+        let lock = self.upload_lock(motor_id);
+        let _guard = lock.lock().await;
+        let numbers: Vec<u32> = inputs.iter().map(|c| c.cycle).collect();
+        let existing = self.store().existing_cycles(motor_id, &numbers).await?;
+
+        // Split into stored (compare byte for byte) and new (estimate).
+        let mut results: Vec<Option<CycleResult>> = vec![None; inputs.len()];
+        let mut todo = Vec::new();
+        for (i, c) in inputs.into_iter().enumerate() {
+            let samples = samples_of(c.cycle, &c.data);
+            if let Some((stored, estimate)) = existing.get(&c.cycle) {
+                let same = stored.dt.to_bits() == samples.dt.to_bits()
+                    && stored.voltage == samples.voltage
+                    && stored.current == samples.current
+                    && stored.speed == samples.speed;
+                if !same {
+                    let field = match prefix {
+                        FieldPrefix::None => "cycle".to_owned(),
+                        FieldPrefix::Batch => format!("cycles[{i}].cycle"),
+                    };
+                    return Err(AppError::conflict(
+                        Some(&field),
+                        format!("cycle {} is already stored with different samples", c.cycle),
+                    ));
+                }
+                let estimate: CycleEstimate =
+                    serde_json::from_value(estimate.clone()).map_err(|e| AppError::internal(format!("stored estimate: {e}")))?;
+                results[i] = Some(CycleResult { cycle: c.cycle, estimate, created: false });
+            } else {
+                todo.push((i, c, samples));
+            }
+        }
+
+        let mut rul = None;
+        if !todo.is_empty() {
+            let spec = entry.clone();
+            // The EKF is ~0.1 ms per 600-sample cycle: cheap, but CPU work stays off the runtime.
+            let (todo, estimates) = tokio::task::spawn_blocking(move || {
+                let estimates: Result<Vec<CycleEstimate>, AppError> = todo
+                    .iter()
+                    .map(|(i, c, _)| numerics::estimate_cycle(&spec.spec, &c.data).map_err(|e| prefixed(prefix, *i, e)))
+                    .collect();
+                (todo, estimates)
+            })
+            .await?;
+            let estimates = estimates?;
+            let rows: Vec<NewCycle> = todo
+                .iter()
+                .zip(&estimates)
+                .map(|((_, _, samples), est)| {
+                    Ok(NewCycle {
+                        samples: samples.clone(),
+                        performance: est.performance,
+                        estimate: serde_json::to_value(est).map_err(AppError::internal)?,
+                    })
+                })
+                .collect::<Result<_, AppError>>()?;
+            self.store().insert_cycles(motor_id, &rows).await?;
+            let mut new_for_filter: Vec<(u32, CycleEstimate)> = Vec::new();
+            for ((i, c, _), est) in todo.into_iter().zip(estimates) {
+                new_for_filter.push((c.cycle, est.clone()));
+                results[i] = Some(CycleResult { cycle: c.cycle, estimate: est, created: true });
+            }
+            if let Some(auto) = &entry.auto_prognosis {
+                rul = self.advance_live_filter(&entry, auto, new_for_filter).await?;
+            }
+        }
+        let cycles = results.into_iter().map(|r| r.ok_or_else(|| AppError::internal("upload result missing"))).collect::<Result<_, _>>()?;
+        Ok(UploadOutcome { cycles, rul })
+    }
+
+    /// Health history of a motor: estimates with cycle > `after`, ascending, at most `limit`.
+    ///
+    /// # Errors
+    /// [`AppError::NotFound`], [`AppError::InvalidInput`] for a bad limit.
+    pub async fn list_estimates(&self, motor_id: i64, after: Option<u32>, limit: u32) -> Result<Vec<StoredEstimate>, AppError> {
+        check_limit(limit)?;
+        self.motor_entry(motor_id).await?;
+        Ok(self.store().list_estimates(motor_id, after, limit).await?)
+    }
+
+    /// Every estimate of a motor up to `until` (inclusive), ascending.
+    ///
+    /// # Errors
+    /// Database errors or a corrupt stored estimate.
+    pub async fn all_estimates(&self, motor_id: i64, until: Option<u32>) -> Result<Vec<(u32, CycleEstimate)>, AppError> {
+        let mut out = Vec::new();
+        let mut after = None;
+        loop {
+            let page = self.store().list_estimates(motor_id, after, 1000).await?;
+            let Some(last) = page.last() else { break };
+            after = Some(last.cycle);
+            for e in page {
+                if until.is_some_and(|u| e.cycle > u) {
+                    return Ok(out);
+                }
+                let est: CycleEstimate =
+                    serde_json::from_value(e.estimate).map_err(|err| AppError::internal(format!("stored estimate: {err}")))?;
+                out.push((e.cycle, est));
+            }
+        }
+        Ok(out)
+    }
+}
