@@ -33,4 +33,5 @@
 
 pub mod app;
 pub mod core;
+pub mod http;
 pub mod store;

@@ -23,14 +23,16 @@ pub enum ErrorKind {
     Infeasible,
     /// Over capacity (job queue full); retry later.
     Busy,
+    /// The request is larger than the configured limit (body, message, batch).
+    TooLarge,
     /// A bug or an infrastructure failure; details are logged, not returned.
     Internal,
 }
 
 impl ErrorKind {
     /// Every kind, for tests that walk the mappings.
-    pub const ALL: [ErrorKind; 6] =
-        [Self::InvalidInput, Self::NotFound, Self::Conflict, Self::Infeasible, Self::Busy, Self::Internal];
+    pub const ALL: [ErrorKind; 7] =
+        [Self::InvalidInput, Self::NotFound, Self::Conflict, Self::Infeasible, Self::Busy, Self::TooLarge, Self::Internal];
 
     /// Stable snake_case name used in error bodies (`invalid_input`, …).
     pub fn as_str(self) -> &'static str {
@@ -40,6 +42,7 @@ impl ErrorKind {
             Self::Conflict => "conflict",
             Self::Infeasible => "infeasible",
             Self::Busy => "busy",
+            Self::TooLarge => "too_large",
             Self::Internal => "internal",
         }
     }
@@ -87,6 +90,14 @@ pub enum AppError {
         /// Suggested wait before retrying (s).
         retry_after_secs: u32,
     },
+    /// The request exceeds a configured limit.
+    #[error("{what} exceeds the limit of {limit}")]
+    TooLarge {
+        /// What is too large (`request body`, `upload`).
+        what: String,
+        /// The limit, with its unit.
+        limit: String,
+    },
     /// Internal failure. The text is for the log only.
     #[error("internal error: {0}")]
     Internal(String),
@@ -101,6 +112,7 @@ impl AppError {
             Self::Conflict { .. } => ErrorKind::Conflict,
             Self::Infeasible { .. } => ErrorKind::Infeasible,
             Self::Busy { .. } => ErrorKind::Busy,
+            Self::TooLarge { .. } => ErrorKind::TooLarge,
             Self::Internal(_) => ErrorKind::Internal,
         }
     }

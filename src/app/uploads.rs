@@ -77,7 +77,7 @@ impl App {
         }
         let cfg = self.config();
         if inputs.len() > cfg.max_cycles_per_upload {
-            return Err(AppError::invalid("cycles", format!("at most {} cycles per upload, got {}", cfg.max_cycles_per_upload, inputs.len())));
+            return Err(AppError::TooLarge { what: format!("an upload of {} cycles", inputs.len()), limit: format!("{} cycles", cfg.max_cycles_per_upload) });
         }
         let mut seen = BTreeSet::new();
         for (i, c) in inputs.iter().enumerate() {

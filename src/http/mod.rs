@@ -1,0 +1,113 @@
+//! The REST adapter (axum): `/v1` resources, `/healthz`, the OpenAPI document at
+//! `/v1/openapi.json` and Swagger UI at `/swagger-ui`.
+//!
+//! Handlers are thin: parse (errors in the service format, see [`extract`]), call one `App`
+//! method, render. Errors map to statuses through the `ErrorKind` only ([`error`]).
+
+pub mod error;
+pub mod extract;
+pub mod handlers;
+pub mod views;
+
+use crate::app::{App, AppError};
+use axum::Router;
+use axum::extract::DefaultBodyLimit;
+use axum::http::StatusCode;
+use axum::routing::{get, post};
+use std::time::Duration;
+use tower_http::timeout::TimeoutLayer;
+use tower_http::trace::TraceLayer;
+use utoipa::OpenApi;
+use utoipa_swagger_ui::SwaggerUi;
+
+/// The OpenAPI document; its paths are exactly the routes of [`router`] (a test checks it).
+#[derive(OpenApi)]
+#[openapi(
+    info(title = "motor-phm", description = "Prognostics and health management of DC motors: EKF health estimation on upload, durable prognosis jobs, live RUL, what-if, maintenance planning."),
+    paths(
+        handlers::healthz,
+        handlers::list_fleets, handlers::put_fleet, handlers::get_fleet, handlers::fleet_rul, handlers::plan_maintenance,
+        handlers::create_motor, handlers::list_motors, handlers::get_motor, handlers::retire_motor,
+        handlers::upload_cycles, handlers::list_estimates,
+        handlers::start_prognosis, handlers::list_jobs, handlers::get_job, handlers::cancel_job,
+        handlers::get_rul, handlers::list_rul, handlers::what_if,
+    ),
+    components(schemas(error::ErrorBody, error::ErrorDetail)),
+    tags((name = "motors"), (name = "fleets"), (name = "cycles"), (name = "prognosis"), (name = "rul"), (name = "health"))
+)]
+pub struct ApiDoc;
+
+/// Transport limits of the REST listener.
+#[derive(Clone, Debug)]
+pub struct HttpLimits {
+    /// Largest request body (bytes).
+    pub body_limit: usize,
+    /// Longest request (what-if fits included).
+    pub request_timeout: Duration,
+}
+
+impl Default for HttpLimits {
+    fn default() -> Self {
+        Self { body_limit: 16 * 1024 * 1024, request_timeout: Duration::from_secs(120) }
+    }
+}
+
+/// The routes as (method, path) pairs, as served; the OpenAPI test compares against this.
+pub const ROUTES: &[(&str, &str)] = &[
+    ("get", "/healthz"),
+    ("get", "/v1/fleets"),
+    ("put", "/v1/fleets/{fleet_id}"),
+    ("get", "/v1/fleets/{fleet_id}"),
+    ("get", "/v1/fleets/{fleet_id}/rul"),
+    ("post", "/v1/fleets/{fleet_id}/maintenance-plan"),
+    ("post", "/v1/motors"),
+    ("get", "/v1/motors"),
+    ("get", "/v1/motors/{motor_id}"),
+    ("post", "/v1/motors/{motor_id}/retire"),
+    ("post", "/v1/motors/{motor_id}/cycles"),
+    ("get", "/v1/motors/{motor_id}/estimates"),
+    ("post", "/v1/motors/{motor_id}/prognoses"),
+    ("get", "/v1/motors/{motor_id}/prognoses"),
+    ("get", "/v1/jobs/{job_id}"),
+    ("post", "/v1/jobs/{job_id}/cancel"),
+    ("get", "/v1/motors/{motor_id}/rul"),
+    ("get", "/v1/rul"),
+    ("post", "/v1/motors/{motor_id}/what-if"),
+];
+
+async fn not_found() -> error::HttpError {
+    error::HttpError(AppError::not_found("route", "for this method and path"))
+}
+
+/// The REST router over `app`.
+pub fn router(app: App, limits: &HttpLimits) -> Router {
+    use handlers as h;
+    let api = Router::new()
+        .route("/healthz", get(h::healthz))
+        .route("/v1/fleets", get(h::list_fleets))
+        .route("/v1/fleets/{fleet_id}", get(h::get_fleet).put(h::put_fleet))
+        .route("/v1/fleets/{fleet_id}/rul", get(h::fleet_rul))
+        .route("/v1/fleets/{fleet_id}/maintenance-plan", post(h::plan_maintenance))
+        .route("/v1/motors", post(h::create_motor).get(h::list_motors))
+        .route("/v1/motors/{motor_id}", get(h::get_motor))
+        .route("/v1/motors/{motor_id}/retire", post(h::retire_motor))
+        .route("/v1/motors/{motor_id}/cycles", post(h::upload_cycles))
+        .route("/v1/motors/{motor_id}/estimates", get(h::list_estimates))
+        .route("/v1/motors/{motor_id}/prognoses", post(h::start_prognosis).get(h::list_jobs))
+        .route("/v1/jobs/{job_id}", get(h::get_job))
+        .route("/v1/jobs/{job_id}/cancel", post(h::cancel_job))
+        .route("/v1/motors/{motor_id}/rul", get(h::get_rul))
+        .route("/v1/rul", get(h::list_rul))
+        .route("/v1/motors/{motor_id}/what-if", post(h::what_if))
+        .method_not_allowed_fallback(|| async {
+            error::HttpError(AppError::invalid("method", "this method is not allowed on this path"))
+        })
+        .fallback(not_found)
+        .layer(DefaultBodyLimit::max(limits.body_limit))
+        .with_state(app);
+    Router::new()
+        .merge(SwaggerUi::new("/swagger-ui").url("/v1/openapi.json", ApiDoc::openapi()))
+        .merge(api)
+        .layer(TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, limits.request_timeout))
+        .layer(TraceLayer::new_for_http())
+}
