@@ -32,6 +32,7 @@
 //! | S | `performance` | system performance of one cycle, S = sys(x) |
 
 pub mod app;
+pub mod cli;
 pub mod core;
 pub mod http;
 pub mod store;
