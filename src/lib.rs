@@ -34,5 +34,7 @@
 pub mod app;
 pub mod cli;
 pub mod core;
+pub mod grpc;
 pub mod http;
+pub mod server;
 pub mod store;

@@ -213,6 +213,11 @@ impl App {
         self.jobs().subscribe()
     }
 
+    /// Cancelled when the server starts shutting down (long-lived streams end then).
+    pub fn shutdown_signal(&self) -> CancellationToken {
+        self.jobs().shutdown.clone()
+    }
+
     async fn run_job(&self, job: Job) {
         let job_id = job.job_id;
         tracing::info!(job_id, attempt = job.attempts, "job started");

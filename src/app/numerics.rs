@@ -12,39 +12,18 @@ use crate::core::physics::HealthParameter;
 use crate::core::spec::MotorSpec;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
-use std::collections::BTreeMap;
 
-/// Mean and standard deviation of one health parameter.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct MeanStd {
-    /// Mean.
-    pub mean: f64,
-    /// Standard deviation.
-    pub std: f64,
-}
+pub use crate::core::estimate::{CycleData, CycleEstimate, MeanStd};
+use crate::core::estimate::EstimateError;
 
-/// One cycle of measurements.
-#[derive(Clone, Debug, PartialEq)]
-pub struct CycleData {
-    /// Sample period (s).
-    pub dt: f64,
-    /// Voltage (V).
-    pub voltage: Vec<f64>,
-    /// Current (A).
-    pub current: Vec<f64>,
-    /// Speed (rad/s).
-    pub speed: Vec<f64>,
-}
-
-/// The health estimate of one cycle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct CycleEstimate {
-    /// Health parameters.
-    pub health: BTreeMap<HealthParameter, MeanStd>,
-    /// Performance S.
-    pub performance: f64,
-    /// Covariance of the health parameters.
-    pub covariance: Vec<Vec<f64>>,
+impl From<EstimateError> for AppError {
+    fn from(e: EstimateError) -> Self {
+        match e {
+            EstimateError::InvalidInput { field, reason } => AppError::invalid(field, reason),
+            // Valid data on which the filter diverged: the numerics cannot answer.
+            EstimateError::Filter(f) => AppError::infeasible(format!("the health estimator diverged on this cycle: {f}")),
+        }
+    }
 }
 
 /// Validates a cycle's samples (lengths equal, non-empty, finite, dt > 0).
@@ -77,10 +56,9 @@ pub fn validate_cycle(data: &CycleData) -> Result<(), AppError> {
 /// # Errors
 /// [`AppError::InvalidInput`] for bad samples, [`AppError::Infeasible`] when the filter
 /// diverges.
-pub fn estimate_cycle(_spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimate, AppError> {
+pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimate, AppError> {
     validate_cycle(data)?;
-    // Wired to `crate::core::estimate::estimate_cycle` once the EKF is merged (issue 2).
-    Err(AppError::infeasible("the health estimator is not part of this build"))
+    Ok(crate::core::estimate::estimate_cycle(spec, data)?)
 }
 
 /// What the service indexes from a prognosis document.
@@ -125,80 +103,13 @@ impl ReportSummary {
     }
 }
 
-/// Parses the CLI's cycle CSV (`cycle,time,voltage,current,speed`, one row per sample, rows
-/// of a cycle contiguous). The sample period of a cycle is taken from its time column, which
-/// must be uniformly spaced.
+/// Parses the CLI's cycles CSV (`cycle,time,voltage,current,speed`), the same parser the
+/// `motor-phm estimate` command uses.
 ///
 /// # Errors
 /// [`AppError::InvalidInput`] with field `line N` (1-based, the header is line 1).
 pub fn parse_cycles_csv(text: &str) -> Result<Vec<(u32, CycleData)>, AppError> {
-    const HEADER: [&str; 5] = ["cycle", "time", "voltage", "current", "speed"];
-    let mut lines = text.lines().enumerate();
-    let Some((_, header)) = lines.next() else {
-        return Err(AppError::invalid("line 1", "empty CSV: expected the header cycle,time,voltage,current,speed"));
-    };
-    let cols: Vec<&str> = header.trim().trim_start_matches('\u{feff}').split(',').map(str::trim).collect();
-    if cols != HEADER {
-        return Err(AppError::invalid("line 1", format!("bad header {header:?}: expected cycle,time,voltage,current,speed")));
-    }
-    let mut out: Vec<(u32, CycleData, Vec<f64>)> = Vec::new();
-    for (i, line) in lines {
-        let lineno = i + 1;
-        let line = line.trim();
-        if line.is_empty() {
-            continue;
-        }
-        let bad = |reason: String| AppError::invalid(format!("line {lineno}"), reason);
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        if fields.len() != 5 {
-            return Err(bad(format!("expected 5 columns, found {}", fields.len())));
-        }
-        let cycle: u32 = fields[0].parse().map_err(|_| bad(format!("cycle {:?} is not a non-negative integer", fields[0])))?;
-        let mut nums = [0.0; 4];
-        for (k, name) in HEADER[1..].iter().enumerate() {
-            let v: f64 = fields[k + 1].parse().map_err(|_| bad(format!("{name} {:?} is not a number", fields[k + 1])))?;
-            if !v.is_finite() {
-                return Err(bad(format!("{name} must be finite, got {v}")));
-            }
-            nums[k] = v;
-        }
-        let [t, v, c, s] = nums;
-        match out.last_mut() {
-            Some((last, data, times)) if *last == cycle => {
-                if t <= *times.last().unwrap_or(&f64::NEG_INFINITY) {
-                    return Err(bad(format!("time {t} does not increase within cycle {cycle}")));
-                }
-                times.push(t);
-                data.voltage.push(v);
-                data.current.push(c);
-                data.speed.push(s);
-            }
-            _ => {
-                if out.iter().any(|(c0, _, _)| *c0 == cycle) {
-                    return Err(bad(format!("cycle {cycle} appears again after other cycles: rows of a cycle must be contiguous")));
-                }
-                out.push((cycle, CycleData { dt: 0.0, voltage: vec![v], current: vec![c], speed: vec![s] }, vec![t]));
-            }
-        }
-    }
-    if out.is_empty() {
-        return Err(AppError::invalid("line 2", "the CSV has a header but no rows"));
-    }
-    out.into_iter()
-        .map(|(cycle, mut data, times)| {
-            let n = times.len();
-            if n < 2 {
-                return Err(AppError::invalid(format!("cycle {cycle}"), "needs at least 2 samples to know its sample period"));
-            }
-            let dt = (times[n - 1] - times[0]) / (n - 1) as f64;
-            let first = times[1] - times[0];
-            if ((first - dt) / dt).abs() > 1e-6 {
-                return Err(AppError::invalid(format!("cycle {cycle}"), "time column is not uniformly spaced"));
-            }
-            data.dt = dt;
-            Ok((cycle, data))
-        })
-        .collect()
+    crate::cli::csv::parse_cycles_csv(text).map_err(|e| AppError::invalid(format!("line {}", e.line), e.reason))
 }
 
 /// Options of a prognosis fit, as stored with the job (the seed is always fixed before the

@@ -1,0 +1,222 @@
+//! Configuration, startup and graceful shutdown of both listeners.
+//!
+//! [`spawn`] opens the database (creating it if missing; WAL, busy timeout, foreign keys),
+//! runs the embedded migrations, re-queues interrupted jobs, binds the REST and gRPC
+//! listeners and returns their bound addresses and a shutdown handle; [`serve`] is `spawn`
+//! plus waiting for SIGINT/SIGTERM. Shutdown stops accepting connections, lets in-flight
+//! requests (uploads included) finish, stops running fits (they go back to the queue and
+//! rerun at the next start) and closes the database.
+
+use crate::app::{App, AppConfig};
+use crate::grpc::{MotorPhmServer, MotorPhmService, pb};
+use crate::http::{HttpLimits, router};
+use crate::store::Store;
+use anyhow::Context;
+use std::net::SocketAddr;
+use std::time::Duration;
+use tokio::net::TcpListener;
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+
+/// `motor-phm serve` options. Every flag has an environment variable.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ServeArgs {
+    /// REST listen address.
+    #[arg(long, env = "HTTP_ADDR", default_value = "127.0.0.1:8080")]
+    pub http_addr: SocketAddr,
+    /// gRPC listen address.
+    #[arg(long, env = "GRPC_ADDR", default_value = "127.0.0.1:50051")]
+    pub grpc_addr: SocketAddr,
+    /// SQLite database URL; the file is created if missing.
+    #[arg(long, env = "DATABASE_URL", default_value = "sqlite:motor-phm.db")]
+    pub database_url: String,
+    /// Database connections in the pool.
+    #[arg(long, env = "DB_MAX_CONNECTIONS", default_value_t = 8)]
+    pub db_max_connections: u32,
+    /// Prognosis jobs running at once.
+    #[arg(long, env = "MAX_CONCURRENT_JOBS", default_value_t = 2)]
+    pub workers: usize,
+    /// Queued jobs accepted before `POST …/prognoses` answers 503 Busy.
+    #[arg(long, env = "JOB_QUEUE_CAPACITY", default_value_t = 64)]
+    pub queue_capacity: u32,
+    /// Largest REST request body (bytes); larger bodies get 413.
+    #[arg(long, env = "BODY_LIMIT_BYTES", default_value_t = 16 * 1024 * 1024)]
+    pub body_limit: usize,
+    /// Largest gRPC message, decoded or encoded (bytes).
+    #[arg(long, env = "GRPC_MAX_MESSAGE_BYTES", default_value_t = 16 * 1024 * 1024)]
+    pub grpc_max_message: usize,
+    /// Cycles in one batch upload (CSV, JSON array or gRPC stream).
+    #[arg(long, env = "MAX_CYCLES_PER_UPLOAD", default_value_t = 10_000)]
+    pub max_cycles_per_upload: usize,
+    /// Longest REST request (s).
+    #[arg(long, env = "REQUEST_TIMEOUT_SECS", default_value_t = 120)]
+    pub request_timeout_secs: u64,
+    /// How long shutdown waits for running jobs to stop (s).
+    #[arg(long, env = "SHUTDOWN_GRACE_SECS", default_value_t = 10)]
+    pub shutdown_grace_secs: u64,
+}
+
+impl ServeArgs {
+    /// Defaults with the given database, both listeners on 127.0.0.1 port 0 (for tests).
+    pub fn ephemeral(database_url: impl Into<String>) -> Self {
+        Self {
+            http_addr: SocketAddr::from(([127, 0, 0, 1], 0)),
+            grpc_addr: SocketAddr::from(([127, 0, 0, 1], 0)),
+            database_url: database_url.into(),
+            db_max_connections: 8,
+            workers: 2,
+            queue_capacity: 64,
+            body_limit: 16 * 1024 * 1024,
+            grpc_max_message: 16 * 1024 * 1024,
+            max_cycles_per_upload: 10_000,
+            request_timeout_secs: 120,
+            shutdown_grace_secs: 10,
+        }
+    }
+}
+
+/// A running server.
+pub struct RunningServer {
+    /// Bound REST address.
+    pub http_addr: SocketAddr,
+    /// Bound gRPC address.
+    pub grpc_addr: SocketAddr,
+    token: CancellationToken,
+    task: JoinHandle<anyhow::Result<()>>,
+}
+
+impl RunningServer {
+    /// A token whose cancellation shuts the server down.
+    pub fn shutdown_token(&self) -> CancellationToken {
+        self.token.clone()
+    }
+
+    /// Shuts down gracefully and waits until it is done.
+    ///
+    /// # Errors
+    /// A listener failed.
+    pub async fn shutdown(self) -> anyhow::Result<()> {
+        self.token.cancel();
+        self.wait().await
+    }
+
+    /// Waits until the server stops (after its token is cancelled).
+    ///
+    /// # Errors
+    /// A listener failed.
+    pub async fn wait(self) -> anyhow::Result<()> {
+        self.task.await.context("server task panicked")?
+    }
+}
+
+/// Starts both listeners and the job runner; returns once they are bound.
+///
+/// # Errors
+/// The database cannot be opened or migrated, or an address cannot be bound.
+pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
+    let store = Store::open(&args.database_url, args.db_max_connections)
+        .await
+        .with_context(|| format!("opening the database {}", args.database_url))?;
+    let config = AppConfig {
+        workers: args.workers.max(1),
+        queue_capacity: args.queue_capacity,
+        max_cycles_per_upload: args.max_cycles_per_upload,
+        ..AppConfig::default()
+    };
+    let app = App::new(store.clone(), config);
+    app.start().await.context("recovering jobs")?;
+
+    let http_listener = TcpListener::bind(args.http_addr).await.with_context(|| format!("binding REST {}", args.http_addr))?;
+    let grpc_listener = TcpListener::bind(args.grpc_addr).await.with_context(|| format!("binding gRPC {}", args.grpc_addr))?;
+    let http_addr = http_listener.local_addr()?;
+    let grpc_addr = grpc_listener.local_addr()?;
+
+    let limits = HttpLimits { body_limit: args.body_limit, request_timeout: Duration::from_secs(args.request_timeout_secs) };
+    let rest = router(app.clone(), &limits);
+
+    let (health_reporter, health_service) = tonic_health::server::health_reporter();
+    health_reporter.set_serving::<MotorPhmServer<MotorPhmService>>().await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+        .build_v1()
+        .context("building the reflection service")?;
+    let service = MotorPhmServer::new(MotorPhmService::new(app.clone()))
+        .max_decoding_message_size(args.grpc_max_message)
+        .max_encoding_message_size(args.grpc_max_message);
+
+    let token = CancellationToken::new();
+    let grace = Duration::from_secs(args.shutdown_grace_secs);
+    let t = token.clone();
+    let task = tokio::spawn(async move {
+        // Fits stop as soon as shutdown starts (they are re-queued); requests drain meanwhile.
+        let jobs = {
+            let app = app.clone();
+            let t = t.clone();
+            tokio::spawn(async move {
+                t.cancelled().await;
+                app.shutdown(grace).await;
+            })
+        };
+        let reporter = health_reporter.clone();
+        let t_grpc = t.clone();
+        let grpc = tonic::transport::Server::builder()
+            .add_service(health_service)
+            .add_service(reflection)
+            .add_service(service)
+            .serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(grpc_listener), async move {
+                t_grpc.cancelled().await;
+                reporter.set_not_serving::<MotorPhmServer<MotorPhmService>>().await;
+            });
+        let http = axum::serve(http_listener, rest).with_graceful_shutdown(t.clone().cancelled_owned());
+        let result = tokio::try_join!(async { http.await.context("REST listener") }, async { grpc.await.context("gRPC listener") });
+        t.cancel();
+        let _ = jobs.await;
+        store.close().await;
+        tracing::info!("server stopped");
+        result.map(|_| ())
+    });
+    tracing::info!(%http_addr, %grpc_addr, "motor-phm serving");
+    Ok(RunningServer { http_addr, grpc_addr, token, task })
+}
+
+/// Runs the server until SIGINT or SIGTERM, then shuts down gracefully.
+///
+/// # Errors
+/// Startup failed or a listener failed.
+pub async fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    let server = spawn(args).await?;
+    let token = server.shutdown_token();
+    tokio::spawn(async move {
+        shutdown_signal().await;
+        tracing::info!("shutdown signal received; draining");
+        token.cancel();
+    });
+    server.wait().await
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        if let Err(e) = tokio::signal::ctrl_c().await {
+            tracing::error!(error = %e, "cannot listen for ctrl-c");
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let terminate = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "cannot listen for SIGTERM");
+                std::future::pending::<()>().await;
+            }
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {}
+        () = terminate => {}
+    }
+}
