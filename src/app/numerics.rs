@@ -82,15 +82,24 @@ pub struct SystemSummary {
     pub rul: Quantiles,
 }
 
-/// Median and interval bounds.
+/// Median and interval bounds of a cycle count. The core writes `null` for "beyond the
+/// search horizon"; here that is `f64::INFINITY` (and serialises back to `null`), so ordering
+/// and risk computations need no special case.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Quantiles {
     /// Median.
+    #[serde(deserialize_with = "null_is_infinite")]
     pub median: f64,
     /// Lower bound.
+    #[serde(deserialize_with = "null_is_infinite")]
     pub lower: f64,
     /// Upper bound.
+    #[serde(deserialize_with = "null_is_infinite")]
     pub upper: f64,
+}
+
+fn null_is_infinite<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
 }
 
 impl ReportSummary {

@@ -130,23 +130,33 @@ pub fn normal_quantile(p: f64) -> f64 {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SplitNormal {
     median: f64,
+    lower: f64,
+    level: f64,
     sigma_lower: f64,
     sigma_upper: f64,
 }
 
 impl SplitNormal {
-    /// Fits the median and the `level` interval `[lower, upper]`.
+    /// Fits the median and the `level` interval `[lower, upper]`. Bounds beyond the core's
+    /// search horizon are infinite: an infinite upper bound mirrors the lower half; with an
+    /// infinite median only the mass below the lower bound, (1 − level)/2, is known and
+    /// [`SplitNormal::cdf`] steps to it at the lower bound (conservative); an infinite lower
+    /// bound means no failure within the horizon at all.
     pub fn fit(q: Quantiles, level: f64) -> Self {
         let z = normal_quantile(0.5 + level / 2.0).max(1e-6);
-        Self {
-            median: q.median,
-            sigma_lower: ((q.median - q.lower) / z).max(1e-9),
-            sigma_upper: ((q.upper - q.median) / z).max(1e-9),
-        }
+        let sigma_lower = ((q.median - q.lower) / z).max(1e-9);
+        let sigma_upper = if q.upper.is_finite() { ((q.upper - q.median) / z).max(1e-9) } else { sigma_lower };
+        Self { median: q.median, lower: q.lower, level, sigma_lower, sigma_upper }
     }
 
     /// P(X ≤ x).
     pub fn cdf(&self, x: f64) -> f64 {
+        if !self.lower.is_finite() {
+            return 0.0;
+        }
+        if !self.median.is_finite() {
+            return if x >= self.lower { (1.0 - self.level) / 2.0 } else { 0.0 };
+        }
         let s = if x < self.median { self.sigma_lower } else { self.sigma_upper };
         normal_cdf((x - self.median) / s)
     }

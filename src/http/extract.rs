@@ -61,8 +61,12 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, AppError> {
     let value = result.map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner();
-        if inner.is_syntax() || inner.is_eof() {
+        if inner.is_eof() || (inner.is_syntax() && path == ".") {
             return AppError::invalid(".", format!("malformed JSON: {inner}"));
+        }
+        if inner.is_syntax() {
+            // A lexical problem inside a value (a number out of f64 range, e.g. 1e999).
+            return AppError::invalid(path, format!("not a valid finite JSON value: {}", strip_position(&inner.to_string())));
         }
         let msg = inner.to_string();
         // serde reports a missing field on its parent; name the field itself.
