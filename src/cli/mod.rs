@@ -2,9 +2,13 @@
 //!
 //! The subcommands and their file formats are a fixed contract (issues 2-4):
 //! - `simulate --scenario FILE.json --out FILE.csv`
-//! - `estimate --motor MOTOR.json --cycles FILE.csv` (one JSON object per cycle per line)
+//! - `estimate --motor MOTOR.json --cycles FILE.csv` (one JSON object per cycle per line, with
+//!   the integrator that produced it)
+//! - `prognose --motor MOTOR.json --cycles FILE.csv [--current-cycle N] [--method M] [--samples N]
+//!   [--seed S] [--interval L]` (one JSON document, see [`prognose`])
 
 pub mod csv;
+pub mod prognose;
 
 use crate::core::estimate::{CycleData, estimate_cycle};
 use crate::core::physics::simulate::simulate_cycles;
@@ -45,6 +49,9 @@ pub enum Command {
         #[arg(long)]
         cycles: PathBuf,
     },
+    /// Estimate every cycle, fit the degradation and predict system and component EOL/RUL;
+    /// prints one JSON document.
+    Prognose(prognose::PrognoseArgs),
 }
 
 /// Entry point of the binary: parses the arguments, runs, and maps errors to exit code 1
@@ -68,6 +75,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate { scenario, out } => simulate(&scenario, &out),
         Command::Estimate { motor, cycles } => estimate(&motor, &cycles),
+        Command::Prognose(args) => prognose::run(&args),
     }
 }
 
@@ -123,8 +131,12 @@ fn estimate(motor: &std::path::Path, cycles: &std::path::Path) -> Result<()> {
     let mut out = std::io::BufWriter::new(stdout.lock());
     for (cycle, data) in &cycles {
         let e = estimate_cycle(&spec, data).with_context(|| format!("cycle {cycle}"))?;
-        let line =
-            serde_json::json!({"cycle": cycle, "health": e.health, "performance": e.performance});
+        let line = serde_json::json!({
+            "cycle": cycle,
+            "health": e.health,
+            "performance": e.performance,
+            "integrator": spec.integrator,
+        });
         writeln!(out, "{line}")?;
     }
     out.flush()?;
