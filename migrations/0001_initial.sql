@@ -115,3 +115,13 @@ create table live_filter
     state      text    not null,
     updated_at text    not null default (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
 );
+
+-- The posterior samples of a succeeded prognosis job (the degradation fit), kept so that a
+-- what-if is answered from exactly the fit the job's report came from, without refitting.
+-- JSON (tens of thousands of numbers for 10^4 samples); one row per job, written with the
+-- job's result in the same transaction.
+create table posterior
+(
+    job_id    integer primary key references job (job_id) on delete cascade,
+    posterior text not null
+);

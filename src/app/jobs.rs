@@ -228,8 +228,10 @@ impl App {
         self.jobs().cancel_flags.lock().unwrap_or_else(|p| p.into_inner()).remove(&job_id);
         let store = self.store();
         let written = match outcome {
-            Ok(PrognosisOutcome::Done(result)) => match ReportSummary::of(&result) {
-                Ok(summary) => store.succeed_job(&job, &result, summary.current_cycle, summary.system.rul.lower).await.map(|_| ()),
+            Ok(PrognosisOutcome::Done { report, posterior }) => match ReportSummary::of(&report) {
+                Ok(summary) => {
+                    store.succeed_job(&job, &report, &posterior, summary.current_cycle, summary.system.rul.lower).await.map(|_| ())
+                }
                 Err(e) => {
                     tracing::error!(job_id, error = %e, "prognosis document lacks its summary");
                     store.finish_job(job_id, JobStatus::Failed, Some("internal error")).await
@@ -275,11 +277,11 @@ impl App {
             }
         });
         let result = tokio::task::spawn_blocking(move || {
-            let mut progress = |p: f64| {
+            let progress = |p: f64| {
                 let _ = tx.send(p);
                 !(cancel.load(Ordering::Relaxed) || shutdown.is_cancelled())
             };
-            numerics::run_prognosis(&entry.spec, &estimates, &params, &mut progress)
+            numerics::run_prognosis(&entry.spec, &estimates, &params, &progress)
         })
         .await;
         let _ = writer.await;

@@ -12,6 +12,10 @@ use crate::core::physics::HealthParameter;
 use crate::core::spec::MotorSpec;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
+use std::collections::BTreeMap;
+use crate::core::degradation::HealthPosterior;
+use crate::core::degradation::particle::{ParticleFilter, ParticleOptions, PfKind};
+use crate::core::prognosis::{self, FitSummary, Method, PrognosisError, PrognosisOptions, ReplacementMode, WhatIfOptions};
 
 pub use crate::core::estimate::{CycleData, CycleEstimate, MeanStd};
 use crate::core::estimate::EstimateError;
@@ -142,58 +146,148 @@ pub struct PrognosisParams {
 /// The fitting methods the core offers.
 pub const METHODS: [&str; 4] = ["mcmc", "pf", "rpf", "skpf"];
 
-/// Runs a prognosis fit. `progress` receives 0..1 and returns false to stop early.
+fn options_of(params: &PrognosisParams) -> Result<PrognosisOptions, AppError> {
+    let method = Method::parse(&params.method).ok_or_else(|| AppError::invalid("method", format!("{:?} is not one of mcmc, pf, rpf, skpf", params.method)))?;
+    Ok(PrognosisOptions {
+        current_cycle: params.current_cycle,
+        method,
+        samples: params.samples as usize,
+        seed: params.seed,
+        interval: params.interval,
+        ..PrognosisOptions::default()
+    })
+}
+
+impl From<PrognosisError> for AppError {
+    fn from(e: PrognosisError) -> Self {
+        match e {
+            PrognosisError::InvalidInput { field, reason } => AppError::invalid(field, reason),
+            // Valid requests the fit cannot answer: too little data, a failed fit.
+            other => AppError::infeasible(other.to_string()),
+        }
+    }
+}
+
+/// Runs a prognosis fit (`crate::core::prognosis::prognose`). `progress` receives 0..1 and
+/// returns false to stop early.
 ///
 /// # Errors
-/// [`AppError::Infeasible`] when the fit cannot answer; [`AppError::Conflict`] is never
-/// returned. A stop requested through `progress` gives [`Stopped`] through
-/// [`PrognosisOutcome`].
+/// [`AppError::Infeasible`] when the fit cannot answer (too few cycles, failed fit);
+/// [`AppError::InvalidInput`] for bad options. A stop requested through `progress` is
+/// [`PrognosisOutcome::Stopped`], not an error.
 pub fn run_prognosis(
-    _spec: &MotorSpec,
+    spec: &MotorSpec,
     estimates: &[(u32, CycleEstimate)],
-    _params: &PrognosisParams,
-    progress: &mut dyn FnMut(f64) -> bool,
+    params: &PrognosisParams,
+    progress: &dyn Fn(f64) -> bool,
 ) -> Result<PrognosisOutcome, AppError> {
     if estimates.is_empty() {
         return Err(AppError::infeasible("the motor has no cycle estimates to fit"));
     }
-    if !progress(0.0) {
-        return Ok(PrognosisOutcome::Stopped);
+    let opts = options_of(params)?;
+    match prognosis::prognose(spec, estimates, &opts, progress) {
+        Ok(p) => Ok(PrognosisOutcome::Done {
+            report: serde_json::to_value(&p.report).map_err(AppError::internal)?,
+            posterior: serde_json::to_value(&p.posterior).map_err(AppError::internal)?,
+        }),
+        Err(PrognosisError::Cancelled) => Ok(PrognosisOutcome::Stopped),
+        Err(e) => Err(e.into()),
     }
-    // Wired to `crate::core::prognosis` once it is merged (issue 3).
-    Err(AppError::infeasible("the prognosis engine is not part of this build"))
 }
-
-/// A stop requested through the progress callback.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Stopped;
 
 /// Result of [`run_prognosis`].
 #[derive(Clone, Debug, PartialEq)]
 pub enum PrognosisOutcome {
-    /// The prognosis document.
-    Done(Value),
+    /// The prognosis document and the posterior it came from (kept for what-if).
+    Done {
+        /// The CLI's prognosis document.
+        report: Value,
+        /// The posterior samples.
+        posterior: Value,
+    },
     /// The callback asked to stop.
     Stopped,
 }
 
+/// The persisted state of a live particle filter.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct LiveState {
+    filter: ParticleFilter,
+    /// Cycles folded in so far.
+    observations: usize,
+}
+
+/// Observations a particle filter needs before it predicts (the core's minimum for a fit).
+const LIVE_MIN_OBSERVATIONS: usize = 4;
+
 /// Advances a motor's incremental particle filter over `new` cycle estimates (ascending,
 /// all newer than the state's last cycle) from its persisted `state` (`None`: start a filter
-/// from `history`, the estimates stored so far). Returns the new state and, when the filter
-/// has enough data to predict, the prognosis document.
+/// and fold in `history`, the estimates stored so far). Returns the new state and, once the
+/// filter has seen enough cycles, the prognosis document computed from its current cloud
+/// (`report_from_posterior`: no refit).
 ///
 /// # Errors
-/// [`AppError::Infeasible`] when the filter degenerates.
+/// [`AppError::Infeasible`] when the filter degenerates; [`AppError::Internal`] for a
+/// corrupt state.
 pub fn live_step(
-    _spec: &MotorSpec,
-    _options: &super::AutoPrognosis,
-    _state: Option<Value>,
-    _history: &[(u32, CycleEstimate)],
-    _new: &[(u32, CycleEstimate)],
+    spec: &MotorSpec,
+    options: &super::AutoPrognosis,
+    state: Option<Value>,
+    history: &[(u32, CycleEstimate)],
+    new: &[(u32, CycleEstimate)],
 ) -> Result<Option<(Value, Option<Value>)>, AppError> {
-    // Wired to the core's incremental particle filter once it is merged (issue 3); until
-    // then there is no live filter and uploads only store estimates.
-    Ok(None)
+    let method = Method::parse(&options.method).unwrap_or(Method::Pf);
+    let kind = match method {
+        Method::Rpf => PfKind::Regularized,
+        Method::Skpf => PfKind::ShiftingKernel,
+        _ => PfKind::Sir,
+    };
+    let mut live = match state {
+        Some(v) => serde_json::from_value::<LiveState>(v).map_err(|e| AppError::internal(format!("live filter state: {e}")))?,
+        None => {
+            let po = ParticleOptions { particles: options.samples as usize, seed: options.seed, ..ParticleOptions::default() };
+            LiveState { filter: prognosis::particle_filter_for(spec, kind, &BTreeMap::new(), po).map_err(PrognosisError::from)?, observations: 0 }
+        }
+    };
+    for (cycle, e) in history.iter().chain(new) {
+        let o = prognosis::observation_from_estimate(spec, *cycle, e)?;
+        live.filter.step(&o).map_err(PrognosisError::from)?;
+        live.observations += 1;
+    }
+    let report = if live.observations >= LIVE_MIN_OBSERVATIONS {
+        let samples = options.samples as usize;
+        let posterior = live.filter.posterior(samples).map_err(PrognosisError::from)?;
+        let components = prognosis::components_for(spec, &BTreeMap::new());
+        let fit = FitSummary {
+            method,
+            fit_start: posterior.fit_start,
+            observations: live.observations,
+            samples,
+            noise_std: components.iter().map(|c| c.parameter).zip(live.filter.noise_std()).collect(),
+            mcmc: None,
+            noise_correlation: None,
+            effective_sample_size: Some(live.filter.effective_sample_size()),
+            anomalies: (kind == PfKind::ShiftingKernel).then(|| live.filter.anomalies.clone()),
+            decision: None,
+        };
+        let opts = PrognosisOptions {
+            method,
+            samples,
+            seed: options.seed,
+            interval: options.interval,
+            // A live refresh must stay cheap: a coarser S band and what-if on a subset.
+            band_samples: 100,
+            band_points: 50,
+            what_if_samples: samples.min(500),
+            ..PrognosisOptions::default()
+        };
+        let report = prognosis::report_from_posterior(spec, &posterior, &opts, fit, &|_| true)?;
+        Some(serde_json::to_value(&report).map_err(AppError::internal)?)
+    } else {
+        None
+    };
+    let state = serde_json::to_value(&live).map_err(AppError::internal)?;
+    Ok(Some((state, report)))
 }
 
 /// A what-if replacement request, validated.
@@ -207,20 +301,22 @@ pub struct WhatIf {
     pub at_cycle: Option<u32>,
 }
 
-/// Runs a what-if on the fit described by `params` (the latest succeeded job's options, so
-/// the same seed reproduces the same posterior).
+/// Runs a what-if on a stored posterior (the latest succeeded job's, so the answer comes from
+/// exactly the fit its report came from), at the job's interval level.
 ///
 /// # Errors
-/// [`AppError::Infeasible`] when the fit cannot answer.
-pub fn what_if(
-    _spec: &MotorSpec,
-    estimates: &[(u32, CycleEstimate)],
-    _params: &PrognosisParams,
-    _request: &WhatIf,
-) -> Result<Value, AppError> {
-    if estimates.is_empty() {
-        return Err(AppError::infeasible("the motor has no cycle estimates to fit"));
-    }
-    // Wired to the core's what-if entry point once it is merged (issue 3).
-    Err(AppError::infeasible("the prognosis engine is not part of this build"))
+/// [`AppError::InvalidInput`] for a request the posterior cannot answer;
+/// [`AppError::Internal`] for a corrupt stored posterior.
+pub fn what_if(spec: &MotorSpec, posterior: &Value, params: &PrognosisParams, request: &WhatIf) -> Result<Value, AppError> {
+    let posterior: HealthPosterior =
+        serde_json::from_value(posterior.clone()).map_err(|e| AppError::internal(format!("stored posterior: {e}")))?;
+    let mode = match request.mode.as_str() {
+        "frozen" => ReplacementMode::Frozen,
+        "restart" => ReplacementMode::Restart,
+        other => return Err(AppError::invalid("mode", format!("{other:?} is not one of frozen, restart"))),
+    };
+    let req = prognosis::WhatIfRequest { replace: request.replace.clone(), mode, at_cycle: request.at_cycle };
+    let opts = WhatIfOptions { interval: params.interval, ..WhatIfOptions::default() };
+    let result = prognosis::what_if(spec, &posterior, &req, &opts)?;
+    serde_json::to_value(&result).map_err(AppError::internal)
 }

@@ -26,10 +26,14 @@ pub struct RulView {
     pub last_cycle: Option<u32>,
     /// Cycles uploaded since (`last_cycle − computed_at_cycle`, 0 if none).
     pub age_cycles: u32,
-    /// System RUL (cycles from `computed_at_cycle`).
-    pub system_rul: numerics::Quantiles,
-    /// System EOL (cycle).
-    pub system_eol: numerics::Quantiles,
+    /// System RUL `{median, lower, upper}` (cycles from `computed_at_cycle`; `null` = beyond
+    /// the search horizon), as in the prognosis document.
+    pub system_rul: Value,
+    /// System EOL `{median, lower, upper}` (cycle), as in the prognosis document.
+    pub system_eol: Value,
+    /// The same bounds as numbers (beyond the horizon = infinity), for ranking.
+    #[serde(skip)]
+    pub summary: ReportSummary,
     /// When it was written (RFC 3339).
     pub updated_at: String,
     /// The full prognosis document (the CLI's `prognose` output).
@@ -48,8 +52,9 @@ impl RulView {
             computed_at_cycle: r.current_cycle,
             last_cycle: r.last_cycle,
             age_cycles: r.last_cycle.map_or(0, |l| l.saturating_sub(r.current_cycle)),
-            system_rul: summary.system.rul,
-            system_eol: summary.system.eol,
+            system_rul: r.result.pointer("/system/rul").cloned().unwrap_or(Value::Null),
+            system_eol: r.result.pointer("/system/eol").cloned().unwrap_or(Value::Null),
+            summary,
             updated_at: r.updated_at,
             result: r.result,
         })
@@ -171,9 +176,13 @@ impl App {
         {
             return Err(AppError::invalid("at_cycle", format!("must not be before the fit's current cycle {}", summary.current_cycle)));
         }
-        let estimates = self.all_estimates(motor_id, Some(summary.current_cycle)).await?;
+        let posterior = self
+            .store()
+            .get_posterior(job.job_id)
+            .await?
+            .ok_or_else(|| AppError::infeasible(format!("the posterior of job {} is not stored: run a new prognosis", job.job_id)))?;
         let what = WhatIf { replace, mode, at_cycle: request.at_cycle };
         let spec = entry.spec.clone();
-        tokio::task::spawn_blocking(move || numerics::what_if(&spec, &estimates, &params, &what)).await?
+        tokio::task::spawn_blocking(move || numerics::what_if(&spec, &posterior, &params, &what)).await?
     }
 }

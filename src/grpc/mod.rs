@@ -125,8 +125,8 @@ fn rul_pb(r: RulView) -> pb::Rul {
         computed_at_cycle: r.computed_at_cycle,
         last_cycle: r.last_cycle,
         age_cycles: r.age_cycles,
-        system_rul: Some(interval_pb(r.system_rul)),
-        system_eol: Some(interval_pb(r.system_eol)),
+        system_rul: Some(interval_pb(r.summary.system.rul)),
+        system_eol: Some(interval_pb(r.summary.system.eol)),
         updated_at: r.updated_at,
         result_json: r.result.to_string(),
     }

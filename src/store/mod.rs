@@ -710,7 +710,14 @@ impl Store {
     ///
     /// # Errors
     /// Database errors.
-    pub async fn succeed_job(&self, job: &Job, result: &Value, current_cycle: u32, rul_lower: f64) -> Result<bool, StoreError> {
+    pub async fn succeed_job(
+        &self,
+        job: &Job,
+        result: &Value,
+        posterior: &Value,
+        current_cycle: u32,
+        rul_lower: f64,
+    ) -> Result<bool, StoreError> {
         let mut tx = self.pool.begin().await?;
         let r = sqlx::query(
             "update job set status = 'succeeded', progress = 1, result = ?2, error = null, \
@@ -723,6 +730,11 @@ impl Store {
         if r.rows_affected() != 1 {
             return Ok(false);
         }
+        sqlx::query("insert into posterior (job_id, posterior) values (?1, ?2) on conflict (job_id) do update set posterior = excluded.posterior")
+            .bind(job.job_id)
+            .bind(json_text(posterior))
+            .execute(&mut *tx)
+            .await?;
         upsert_rul(&mut tx, job.motor_id, RulSource::Job, Some(job.job_id), current_cycle, rul_lower, result).await?;
         tx.commit().await?;
         Ok(true)
@@ -825,6 +837,16 @@ impl Store {
         .fetch_optional(&self.pool)
         .await?;
         row.map(|r| job_from_row(&r)).transpose()
+    }
+
+    /// The posterior stored with a succeeded job.
+    ///
+    /// # Errors
+    /// Database errors.
+    pub async fn get_posterior(&self, job_id: i64) -> Result<Option<Value>, StoreError> {
+        let text: Option<String> =
+            sqlx::query_scalar("select posterior from posterior where job_id = ?1").bind(job_id).fetch_optional(&self.pool).await?;
+        text.map(|t| parse_json("posterior.posterior", &t)).transpose()
     }
 
     // ---------------------------------------------------------------- RUL and live filter
