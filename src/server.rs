@@ -138,6 +138,7 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
     health_reporter.set_serving::<MotorPhmServer<MotorPhmService>>().await;
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()
         .context("building the reflection service")?;
     let service = MotorPhmServer::new(MotorPhmService::new(app.clone()))
