@@ -257,19 +257,7 @@ pub fn live_step(
     let report = if live.observations >= LIVE_MIN_OBSERVATIONS {
         let samples = options.samples as usize;
         let posterior = live.filter.posterior(samples).map_err(PrognosisError::from)?;
-        let components = prognosis::components_for(spec, &BTreeMap::new());
-        let fit = FitSummary {
-            method,
-            fit_start: posterior.fit_start,
-            observations: live.observations,
-            samples,
-            noise_std: components.iter().map(|c| c.parameter).zip(live.filter.noise_std()).collect(),
-            mcmc: None,
-            noise_correlation: None,
-            effective_sample_size: Some(live.filter.effective_sample_size()),
-            anomalies: (kind == PfKind::ShiftingKernel).then(|| live.filter.anomalies.clone()),
-            decision: None,
-        };
+        let fit = FitSummary::from_filter(method, &live.filter, live.observations);
         let opts = PrognosisOptions {
             method,
             samples,
