@@ -778,3 +778,70 @@ fn skpf_with_the_real_ekf_is_not_derailed_by_outlying_estimates() {
         "no cycle flagged: the check would not exercise the outlier path"
     );
 }
+
+#[test]
+fn phm_metrics_of_a_case3_prediction_run() {
+    use motor_phm::core::metrics::{
+        RulPrediction, alpha_lambda_point, crps, cumulative_relative_accuracy, lambda_time,
+        phm08_total, picp, prognostic_horizon, relative_accuracy,
+    };
+    use motor_phm::core::prognosis::system_eol_samples;
+    // Predictions of one motor at cycles 30, 50, …, 150 (the data up to each), true EOL 364.
+    let eol = 364.0;
+    let data = synthetic(3, 150, 21, -0.3);
+    let opts = PrognosisOptions {
+        samples: 2000,
+        mcmc_burn_in: 1000,
+        what_if_samples: 10,
+        band_samples: 10,
+        ..Default::default()
+    };
+    let mut run = Vec::new();
+    let mut intervals = Vec::new();
+    let mut crps_last = f64::NAN;
+    for t in (30..=150).step_by(20) {
+        let out = prognose_observations(
+            &spec(3),
+            &data,
+            &PrognosisOptions {
+                current_cycle: Some(t),
+                ..opts.clone()
+            },
+            &|_| true,
+        )
+        .unwrap();
+        let rul = out.report.system.rul;
+        run.push(RulPrediction {
+            time: f64::from(t),
+            predicted: f64::from(rul.median.unwrap()),
+            truth: eol - f64::from(t),
+        });
+        intervals.push((f64::from(rul.lower.unwrap()), f64::from(rul.upper.unwrap())));
+        let samples: Vec<f64> = system_eol_samples(&spec(3), &out.posterior, t, 5000)
+            .unwrap()
+            .iter()
+            .map(|e| f64::from(e.unwrap() - t))
+            .collect();
+        crps_last = crps(&samples, eol - f64::from(t));
+    }
+    let truths: Vec<f64> = run.iter().map(|p| p.truth).collect();
+    let (coverage, width) = picp(&intervals, &truths);
+    let ph = prognostic_horizon(&run, 0.05, eol).expect("the run settles inside ±5 % of the EOL");
+    let cra = cumulative_relative_accuracy(&run, None);
+    println!(
+        "PH(α=0.05) {ph}, CRA {cra:.4}, PHM08 {:.3}, PICP {coverage:.2} (mean width {width:.1}), CRPS at 150 {crps_last:.2}",
+        phm08_total(&run)
+    );
+    // With 30 cycles of data the EOL is already within ±5 % of 364: the horizon is the whole run.
+    assert_eq!(ph, eol - 30.0);
+    assert!(cra > 0.97, "CRA {cra}");
+    assert!(coverage >= 5.0 / 7.0, "PICP {coverage}");
+    // α-λ accuracy (α = 0.1) at the prediction nearest to λ = 0.5.
+    let t_half = lambda_time(30.0, eol, 0.5);
+    let near = run
+        .iter()
+        .min_by(|a, b| (a.time - t_half).abs().total_cmp(&(b.time - t_half).abs()))
+        .unwrap();
+    assert!(alpha_lambda_point(near, 0.1) && relative_accuracy(near) > 0.9);
+    assert!(crps_last < 3.0, "CRPS {crps_last} cycles");
+}

@@ -1175,6 +1175,32 @@ pub fn rul_summary(
     })
 }
 
+/// The system EOL of every posterior sample, searched over [current, current + horizon]
+/// (`None`: beyond the horizon), e.g. for a histogram or for [`crate::core::metrics::crps`].
+///
+/// # Errors
+/// [`PrognosisError::InvalidInput`] for a posterior that does not fit the motor.
+pub fn system_eol_samples(
+    spec: &MotorSpec,
+    posterior: &HealthPosterior,
+    current: u32,
+    horizon: u32,
+) -> Result<Vec<Option<u32>>, PrognosisError> {
+    check_posterior(spec, posterior)?;
+    let (_, threshold) = spec.initial_performance_and_threshold();
+    let engine = Engine::new(spec.performance_model(), spec.model, threshold, posterior);
+    let none = Scenario::none(posterior.components.len());
+    let end = current.saturating_add(horizon);
+    let mut guess = Guess::Near(current.saturating_add(1));
+    Ok((0..posterior.len())
+        .map(|s| {
+            let e = engine.system_eol(s, &none, current, end, guess, None);
+            guess = Guess::after(e);
+            e
+        })
+        .collect())
+}
+
 /// Options of a standalone what-if.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
