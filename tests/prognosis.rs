@@ -216,6 +216,20 @@ fn cases_1_and_2_predicted_from_cycle_109() {
         ..Default::default()
     };
     for (case, truth, tol) in [(1u8, 682u32, 15u32), (2, 622, 20)] {
+        // The real EKF (the default options) and the synthetic estimates.
+        let ekf = motor_phm::core::prognosis::prognose(
+            &spec(case),
+            &ekf_estimates(case, 109, 2),
+            &PrognosisOptions::default(),
+            &|_| true,
+        )
+        .unwrap()
+        .report;
+        let e = ekf.system.eol;
+        assert!(
+            within(e.median.unwrap(), truth, tol) && e.contains(truth),
+            "case {case}, EKF: {e:?} vs {truth}"
+        );
         let r = run(case, &synthetic(case, 109, 2, 0.0), &fast);
         let eol = r.system.eol;
         assert!(
