@@ -4,6 +4,11 @@
 //! step with 10⁴ particles (the service's per-upload cost) and one S evaluation.
 //!
 //! Run: `cargo bench --bench prognosis`.
+//!
+//! Measured 2026-12-12 on the 2-core build machine (shared, ±10 % noise), release profile:
+//! full MCMC prognosis 10⁴ samples ≈ 0.29 s; report from a stored posterior ≈ 0.25 s; system-EOL
+//! search ≈ 0.15 s per 10⁴ samples (≈ 15 µs, ≈ 5 S evaluations, per sample); full RPF ≈ 0.31 s;
+//! one RPF / SKPF step with 10⁴ particles ≈ 1.6 / 1.7 ms; one S evaluation ≈ 3 µs.
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use motor_phm::core::degradation::Observation;
