@@ -859,3 +859,73 @@ fn phm_metrics_of_a_case3_prediction_run() {
     assert!(alpha_lambda_point(near, 0.1) && relative_accuracy(near) > 0.9);
     assert!(crps_last < 3.0, "CRPS {crps_last} cycles");
 }
+
+#[test]
+fn particle_filter_priors_come_from_the_options() {
+    use motor_phm::core::degradation::Prior;
+    use motor_phm::core::degradation::particle::ComponentPrior;
+    use std::collections::BTreeMap;
+    let data = synthetic(2, 109, 5, 0.0);
+    let base = PrognosisOptions {
+        method: Method::Rpf,
+        samples: 3000,
+        what_if_samples: 10,
+        ..Default::default()
+    };
+    // A prior that pins the bearing's rate to a wrong value (5e-3 instead of 3.3e-3) moves the EOL.
+    let pinned = ComponentPrior {
+        nominal: 0.05,
+        local: vec![
+            Prior::Normal {
+                mean: 0.05,
+                std: 5e-4,
+            },
+            Prior::Uniform {
+                low: 4.999e-3,
+                high: 5.001e-3,
+            },
+        ],
+        fixed_level: false,
+        noise_std: Prior::LogUniform {
+            low: 1e-4,
+            high: 1e-2,
+        },
+    };
+    let opts = PrognosisOptions {
+        priors: BTreeMap::from([(HealthParameter::LoadTorque, pinned)]),
+        ..base.clone()
+    };
+    let free = run(2, &data, &base).system.eol.median.unwrap();
+    let wrong = run(2, &data, &opts).system.eol.median.unwrap();
+    assert!(within(free, 622, 20), "default prior: {free}");
+    assert!(
+        wrong + 100 < free,
+        "pinned rate 5e-3 should fail far earlier: {wrong} vs {free}"
+    );
+    let bad = ComponentPrior {
+        local: vec![Prior::Uniform {
+            low: 0.0,
+            high: 1.0,
+        }],
+        ..ComponentPrior::default_for(
+            &motor_phm::core::degradation::ComponentModel::default_for(HealthParameter::LoadTorque),
+            0.05,
+        )
+    };
+    let err = prognose_observations(
+        &spec(2),
+        &data,
+        &PrognosisOptions {
+            priors: BTreeMap::from([(HealthParameter::LoadTorque, bad)]),
+            ..base
+        },
+        &|_| true,
+    );
+    assert!(
+        matches!(
+            err,
+            Err(motor_phm::core::prognosis::PrognosisError::Filter(_))
+        ),
+        "{err:?}"
+    );
+}

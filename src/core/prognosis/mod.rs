@@ -132,6 +132,9 @@ pub struct PrognosisOptions {
     pub mcmc_burn_in: usize,
     /// Particle-filter settings (`particles` is replaced by `samples`, `seed` by `seed`).
     pub particle: ParticleOptions,
+    /// Particle-filter priors per health parameter, in the model's local coordinates
+    /// (default: [`ComponentPrior::default_for`]). A double exponential (eq 23) needs one.
+    pub priors: BTreeMap<HealthParameter, ComponentPrior>,
 }
 
 impl Default for PrognosisOptions {
@@ -152,6 +155,7 @@ impl Default for PrognosisOptions {
             mcmc_chains: 4,
             mcmc_burn_in: 2000,
             particle: ParticleOptions::default(),
+            priors: BTreeMap::new(),
         }
     }
 }
@@ -520,10 +524,30 @@ pub fn particle_filter_for(
     models: &BTreeMap<HealthParameter, ModelKind>,
     options: ParticleOptions,
 ) -> Result<ParticleFilter, PfError> {
+    particle_filter_with_priors(spec, kind, models, &BTreeMap::new(), options)
+}
+
+/// A particle filter for this motor; parameters without an entry in `priors` get the default
+/// prior.
+///
+/// # Errors
+/// [`PfError::InvalidInput`] for bad options or a prior of the wrong length.
+pub fn particle_filter_with_priors(
+    spec: &MotorSpec,
+    kind: PfKind,
+    models: &BTreeMap<HealthParameter, ModelKind>,
+    priors: &BTreeMap<HealthParameter, ComponentPrior>,
+    options: ParticleOptions,
+) -> Result<ParticleFilter, PfError> {
     let components = components_for(spec, models);
     let priors = components
         .iter()
-        .map(|c| ComponentPrior::default_for(c, spec.model.get(c.parameter)))
+        .map(|c| {
+            priors
+                .get(&c.parameter)
+                .cloned()
+                .unwrap_or_else(|| ComponentPrior::default_for(c, spec.model.get(c.parameter)))
+        })
         .collect();
     ParticleFilter::new(kind, components, priors, options)
 }
@@ -650,7 +674,7 @@ pub fn prognose_observations(
                 seed: opts.seed,
                 ..opts.particle.clone()
             };
-            let mut pf = particle_filter_for(spec, kind, &opts.models, po)?;
+            let mut pf = particle_filter_with_priors(spec, kind, &opts.models, &opts.priors, po)?;
             for (k, o) in data.iter().enumerate() {
                 pf.step(o)?;
                 if k % 8 == 0 && !fit_progress(k as f64 / data.len() as f64) {
