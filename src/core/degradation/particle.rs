@@ -27,8 +27,11 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PfKind {
-    /// Sampling-importance-resampling with systematic resampling; static parameters are never
-    /// rejuvenated, so the cloud degenerates over many cycles (the baseline).
+    /// Sampling-importance-resampling with systematic resampling and Gordon, Salmond & Smith's
+    /// (1993) roughening: after each resampling every coordinate gets independent Gaussian
+    /// jitter of std K·E·N^(−1/d) (E the coordinate's range over the cloud, d the particle
+    /// width, K = [`ParticleOptions::roughening`]). With K = 0 it is the textbook filter whose
+    /// static parameters are never rejuvenated, so the cloud collapses over many cycles.
     Sir,
     /// Regularized PF: after each resampling every particle is jittered with a Gaussian kernel
     /// of the weighted particle covariance, shrunk toward the mean (Liu & West 2001) so the
@@ -80,6 +83,9 @@ pub struct ParticleOptions {
     /// Relative std of the initial state around the first observation (default 0.01 of the
     /// nominal value).
     pub initial_level_std: f64,
+    /// SIR: roughening constant K (default 0.1; Gordon et al. 1993 suggest 0.2, which doubled the
+    /// case-3 EOL interval here); 0 disables it (textbook SIR, which collapses).
+    pub roughening: f64,
     /// Seed of the ChaCha8 generator.
     pub seed: u64,
 }
@@ -95,6 +101,7 @@ impl Default for ParticleOptions {
             shift_cycles: 5,
             shift_after: 2,
             initial_level_std: 0.01,
+            roughening: 0.1,
             seed: 1,
         }
     }
@@ -628,7 +635,28 @@ impl ParticleFilter {
         for &i in &idx {
             out.extend_from_slice(&self.particles[i * d..(i + 1) * d]);
         }
-        if self.kind != PfKind::Sir {
+        if self.kind == PfKind::Sir && self.options.roughening > 0.0 && n > 1 {
+            // Roughening: σ_k = K · range_k · N^(−1/d), independent per coordinate.
+            let scale = self.options.roughening * (n as f64).powf(-1.0 / d as f64);
+            let sd: Vec<f64> = (0..d)
+                .map(|k| {
+                    let (lo, hi) = out
+                        .chunks_exact(d)
+                        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
+                            (lo.min(r[k]), hi.max(r[k]))
+                        });
+                    scale * (hi - lo)
+                })
+                .collect();
+            for row in out.chunks_exact_mut(d) {
+                for (x, s) in row.iter_mut().zip(&sd) {
+                    if *s > 0.0 {
+                        let e: f64 = StandardNormal.sample(rng);
+                        *x += s * e;
+                    }
+                }
+            }
+        } else if self.kind != PfKind::Sir {
             let delta = self.options.discount;
             let a = (3.0 * delta - 1.0) / (2.0 * delta);
             let h = (1.0 - a * a).max(0.0).sqrt();
