@@ -50,6 +50,11 @@ pub struct AutoPrognosis {
     /// Particles (default 2000).
     #[serde(default = "default_particles")]
     pub samples: u32,
+    /// Posterior samples drawn from the particle cloud for each live report (default 500,
+    /// at most `samples`). The report pushes every sample through the physics, so this sets
+    /// the cost of a refresh: about 10 ms per 500 samples in a release build.
+    #[serde(default = "default_report_samples")]
+    pub report_samples: u32,
     /// Seed (default 1).
     #[serde(default = "default_seed")]
     pub seed: u64,
@@ -60,6 +65,9 @@ pub struct AutoPrognosis {
 
 fn default_particles() -> u32 {
     2000
+}
+fn default_report_samples() -> u32 {
+    500
 }
 fn default_seed() -> u64 {
     1

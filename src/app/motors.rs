@@ -67,6 +67,9 @@ pub fn parse_auto_prognosis(v: Value) -> Result<AutoPrognosis, AppError> {
     if !(100..=100_000).contains(&a.samples) {
         return Err(AppError::invalid("auto_prognosis.samples", "must be within 100..=100000"));
     }
+    if a.report_samples < 50 || a.report_samples > a.samples {
+        return Err(AppError::invalid("auto_prognosis.report_samples", "must be within 50..=samples"));
+    }
     if !(a.interval > 0.0 && a.interval < 1.0) {
         return Err(AppError::invalid("auto_prognosis.interval", "must be in (0, 1)"));
     }

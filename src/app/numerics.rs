@@ -255,7 +255,7 @@ pub fn live_step(
         live.observations += 1;
     }
     let report = if live.observations >= LIVE_MIN_OBSERVATIONS {
-        let samples = options.samples as usize;
+        let samples = (options.report_samples as usize).min(options.samples as usize);
         let posterior = live.filter.posterior(samples).map_err(PrognosisError::from)?;
         let components = prognosis::components_for(spec, &BTreeMap::new());
         let fit = FitSummary {
@@ -275,10 +275,11 @@ pub fn live_step(
             samples,
             seed: options.seed,
             interval: options.interval,
-            // A live refresh must stay cheap: a coarser S band and what-if on a subset.
-            band_samples: 100,
-            band_points: 50,
-            what_if_samples: samples.min(500),
+            // A live refresh must stay cheap (goal: upload → fresh RUL < 50 ms): a coarse S
+            // band and what-if on a subset; full jobs give the detailed report.
+            band_samples: 50,
+            band_points: 20,
+            what_if_samples: samples.min(100),
             ..PrognosisOptions::default()
         };
         let report = prognosis::report_from_posterior(spec, &posterior, &opts, fit, &|_| true)?;

@@ -69,6 +69,7 @@ fn motor_pb(m: &crate::store::Motor) -> pb::Motor {
         samples: Some(a.samples),
         seed: Some(a.seed),
         interval: Some(a.interval),
+        report_samples: Some(a.report_samples),
     });
     pb::Motor {
         motor_id: m.motor_id,
@@ -207,6 +208,9 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
             }
             if let Some(i) = a.interval {
                 m.insert("interval".into(), i.into());
+            }
+            if let Some(r) = a.report_samples {
+                m.insert("report_samples".into(), r.into());
             }
             obj.insert("auto_prognosis".into(), Value::Object(m));
         }

@@ -260,10 +260,16 @@ pub struct MotorFilter {
     pub include_retired: bool,
 }
 
-/// The store: a pool of SQLite connections.
+/// The store: a pool of reader connections and one writer connection.
+///
+/// SQLite has one writer at a time. Several pooled connections writing concurrently make
+/// SQLite's busy handler sleep and retry (milliseconds at a time, the p99 of uploads); one
+/// writer connection instead queues writers fairly in the pool, in process, without sleeps.
+/// Readers use WAL snapshots and never wait for the writer.
 #[derive(Clone, Debug)]
 pub struct Store {
     pool: SqlitePool,
+    writer: SqlitePool,
 }
 
 fn json_text(v: &Value) -> String {
@@ -346,18 +352,24 @@ impl Store {
             .synchronous(SqliteSynchronous::Normal)
             .busy_timeout(Duration::from_secs(5))
             .foreign_keys(true);
+        let writer = SqlitePoolOptions::new()
+            .max_connections(1)
+            .acquire_timeout(Duration::from_secs(30))
+            .connect_with(options.clone())
+            .await?;
+        sqlx::migrate!("./migrations").run(&writer).await.map_err(|e| StoreError::Sqlx(e.into()))?;
         let pool = SqlitePoolOptions::new()
             .max_connections(max_connections.max(1))
             .acquire_timeout(Duration::from_secs(10))
             .connect_with(options)
             .await?;
-        sqlx::migrate!("./migrations").run(&pool).await.map_err(|e| StoreError::Sqlx(e.into()))?;
-        Ok(Self { pool })
+        Ok(Self { pool, writer })
     }
 
     /// Closes the pool (waits for connections to be returned).
     pub async fn close(&self) {
         self.pool.close().await;
+        self.writer.close().await;
     }
 
     /// A trivial query, for readiness checks.
@@ -365,7 +377,7 @@ impl Store {
     /// # Errors
     /// The database is unreachable.
     pub async fn ping(&self) -> Result<(), StoreError> {
-        sqlx::query("select 1").execute(&self.pool).await?;
+        sqlx::query("select 1").execute(&self.writer).await?;
         Ok(())
     }
 
@@ -379,7 +391,7 @@ impl Store {
         sqlx::query("insert into fleet (fleet_id, labels) values (?1, ?2) on conflict (fleet_id) do update set labels = excluded.labels")
             .bind(fleet_id)
             .bind(labels_text(labels))
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         self.get_fleet(fleet_id).await?.ok_or(StoreError::Sqlx(sqlx::Error::RowNotFound))
     }
@@ -420,7 +432,7 @@ impl Store {
     /// # Errors
     /// Database errors.
     pub async fn insert_motor(&self, m: &NewMotor) -> Result<Motor, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         if let Some(f) = &m.fleet_id {
             sqlx::query("insert into fleet (fleet_id) values (?1) on conflict (fleet_id) do nothing")
                 .bind(f)
@@ -501,7 +513,7 @@ impl Store {
             "update motor set retired_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') where motor_id = ?1 and retired_at is null",
         )
         .bind(motor_id)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(r.rows_affected() == 1)
     }
@@ -558,7 +570,7 @@ impl Store {
     /// [`StoreError::Duplicate`] if a cycle already exists (a concurrent upload won the race);
     /// nothing is written then.
     pub async fn insert_cycles(&self, motor_id: i64, cycles: &[NewCycle]) -> Result<(), StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         for c in cycles {
             let s = &c.samples;
             sqlx::query("insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed) values (?1, ?2, ?3, ?4, ?5, ?6, ?7)")
@@ -625,7 +637,7 @@ impl Store {
     pub async fn create_job(&self, motor_id: i64, params: &Value, capacity: u32) -> Result<Job, StoreError> {
         // The count and the insert share one write transaction (BEGIN IMMEDIATE semantics are
         // not needed: SQLite serialises writers and the insert re-checks under the lock).
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         let row = sqlx::query(
             "insert into job (motor_id, kind, params) select ?1, 'prognosis', ?2 \
              where (select count(*) from job where status = 'queued') < ?3 returning job_id",
@@ -687,7 +699,7 @@ impl Store {
              returning job_id, motor_id, status, progress, params, result, error, attempts, cancel_requested, \
              created_at, started_at, finished_at",
         )
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.writer)
         .await?;
         row.map(|r| job_from_row(&r)).transpose()
     }
@@ -700,7 +712,7 @@ impl Store {
         sqlx::query("update job set progress = ?2 where job_id = ?1 and status = 'running'")
             .bind(job_id)
             .bind(progress.clamp(0.0, 1.0))
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(())
     }
@@ -718,7 +730,7 @@ impl Store {
         current_cycle: u32,
         rul_lower: f64,
     ) -> Result<bool, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         let r = sqlx::query(
             "update job set status = 'succeeded', progress = 1, result = ?2, error = null, \
              finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') where job_id = ?1 and status = 'running'",
@@ -752,7 +764,7 @@ impl Store {
         .bind(job_id)
         .bind(status.as_str())
         .bind(error)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(())
     }
@@ -764,7 +776,7 @@ impl Store {
     pub async fn requeue_job(&self, job_id: i64) -> Result<(), StoreError> {
         sqlx::query("update job set status = 'queued', progress = 0 where job_id = ?1 and status = 'running'")
             .bind(job_id)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(())
     }
@@ -776,7 +788,7 @@ impl Store {
     /// # Errors
     /// Database errors.
     pub async fn recover_jobs(&self) -> Result<u64, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         sqlx::query(
             "update job set status = 'cancelled', error = 'cancelled by request', \
              finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') where status = 'running' and cancel_requested = 1",
@@ -795,7 +807,7 @@ impl Store {
     /// # Errors
     /// Database errors.
     pub async fn cancel_job(&self, job_id: i64) -> Result<Option<Job>, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         sqlx::query(
             "update job set status = 'cancelled', error = 'cancelled by request', \
              finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') where job_id = ?1 and status = 'queued'",
@@ -862,7 +874,7 @@ impl Store {
         state: &Value,
         rul: Option<(&Value, f64)>,
     ) -> Result<(), StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         sqlx::query(
             "insert into live_filter (motor_id, last_cycle, state) values (?1, ?2, ?3) on conflict (motor_id) do update \
              set last_cycle = excluded.last_cycle, state = excluded.state, updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')",
