@@ -172,6 +172,9 @@ impl From<StoreError> for AppError {
     fn from(e: StoreError) -> Self {
         match e {
             StoreError::Duplicate(what) => Self::conflict(None, format!("{what} already exists")),
+            StoreError::CycleConflict { cycle, .. } => {
+                Self::conflict(Some("cycle"), format!("cycle {cycle} is already stored with different samples"))
+            }
             StoreError::QueueFull { capacity } => Self::Busy {
                 reason: format!("the job queue is full ({capacity} jobs queued); retry later"),
                 retry_after_secs: 5,

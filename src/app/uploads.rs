@@ -2,7 +2,7 @@
 
 use super::numerics::{self, CycleData, CycleEstimate};
 use super::{App, AppError, motors::check_limit};
-use crate::store::{CycleSamples, NewCycle, StoredEstimate, encode_f64s};
+use crate::store::{CycleSamples, NewCycle, StoreError, StoredEstimate, encode_f64s};
 use serde::Serialize;
 use serde_json::Value;
 use std::collections::BTreeSet;
@@ -90,74 +90,66 @@ impl App {
             numerics::validate_cycle(&c.data).map_err(|e| prefixed(prefix, i, e))?;
         }
 
+        // Estimate first, then store: for a new cycle (the common case) the insert needs no
+        // prior read; an identical re-upload wastes one EKF run (≈ 0.1 ms) and returns the
+        // stored estimate.
+        let spec = entry.clone();
+        let (inputs, estimates) = tokio::task::spawn_blocking(move || {
+            let estimates: Result<Vec<CycleEstimate>, AppError> = inputs
+                .iter()
+                .enumerate()
+                .map(|(i, c)| numerics::estimate_cycle(&spec.spec, &c.data).map_err(|e| prefixed(prefix, i, e)))
+                .collect();
+            (inputs, estimates)
+        })
+        .await?;
+        let estimates = estimates?;
+        let rows: Vec<NewCycle> = inputs
+            .iter()
+            .zip(&estimates)
+            .map(|(c, est)| {
+                Ok(NewCycle {
+                    samples: samples_of(c.cycle, &c.data),
+                    performance: est.performance,
+                    estimate: serde_json::to_value(est).map_err(AppError::internal)?,
+                })
+            })
+            .collect::<Result<_, AppError>>()?;
+
         let lock = self.upload_lock(motor_id);
         let _guard = lock.lock().await;
-        let numbers: Vec<u32> = inputs.iter().map(|c| c.cycle).collect();
-        let existing = self.store().existing_cycles(motor_id, &numbers).await?;
-
-        // Split into stored (compare byte for byte) and new (estimate).
-        let mut results: Vec<Option<CycleResult>> = vec![None; inputs.len()];
-        let mut todo = Vec::new();
-        for (i, c) in inputs.into_iter().enumerate() {
-            let samples = samples_of(c.cycle, &c.data);
-            if let Some((stored, estimate)) = existing.get(&c.cycle) {
-                let same = stored.dt.to_bits() == samples.dt.to_bits()
-                    && stored.voltage == samples.voltage
-                    && stored.current == samples.current
-                    && stored.speed == samples.speed;
-                if !same {
-                    let field = match prefix {
-                        FieldPrefix::None => "cycle".to_owned(),
-                        FieldPrefix::Batch => format!("cycles[{i}].cycle"),
-                    };
-                    return Err(AppError::conflict(
-                        Some(&field),
-                        format!("cycle {} is already stored with different samples", c.cycle),
-                    ));
+        let stored = self.store().store_cycles(motor_id, &rows).await.map_err(|e| match e {
+            StoreError::CycleConflict { index, cycle } => {
+                let field = match prefix {
+                    FieldPrefix::None => "cycle".to_owned(),
+                    FieldPrefix::Batch => format!("cycles[{index}].cycle"),
+                };
+                AppError::conflict(Some(&field), format!("cycle {cycle} is already stored with different samples"))
+            }
+            other => other.into(),
+        })?;
+        let mut results = Vec::with_capacity(inputs.len());
+        let mut new_for_filter: Vec<(u32, CycleEstimate)> = Vec::new();
+        for ((c, est), old) in inputs.iter().zip(estimates).zip(stored) {
+            match old {
+                None => {
+                    new_for_filter.push((c.cycle, est.clone()));
+                    results.push(CycleResult { cycle: c.cycle, estimate: est, created: true });
                 }
-                let estimate: CycleEstimate =
-                    serde_json::from_value(estimate.clone()).map_err(|e| AppError::internal(format!("stored estimate: {e}")))?;
-                results[i] = Some(CycleResult { cycle: c.cycle, estimate, created: false });
-            } else {
-                todo.push((i, c, samples));
+                Some(v) => {
+                    let estimate: CycleEstimate =
+                        serde_json::from_value(v).map_err(|e| AppError::internal(format!("stored estimate: {e}")))?;
+                    results.push(CycleResult { cycle: c.cycle, estimate, created: false });
+                }
             }
         }
-
         let mut rul = None;
-        if !todo.is_empty() {
-            let spec = entry.clone();
-            // The EKF is ~0.1 ms per 600-sample cycle: cheap, but CPU work stays off the runtime.
-            let (todo, estimates) = tokio::task::spawn_blocking(move || {
-                let estimates: Result<Vec<CycleEstimate>, AppError> = todo
-                    .iter()
-                    .map(|(i, c, _)| numerics::estimate_cycle(&spec.spec, &c.data).map_err(|e| prefixed(prefix, *i, e)))
-                    .collect();
-                (todo, estimates)
-            })
-            .await?;
-            let estimates = estimates?;
-            let rows: Vec<NewCycle> = todo
-                .iter()
-                .zip(&estimates)
-                .map(|((_, _, samples), est)| {
-                    Ok(NewCycle {
-                        samples: samples.clone(),
-                        performance: est.performance,
-                        estimate: serde_json::to_value(est).map_err(AppError::internal)?,
-                    })
-                })
-                .collect::<Result<_, AppError>>()?;
-            self.store().insert_cycles(motor_id, &rows).await?;
-            let mut new_for_filter: Vec<(u32, CycleEstimate)> = Vec::new();
-            for ((i, c, _), est) in todo.into_iter().zip(estimates) {
-                new_for_filter.push((c.cycle, est.clone()));
-                results[i] = Some(CycleResult { cycle: c.cycle, estimate: est, created: true });
-            }
-            if let Some(auto) = &entry.auto_prognosis {
-                rul = self.advance_live_filter(&entry, auto, new_for_filter).await?;
-            }
+        if let Some(auto) = &entry.auto_prognosis
+            && !new_for_filter.is_empty()
+        {
+            rul = self.advance_live_filter(&entry, auto, new_for_filter).await?;
         }
-        let cycles = results.into_iter().map(|r| r.ok_or_else(|| AppError::internal("upload result missing"))).collect::<Result<_, _>>()?;
+        let cycles = results;
         Ok(UploadOutcome { cycles, rul })
     }
 

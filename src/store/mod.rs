@@ -32,6 +32,14 @@ pub enum StoreError {
         /// Configured capacity.
         capacity: u32,
     },
+    /// Cycle `cycles[index]` of a batch is stored already with different samples.
+    #[error("cycle {cycle} is already stored with different samples")]
+    CycleConflict {
+        /// Position in the batch.
+        index: usize,
+        /// Cycle index.
+        cycle: u32,
+    },
     /// A stored document does not decode (a bug or a hand-edited database).
     #[error("corrupt stored {what}: {reason}")]
     Corrupt {
@@ -561,6 +569,65 @@ impl Store {
             };
             out.insert(cycle, (samples, parse_json("estimate.estimate", &r.try_get::<String, _>("estimate")?)?));
         }
+        Ok(out)
+    }
+
+    /// Stores a batch of cycles with their estimates in one transaction, all or nothing.
+    /// A cycle already stored with byte-identical samples is left alone and its stored
+    /// estimate returned (`Some`); a new one is inserted (`None`). The insert is tried first
+    /// (`on conflict do nothing`), so a new cycle costs no extra read.
+    ///
+    /// # Errors
+    /// [`StoreError::CycleConflict`] if a cycle is stored with different samples; nothing is
+    /// written then.
+    pub async fn store_cycles(&self, motor_id: i64, cycles: &[NewCycle]) -> Result<Vec<Option<Value>>, StoreError> {
+        let mut tx = self.writer.begin().await?;
+        let mut out = Vec::with_capacity(cycles.len());
+        for (index, c) in cycles.iter().enumerate() {
+            let s = &c.samples;
+            let r = sqlx::query(
+                "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed) values (?1, ?2, ?3, ?4, ?5, ?6, ?7) \
+                 on conflict (motor_id, cycle) do nothing",
+            )
+            .bind(motor_id)
+            .bind(i64::from(s.cycle))
+            .bind(s.dt)
+            .bind(s.samples() as i64)
+            .bind(&s.voltage)
+            .bind(&s.current)
+            .bind(&s.speed)
+            .execute(&mut *tx)
+            .await?;
+            if r.rows_affected() == 1 {
+                sqlx::query("insert into estimate (motor_id, cycle, performance, estimate) values (?1, ?2, ?3, ?4)")
+                    .bind(motor_id)
+                    .bind(i64::from(s.cycle))
+                    .bind(c.performance)
+                    .bind(json_text(&c.estimate))
+                    .execute(&mut *tx)
+                    .await?;
+                out.push(None);
+                continue;
+            }
+            let row = sqlx::query(
+                "select c.dt, c.voltage, c.current, c.speed, e.estimate from cycle c join estimate e using (motor_id, cycle) \
+                 where c.motor_id = ?1 and c.cycle = ?2",
+            )
+            .bind(motor_id)
+            .bind(i64::from(s.cycle))
+            .fetch_one(&mut *tx)
+            .await?;
+            let same = row.try_get::<f64, _>("dt")?.to_bits() == s.dt.to_bits()
+                && row.try_get::<Vec<u8>, _>("voltage")? == s.voltage
+                && row.try_get::<Vec<u8>, _>("current")? == s.current
+                && row.try_get::<Vec<u8>, _>("speed")? == s.speed;
+            if !same {
+                // Dropping the transaction rolls back the cycles inserted before this one.
+                return Err(StoreError::CycleConflict { index, cycle: s.cycle });
+            }
+            out.push(Some(parse_json("estimate.estimate", &row.try_get::<String, _>("estimate")?)?));
+        }
+        tx.commit().await?;
         Ok(out)
     }
 
