@@ -33,34 +33,27 @@ create table motor
 
 create index motor_fleet_id_idx on motor (fleet_id);
 
--- Raw samples of one operating cycle. Each channel is a BLOB of little-endian IEEE-754 f64
--- (8 bytes per sample, no text round trip): compact, exact, and enough to recompute the
--- estimate when the motor's estimator settings change. The primary key makes a cycle index
--- unique per motor; re-uploads are compared byte for byte against the stored channels.
+-- One operating cycle: its raw samples and its health estimate. Each channel is a BLOB of
+-- little-endian IEEE-754 f64 (8 bytes per sample, no text round trip): compact, exact,
+-- byte-comparable (a re-upload is checked against the stored channels without decoding), and
+-- enough to recompute the estimate when the motor's estimator settings change
+-- (`update cycle set estimate = …`). The estimate is the EKF's output, the same object the
+-- CLI prints (health mean/std per parameter, performance S, covariance), as JSON; it lives in
+-- the same row so that storing a new cycle is a single INSERT. The primary key makes a cycle
+-- index unique per motor and clusters a motor's cycles in order.
 create table cycle
 (
-    motor_id   integer not null references motor (motor_id) on delete cascade,
-    cycle      integer not null check (cycle >= 0),
-    dt         real    not null check (dt > 0),
-    samples    integer not null check (samples > 0),
-    voltage    blob    not null,
-    current    blob    not null,
-    speed      blob    not null,
-    created_at text    not null default (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
-    primary key (motor_id, cycle)
-) without rowid;
-
--- The health estimate of one cycle (the EKF's output, the same object the CLI prints:
--- health mean/std per parameter, performance S, covariance), as JSON. Kept apart from the raw
--- samples so it can be recomputed without touching them.
-create table estimate
-(
-    motor_id    integer not null,
-    cycle       integer not null,
+    motor_id    integer not null references motor (motor_id) on delete cascade,
+    cycle       integer not null check (cycle >= 0),
+    dt          real    not null check (dt > 0),
+    samples     integer not null check (samples > 0),
+    voltage     blob    not null,
+    current     blob    not null,
+    speed       blob    not null,
     performance real    not null,
     estimate    text    not null,
-    primary key (motor_id, cycle),
-    foreign key (motor_id, cycle) references cycle (motor_id, cycle) on delete cascade
+    created_at  text    not null default (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+    primary key (motor_id, cycle)
 ) without rowid;
 
 -- A durable background job (today: a prognosis fit). The job runner claims queued jobs with

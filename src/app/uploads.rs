@@ -68,6 +68,13 @@ impl App {
     /// # Errors
     /// [`AppError::NotFound`], [`AppError::InvalidInput`] (field named), [`AppError::Conflict`].
     pub async fn upload_cycles(&self, motor_id: i64, inputs: Vec<CycleInput>, prefix: FieldPrefix) -> Result<UploadOutcome, AppError> {
+        // Run to completion even if the client goes away mid-request: a stored cycle always
+        // gets its live-filter step.
+        let app = self.clone();
+        tokio::spawn(async move { app.upload_cycles_inner(motor_id, inputs, prefix).await }).await?
+    }
+
+    async fn upload_cycles_inner(&self, motor_id: i64, inputs: Vec<CycleInput>, prefix: FieldPrefix) -> Result<UploadOutcome, AppError> {
         let entry = self.motor_entry(motor_id).await?;
         if entry.row.retired_at.is_some() {
             return Err(AppError::conflict(None, format!("motor {motor_id} is retired and accepts no cycles")));

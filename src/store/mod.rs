@@ -546,7 +546,7 @@ impl Store {
         let lo = *cycles.iter().min().unwrap_or(&0);
         let hi = *cycles.iter().max().unwrap_or(&0);
         let rows = sqlx::query(
-            "select c.cycle, c.dt, c.voltage, c.current, c.speed, e.estimate from cycle c join estimate e using (motor_id, cycle) \
+            "select c.cycle, c.dt, c.voltage, c.current, c.speed, c.estimate from cycle c \
              where c.motor_id = ?1 and c.cycle between ?2 and ?3",
         )
         .bind(motor_id)
@@ -567,7 +567,7 @@ impl Store {
                 current: r.try_get("current")?,
                 speed: r.try_get("speed")?,
             };
-            out.insert(cycle, (samples, parse_json("estimate.estimate", &r.try_get::<String, _>("estimate")?)?));
+            out.insert(cycle, (samples, parse_json("cycle.estimate", &r.try_get::<String, _>("estimate")?)?));
         }
         Ok(out)
     }
@@ -581,13 +581,28 @@ impl Store {
     /// [`StoreError::CycleConflict`] if a cycle is stored with different samples; nothing is
     /// written then.
     pub async fn store_cycles(&self, motor_id: i64, cycles: &[NewCycle]) -> Result<Vec<Option<Value>>, StoreError> {
+        // A single cycle is one INSERT in autocommit mode (atomic by itself): one round trip
+        // to the writer, the upload hot path. Batches share one transaction, which sqlx rolls
+        // back if it is dropped unfinished.
+        if cycles.len() == 1 {
+            let mut conn = self.writer.acquire().await?;
+            return store_cycles_on(&mut conn, motor_id, cycles).await;
+        }
         let mut tx = self.writer.begin().await?;
+        let out = store_cycles_on(&mut tx, motor_id, cycles).await?;
+        tx.commit().await?;
+        Ok(out)
+    }
+}
+
+async fn store_cycles_on(conn: &mut sqlx::SqliteConnection, motor_id: i64, cycles: &[NewCycle]) -> Result<Vec<Option<Value>>, StoreError> {
+    {
         let mut out = Vec::with_capacity(cycles.len());
         for (index, c) in cycles.iter().enumerate() {
             let s = &c.samples;
             let r = sqlx::query(
-                "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed) values (?1, ?2, ?3, ?4, ?5, ?6, ?7) \
-                 on conflict (motor_id, cycle) do nothing",
+                "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) \
+                 values (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9) on conflict (motor_id, cycle) do nothing",
             )
             .bind(motor_id)
             .bind(i64::from(s.cycle))
@@ -596,40 +611,37 @@ impl Store {
             .bind(&s.voltage)
             .bind(&s.current)
             .bind(&s.speed)
-            .execute(&mut *tx)
+            .bind(c.performance)
+            .bind(json_text(&c.estimate))
+            .execute(&mut *conn)
             .await?;
             if r.rows_affected() == 1 {
-                sqlx::query("insert into estimate (motor_id, cycle, performance, estimate) values (?1, ?2, ?3, ?4)")
-                    .bind(motor_id)
-                    .bind(i64::from(s.cycle))
-                    .bind(c.performance)
-                    .bind(json_text(&c.estimate))
-                    .execute(&mut *tx)
-                    .await?;
                 out.push(None);
                 continue;
             }
             let row = sqlx::query(
-                "select c.dt, c.voltage, c.current, c.speed, e.estimate from cycle c join estimate e using (motor_id, cycle) \
+                "select c.dt, c.voltage, c.current, c.speed, c.estimate from cycle c \
                  where c.motor_id = ?1 and c.cycle = ?2",
             )
             .bind(motor_id)
             .bind(i64::from(s.cycle))
-            .fetch_one(&mut *tx)
+            .fetch_one(&mut *conn)
             .await?;
             let same = row.try_get::<f64, _>("dt")?.to_bits() == s.dt.to_bits()
                 && row.try_get::<Vec<u8>, _>("voltage")? == s.voltage
                 && row.try_get::<Vec<u8>, _>("current")? == s.current
                 && row.try_get::<Vec<u8>, _>("speed")? == s.speed;
             if !same {
-                // Dropping the transaction rolls back the cycles inserted before this one.
+                // The caller rolls the batch back: nothing of it is written.
                 return Err(StoreError::CycleConflict { index, cycle: s.cycle });
             }
-            out.push(Some(parse_json("estimate.estimate", &row.try_get::<String, _>("estimate")?)?));
+            out.push(Some(parse_json("cycle.estimate", &row.try_get::<String, _>("estimate")?)?));
         }
-        tx.commit().await?;
         Ok(out)
     }
+}
+
+impl Store {
 
     /// Inserts cycles and their estimates in one transaction: all or nothing.
     ///
@@ -640,25 +652,22 @@ impl Store {
         let mut tx = self.writer.begin().await?;
         for c in cycles {
             let s = &c.samples;
-            sqlx::query("insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed) values (?1, ?2, ?3, ?4, ?5, ?6, ?7)")
-                .bind(motor_id)
-                .bind(i64::from(s.cycle))
-                .bind(s.dt)
-                .bind(s.samples() as i64)
-                .bind(&s.voltage)
-                .bind(&s.current)
-                .bind(&s.speed)
-                .execute(&mut *tx)
-                .await
-                .map_err(unique_to_duplicate("cycle"))?;
-            sqlx::query("insert into estimate (motor_id, cycle, performance, estimate) values (?1, ?2, ?3, ?4)")
-                .bind(motor_id)
-                .bind(i64::from(s.cycle))
-                .bind(c.performance)
-                .bind(json_text(&c.estimate))
-                .execute(&mut *tx)
-                .await
-                .map_err(unique_to_duplicate("estimate"))?;
+            sqlx::query(
+                "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) \
+                 values (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+            )
+            .bind(motor_id)
+            .bind(i64::from(s.cycle))
+            .bind(s.dt)
+            .bind(s.samples() as i64)
+            .bind(&s.voltage)
+            .bind(&s.current)
+            .bind(&s.speed)
+            .bind(c.performance)
+            .bind(json_text(&c.estimate))
+            .execute(&mut *tx)
+            .await
+            .map_err(unique_to_duplicate("cycle"))?;
         }
         tx.commit().await?;
         Ok(())
@@ -669,7 +678,7 @@ impl Store {
     /// # Errors
     /// Database errors.
     pub async fn list_estimates(&self, motor_id: i64, after: Option<u32>, limit: u32) -> Result<Vec<StoredEstimate>, StoreError> {
-        let rows = sqlx::query("select cycle, estimate from estimate where motor_id = ?1 and cycle > ?2 order by cycle limit ?3")
+        let rows = sqlx::query("select cycle, estimate from cycle where motor_id = ?1 and cycle > ?2 order by cycle limit ?3")
             .bind(motor_id)
             .bind(after.map_or(-1, i64::from))
             .bind(i64::from(limit))
@@ -679,7 +688,7 @@ impl Store {
             .map(|r| {
                 Ok(StoredEstimate {
                     cycle: cycle_u32(r.try_get("cycle")?)?,
-                    estimate: parse_json("estimate.estimate", &r.try_get::<String, _>("estimate")?)?,
+                    estimate: parse_json("cycle.estimate", &r.try_get::<String, _>("estimate")?)?,
                 })
             })
             .collect()
