@@ -4,7 +4,7 @@
 //!
 //! ```text
 //! cargo bench --bench upload
-//! UPLOAD_BENCH_CYCLES=20000 UPLOAD_BENCH_CONCURRENCY=32 cargo bench --bench upload
+//! UPLOAD_BENCH_CYCLES=20000 UPLOAD_BENCH_CONCURRENCY=16 UPLOAD_BENCH_MOTORS=16 cargo bench --bench upload
 //! ```
 //!
 //! Every request is a new cycle (the EKF runs on each and the samples are stored); motors are
@@ -19,7 +19,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 fn env(name: &str, default: usize) -> usize {
-    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
 }
 
 fn body(cycle: u32, d: &CycleData) -> Vec<u8> {
@@ -31,22 +34,33 @@ fn percentile(sorted: &[Duration], p: f64) -> Duration {
 }
 
 async fn create_motor(http: &reqwest::Client, base: &str, extra: Value) -> i64 {
-    let mut doc: Value = serde_json::from_str(include_str!("../tests/data/case3_motor.json")).unwrap();
+    let mut doc: Value =
+        serde_json::from_str(include_str!("../tests/data/case3_motor.json")).unwrap();
     for (k, v) in extra.as_object().unwrap() {
         doc[k] = v.clone();
     }
-    let resp = http.post(format!("{base}/v1/motors")).json(&doc).send().await.unwrap();
+    let resp = http
+        .post(format!("{base}/v1/motors"))
+        .json(&doc)
+        .send()
+        .await
+        .unwrap();
     assert_eq!(resp.status().as_u16(), 201);
-    resp.json::<Value>().await.unwrap()["motor_id"].as_i64().unwrap()
+    resp.json::<Value>().await.unwrap()["motor_id"]
+        .as_i64()
+        .unwrap()
 }
 
 fn main() {
     // `cargo bench` passes `--bench`; there is nothing to filter.
     let total = env("UPLOAD_BENCH_CYCLES", 10_000);
-    let concurrency = env("UPLOAD_BENCH_CONCURRENCY", 16);
+    let concurrency = env("UPLOAD_BENCH_CONCURRENCY", 8);
     let motors = env("UPLOAD_BENCH_MOTORS", 16);
     let live_cycles = env("UPLOAD_BENCH_LIVE_CYCLES", 200);
-    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
     rt.block_on(async move {
         let dir = tempfile::tempdir().unwrap();
         let mut args = ServeArgs::ephemeral(format!("sqlite://{}", dir.path().join("bench.db").display()));

@@ -4,7 +4,10 @@ use clap::Parser;
 
 /// `motor-phm serve`: the REST and gRPC server.
 #[derive(Debug, Parser)]
-#[command(name = "motor-phm serve", about = "Serve the REST (axum) and gRPC (tonic) APIs over a SQLite database")]
+#[command(
+    name = "motor-phm serve",
+    about = "Serve the REST (axum) and gRPC (tonic) APIs over a SQLite database"
+)]
 struct ServeCli {
     #[command(flatten)]
     args: motor_phm::server::ServeArgs,
@@ -28,7 +31,10 @@ fn serve(args: motor_phm::server::ServeArgs) -> std::process::ExitCode {
                 .unwrap_or_else(|_| "motor_phm=info,tower_http=info".into()),
         )
         .init();
-    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: cannot start the async runtime: {e}");

@@ -126,16 +126,25 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
     let app = App::new(store.clone(), config);
     app.start().await.context("recovering jobs")?;
 
-    let http_listener = TcpListener::bind(args.http_addr).await.with_context(|| format!("binding REST {}", args.http_addr))?;
-    let grpc_listener = TcpListener::bind(args.grpc_addr).await.with_context(|| format!("binding gRPC {}", args.grpc_addr))?;
+    let http_listener = TcpListener::bind(args.http_addr)
+        .await
+        .with_context(|| format!("binding REST {}", args.http_addr))?;
+    let grpc_listener = TcpListener::bind(args.grpc_addr)
+        .await
+        .with_context(|| format!("binding gRPC {}", args.grpc_addr))?;
     let http_addr = http_listener.local_addr()?;
     let grpc_addr = grpc_listener.local_addr()?;
 
-    let limits = HttpLimits { body_limit: args.body_limit, request_timeout: Duration::from_secs(args.request_timeout_secs) };
+    let limits = HttpLimits {
+        body_limit: args.body_limit,
+        request_timeout: Duration::from_secs(args.request_timeout_secs),
+    };
     let rest = router(app.clone(), &limits);
 
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
-    health_reporter.set_serving::<MotorPhmServer<MotorPhmService>>().await;
+    health_reporter
+        .set_serving::<MotorPhmServer<MotorPhmService>>()
+        .await;
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
@@ -164,12 +173,20 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
             .add_service(health_service)
             .add_service(reflection)
             .add_service(service)
-            .serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(grpc_listener), async move {
-                t_grpc.cancelled().await;
-                reporter.set_not_serving::<MotorPhmServer<MotorPhmService>>().await;
-            });
-        let http = axum::serve(http_listener, rest).with_graceful_shutdown(t.clone().cancelled_owned());
-        let result = tokio::try_join!(async { http.await.context("REST listener") }, async { grpc.await.context("gRPC listener") });
+            .serve_with_incoming_shutdown(
+                tokio_stream::wrappers::TcpListenerStream::new(grpc_listener),
+                async move {
+                    t_grpc.cancelled().await;
+                    reporter
+                        .set_not_serving::<MotorPhmServer<MotorPhmService>>()
+                        .await;
+                },
+            );
+        let http =
+            axum::serve(http_listener, rest).with_graceful_shutdown(t.clone().cancelled_owned());
+        let result = tokio::try_join!(async { http.await.context("REST listener") }, async {
+            grpc.await.context("gRPC listener")
+        });
         t.cancel();
         let _ = jobs.await;
         store.close().await;
@@ -177,7 +194,12 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
         result.map(|_| ())
     });
     tracing::info!(%http_addr, %grpc_addr, "motor-phm serving");
-    Ok(RunningServer { http_addr, grpc_addr, token, task })
+    Ok(RunningServer {
+        http_addr,
+        grpc_addr,
+        token,
+        task,
+    })
 }
 
 /// Runs the server until SIGINT or SIGTERM, then shuts down gracefully.

@@ -44,7 +44,9 @@ async fn upload_bad_input_classes_name_the_field_and_store_nothing() {
     let path = format!("/v1/motors/{m}/cycles");
 
     // Malformed JSON, in the service's error format.
-    let (s, b) = h.post_raw(&path, "application/json", "{\"cycle\": 0, \"dt\": ").await;
+    let (s, b) = h
+        .post_raw(&path, "application/json", "{\"cycle\": 0, \"dt\": ")
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("."));
     // A missing sample (null).
     let mut body = cycle_json(0, d);
@@ -52,7 +54,9 @@ async fn upload_bad_input_classes_name_the_field_and_store_nothing() {
     let (s, b) = h.post(&path, &body).await;
     assert_error(s, &b, 400, "invalid_input", Some("speed[7]"));
     // A non-finite sample (JSON cannot say NaN; an overflowing literal is the closest).
-    let text = cycle_json(0, d).to_string().replacen("\"current\":[", "\"current\":[1e999,", 1);
+    let text = cycle_json(0, d)
+        .to_string()
+        .replacen("\"current\":[", "\"current\":[1e999,", 1);
     let (s, b) = h.post_raw(&path, "application/json", text).await;
     assert_error(s, &b, 400, "invalid_input", Some("current[0]"));
     // A missing channel.
@@ -65,7 +69,13 @@ async fn upload_bad_input_classes_name_the_field_and_store_nothing() {
     body["current"].as_array_mut().unwrap().pop();
     let (s, b) = h.post(&path, &body).await;
     assert_error(s, &b, 400, "invalid_input", Some("current"));
-    assert!(b["error"]["message"].as_str().unwrap().contains("same length"), "{b}");
+    assert!(
+        b["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("same length"),
+        "{b}"
+    );
     // dt ≤ 0.
     for dt in [0.0, -0.005] {
         let mut body = cycle_json(0, d);
@@ -78,7 +88,10 @@ async fn upload_bad_input_classes_name_the_field_and_store_nothing() {
     body["colour"] = json!("red");
     let (s, b) = h.post(&path, &body).await;
     assert_error(s, &b, 400, "invalid_input", None);
-    assert!(b["error"]["message"].as_str().unwrap().contains("colour"), "{b}");
+    assert!(
+        b["error"]["message"].as_str().unwrap().contains("colour"),
+        "{b}"
+    );
     // Unknown motor.
     let (s, b) = h.post("/v1/motors/424242/cycles", &cycle_json(0, d)).await;
     assert_error(s, &b, 404, "not_found", None);
@@ -95,11 +108,29 @@ async fn upload_bad_input_classes_name_the_field_and_store_nothing() {
     assert_error(s, &b, 400, "invalid_input", Some("content-type"));
 
     // CSV: bad header, bad row (line number), non-finite value.
-    let (s, b) = h.post_raw(&path, "text/csv", "cycle,time,volts,current,speed\n0,0,10,0,0\n").await;
+    let (s, b) = h
+        .post_raw(
+            &path,
+            "text/csv",
+            "cycle,time,volts,current,speed\n0,0,10,0,0\n",
+        )
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("line 1"));
-    let (s, b) = h.post_raw(&path, "text/csv", "cycle,time,voltage,current,speed\n0,0,10,0,0\n0,0.005,10,abc,0\n").await;
+    let (s, b) = h
+        .post_raw(
+            &path,
+            "text/csv",
+            "cycle,time,voltage,current,speed\n0,0,10,0,0\n0,0.005,10,abc,0\n",
+        )
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("line 3"));
-    let (s, b) = h.post_raw(&path, "text/csv", "cycle,time,voltage,current,speed\n0,0,10,0,0\n0,0.005,10,NaN,0\n").await;
+    let (s, b) = h
+        .post_raw(
+            &path,
+            "text/csv",
+            "cycle,time,voltage,current,speed\n0,0,10,0,0\n0,0.005,10,NaN,0\n",
+        )
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("line 3"));
 
     // Nothing partially written: a CSV whose last cycle is bad stores none of the good ones.
@@ -107,7 +138,13 @@ async fn upload_bad_input_classes_name_the_field_and_store_nothing() {
     csv.push_str("2,0,10,0,0\n2,0.005,10,oops,0\n");
     let bad_line = csv.lines().count();
     let (s, b) = h.post_raw(&path, "text/csv", csv).await;
-    assert_error(s, &b, 400, "invalid_input", Some(&format!("line {bad_line}")));
+    assert_error(
+        s,
+        &b,
+        400,
+        "invalid_input",
+        Some(&format!("line {bad_line}")),
+    );
     let (s, b) = h.get(&format!("/v1/motors/{m}/estimates")).await;
     assert_eq!((s, b["items"].as_array().unwrap().len()), (200, 0), "{b}");
     // …and a JSON batch whose second cycle has dt = 0 neither.
@@ -130,7 +167,9 @@ async fn upload_bad_input_classes_name_the_field_and_store_nothing() {
     let (s, b) = h.post(&path, &cycle_json(0, &cycles[1].1)).await;
     assert_error(s, &b, 409, "conflict", Some("cycle"));
     // A batch with one conflicting cycle stores none of its new ones.
-    let (s, b) = h.upload_csv(m, &[(2, cycles[2].1.clone()), (0, cycles[1].1.clone())]).await;
+    let (s, b) = h
+        .upload_csv(m, &[(2, cycles[2].1.clone()), (0, cycles[1].1.clone())])
+        .await;
     assert_error(s, &b, 409, "conflict", Some("cycles[1].cycle"));
     let (_, b) = h.get(&format!("/v1/motors/{m}/estimates")).await;
     assert_eq!(b["items"].as_array().unwrap().len(), 1, "{b}");
@@ -153,27 +192,66 @@ async fn motor_and_request_bad_input_classes() {
     let (s, b) = h.post("/v1/motors", &doc).await;
     assert_error(s, &b, 400, "invalid_input", Some("model.resistance"));
     // Service fields are checked too.
-    let (s, b) = h.post("/v1/motors", &motor_doc(json!({"fleet": "no spaces"}))).await;
+    let (s, b) = h
+        .post("/v1/motors", &motor_doc(json!({"fleet": "no spaces"})))
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("fleet"));
-    let (s, b) = h.post("/v1/motors", &motor_doc(json!({"auto_prognosis": {"method": "mcmc"}}))).await;
+    let (s, b) = h
+        .post(
+            "/v1/motors",
+            &motor_doc(json!({"auto_prognosis": {"method": "mcmc"}})),
+        )
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("auto_prognosis.method"));
-    let (s, b) = h.post("/v1/motors", &motor_doc(json!({"labels": {"site": 3}}))).await;
+    let (s, b) = h
+        .post("/v1/motors", &motor_doc(json!({"labels": {"site": 3}})))
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("labels.site"));
 
     let m = h.create_motor(json!({"fleet": "rig"})).await;
     // Unknown health parameter in a what-if.
-    let (s, b) = h.post(&format!("/v1/motors/{m}/what-if"), &json!({"replace": ["magnet"]})).await;
+    let (s, b) = h
+        .post(
+            &format!("/v1/motors/{m}/what-if"),
+            &json!({"replace": ["magnet"]}),
+        )
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("replace[0]"));
-    let (s, b) = h.post(&format!("/v1/motors/{m}/what-if"), &json!({"replace": ["friction"]})).await;
+    let (s, b) = h
+        .post(
+            &format!("/v1/motors/{m}/what-if"),
+            &json!({"replace": ["friction"]}),
+        )
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("replace[0]"));
-    let (s, b) = h.post(&format!("/v1/motors/{m}/what-if"), &json!({"replace": ["load_torque"], "mode": "melted"})).await;
+    let (s, b) = h
+        .post(
+            &format!("/v1/motors/{m}/what-if"),
+            &json!({"replace": ["load_torque"], "mode": "melted"}),
+        )
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("mode"));
     // Prognosis options.
-    let (s, b) = h.post(&format!("/v1/motors/{m}/prognoses"), &json!({"method": "magic"})).await;
+    let (s, b) = h
+        .post(
+            &format!("/v1/motors/{m}/prognoses"),
+            &json!({"method": "magic"}),
+        )
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("method"));
-    let (s, b) = h.post(&format!("/v1/motors/{m}/prognoses"), &json!({"interval": 1.5})).await;
+    let (s, b) = h
+        .post(
+            &format!("/v1/motors/{m}/prognoses"),
+            &json!({"interval": 1.5}),
+        )
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("interval"));
-    let (s, b) = h.post(&format!("/v1/motors/{m}/prognoses"), &json!({"samples": "many"})).await;
+    let (s, b) = h
+        .post(
+            &format!("/v1/motors/{m}/prognoses"),
+            &json!({"samples": "many"}),
+        )
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("samples"));
     // Query parameters.
     let (s, b) = h.get("/v1/motors?limit=0").await;
@@ -184,13 +262,30 @@ async fn motor_and_request_bad_input_classes() {
     assert_error(s, &b, 400, "invalid_input", Some("colour"));
     // Planning parameters.
     let plan = "/v1/fleets/rig/maintenance-plan";
-    let (s, b) = h.post(plan, &json!({"horizon": 100, "capacity": 1, "risk_tolerance": 1.5})).await;
+    let (s, b) = h
+        .post(
+            plan,
+            &json!({"horizon": 100, "capacity": 1, "risk_tolerance": 1.5}),
+        )
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("risk_tolerance"));
-    let (s, b) = h.post(plan, &json!({"horizon": 100, "capacity": 0, "risk_tolerance": 0.1})).await;
+    let (s, b) = h
+        .post(
+            plan,
+            &json!({"horizon": 100, "capacity": 0, "risk_tolerance": 0.1}),
+        )
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("capacity"));
-    let (s, b) = h.post(plan, &json!({"capacity": 1, "risk_tolerance": 0.1})).await;
+    let (s, b) = h
+        .post(plan, &json!({"capacity": 1, "risk_tolerance": 0.1}))
+        .await;
     assert_error(s, &b, 400, "invalid_input", Some("horizon"));
-    let (s, b) = h.post("/v1/fleets/nowhere/maintenance-plan", &json!({"horizon": 100, "capacity": 1, "risk_tolerance": 0.1})).await;
+    let (s, b) = h
+        .post(
+            "/v1/fleets/nowhere/maintenance-plan",
+            &json!({"horizon": 100, "capacity": 1, "risk_tolerance": 0.1}),
+        )
+        .await;
     assert_error(s, &b, 404, "not_found", None);
     // Unknown route and unknown job.
     let (s, b) = h.get("/v1/nothing-here").await;
@@ -203,7 +298,9 @@ async fn motor_and_request_bad_input_classes() {
     let (s, b) = h.post(&format!("/v1/motors/{m}/retire"), &json!({})).await;
     assert_error(s, &b, 409, "conflict", None);
     let (_, d) = &case3_cycles(1)[0];
-    let (s, b) = h.post(&format!("/v1/motors/{m}/cycles"), &cycle_json(0, d)).await;
+    let (s, b) = h
+        .post(&format!("/v1/motors/{m}/cycles"), &cycle_json(0, d))
+        .await;
     assert_error(s, &b, 409, "conflict", None);
 
     h.server.shutdown().await.unwrap();
@@ -222,7 +319,9 @@ fn tight_args(db: &std::path::Path) -> motor_phm::server::ServeArgs {
 /// internal error.
 async fn corrupt_motor(db: &std::path::Path) -> i64 {
     use sqlx::Connection;
-    let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display())).await.unwrap();
+    let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display()))
+        .await
+        .unwrap();
     let id: i64 = sqlx::query_scalar("insert into motor (name, spec) values ('broken', 'corrupt-secret-text') returning motor_id")
         .fetch_one(&mut c)
         .await
@@ -245,14 +344,22 @@ async fn every_error_kind_over_rest() {
     let (s, b) = h.get("/v1/motors/777").await;
     assert_error(s, &b, 404, "not_found", None);
     // Infeasible: a prognosis with no cycles.
-    let (s, b) = h.post(&format!("/v1/motors/{m}/prognoses"), &json!({})).await;
+    let (s, b) = h
+        .post(&format!("/v1/motors/{m}/prognoses"), &json!({}))
+        .await;
     assert_error(s, &b, 422, "infeasible", None);
     let (s, _) = h.post(&path, &cycle_json(0, &cycles[0].1)).await;
     assert_eq!(s, 201);
     let (s, b) = h.post(&path, &cycle_json(0, &cycles[1].1)).await;
     assert_error(s, &b, 409, "conflict", Some("cycle"));
     // Busy: the queue holds 0 jobs; 503 with Retry-After.
-    let resp = h.http.post(h.url(&format!("/v1/motors/{m}/prognoses"))).json(&json!({})).send().await.unwrap();
+    let resp = h
+        .http
+        .post(h.url(&format!("/v1/motors/{m}/prognoses")))
+        .json(&json!({}))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(resp.status().as_u16(), 503);
     assert!(resp.headers().get("retry-after").is_some());
     let b: Value = resp.json().await.unwrap();
@@ -273,12 +380,25 @@ async fn every_error_kind_over_rest() {
     h.server.shutdown().await.unwrap();
 }
 
-fn upload_msg(motor_id: i64, cycle: u32, d: &motor_phm::core::estimate::CycleData) -> pb::UploadCyclesRequest {
-    pb::UploadCyclesRequest { motor_id, cycle, dt: d.dt, voltage: d.voltage.clone(), current: d.current.clone(), speed: d.speed.clone() }
+fn upload_msg(
+    motor_id: i64,
+    cycle: u32,
+    d: &motor_phm::core::estimate::CycleData,
+) -> pb::UploadCyclesRequest {
+    pb::UploadCyclesRequest {
+        motor_id,
+        cycle,
+        dt: d.dt,
+        voltage: d.voltage.clone(),
+        current: d.current.clone(),
+        speed: d.speed.clone(),
+    }
 }
 
 fn bad_request_field(status: &tonic::Status) -> String {
-    let br = status.get_details_bad_request().unwrap_or_else(|| panic!("no BadRequest details in {status:?}"));
+    let br = status
+        .get_details_bad_request()
+        .unwrap_or_else(|| panic!("no BadRequest details in {status:?}"));
     br.field_violations[0].field.clone()
 }
 
@@ -291,61 +411,133 @@ async fn every_error_kind_over_grpc() {
     let cycles = case3_cycles(4);
 
     // InvalidArgument with a BadRequest violation naming the field.
-    let e = c.create_motor(pb::CreateMotorRequest { spec_json: "{".into(), ..Default::default() }).await.unwrap_err();
+    let e = c
+        .create_motor(pb::CreateMotorRequest {
+            spec_json: "{".into(),
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     assert_eq!(bad_request_field(&e), "spec_json");
     let mut doc = motor_doc(json!({}));
     doc["health_parameters"] = json!(["magnet"]);
-    let e = c.create_motor(pb::CreateMotorRequest { spec_json: doc.to_string(), ..Default::default() }).await.unwrap_err();
+    let e = c
+        .create_motor(pb::CreateMotorRequest {
+            spec_json: doc.to_string(),
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     assert_eq!(bad_request_field(&e), "health_parameters[0]");
     let m = c
-        .create_motor(pb::CreateMotorRequest { spec_json: MOTOR_JSON.into(), fleet: Some("g".into()), ..Default::default() })
+        .create_motor(pb::CreateMotorRequest {
+            spec_json: MOTOR_JSON.into(),
+            fleet: Some("g".into()),
+            ..Default::default()
+        })
         .await
         .unwrap()
         .into_inner()
         .motor_id;
     let mut bad = upload_msg(m, 0, &cycles[0].1);
     bad.dt = 0.0;
-    let e = c.upload_cycles(tokio_stream::iter(vec![upload_msg(m, 1, &cycles[1].1), bad])).await.unwrap_err();
+    let e = c
+        .upload_cycles(tokio_stream::iter(vec![
+            upload_msg(m, 1, &cycles[1].1),
+            bad,
+        ]))
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     assert_eq!(bad_request_field(&e), "cycles[1].dt");
     let mut bad = upload_msg(m, 0, &cycles[0].1);
     bad.speed.pop();
-    let e = c.upload_cycles(tokio_stream::iter(vec![bad])).await.unwrap_err();
+    let e = c
+        .upload_cycles(tokio_stream::iter(vec![bad]))
+        .await
+        .unwrap_err();
     assert_eq!(bad_request_field(&e), "cycles[0].speed");
     let mut bad = upload_msg(m, 0, &cycles[0].1);
     bad.current[3] = f64::NAN;
-    let e = c.upload_cycles(tokio_stream::iter(vec![bad])).await.unwrap_err();
+    let e = c
+        .upload_cycles(tokio_stream::iter(vec![bad]))
+        .await
+        .unwrap_err();
     assert_eq!(bad_request_field(&e), "cycles[0].current[3]");
-    let e = c.what_if(pb::WhatIfRequest { motor_id: m, replace: vec!["magnet".into()], ..Default::default() }).await.unwrap_err();
+    let e = c
+        .what_if(pb::WhatIfRequest {
+            motor_id: m,
+            replace: vec!["magnet".into()],
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
     assert_eq!(bad_request_field(&e), "replace[0]");
     // Nothing of the failed streams was stored.
-    let page = c.list_estimates(pb::ListEstimatesRequest { motor_id: m, after: None, limit: 0 }).await.unwrap().into_inner();
+    let page = c
+        .list_estimates(pb::ListEstimatesRequest {
+            motor_id: m,
+            after: None,
+            limit: 0,
+        })
+        .await
+        .unwrap()
+        .into_inner();
     assert!(page.estimates.is_empty());
 
     // NotFound.
-    let e = c.get_motor(pb::GetMotorRequest { motor_id: 777 }).await.unwrap_err();
+    let e = c
+        .get_motor(pb::GetMotorRequest { motor_id: 777 })
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::NotFound);
-    let e = c.get_job(pb::GetJobRequest { job_id: 777 }).await.unwrap_err();
+    let e = c
+        .get_job(pb::GetJobRequest { job_id: 777 })
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::NotFound);
     // FailedPrecondition (Infeasible): no cycles to fit.
-    let e = c.start_prognosis(pb::StartPrognosisRequest { motor_id: m, ..Default::default() }).await.unwrap_err();
+    let e = c
+        .start_prognosis(pb::StartPrognosisRequest {
+            motor_id: m,
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::FailedPrecondition);
     // AlreadyExists (Conflict).
-    c.upload_cycles(tokio_stream::iter(vec![upload_msg(m, 0, &cycles[0].1)])).await.unwrap();
-    let e = c.upload_cycles(tokio_stream::iter(vec![upload_msg(m, 0, &cycles[1].1)])).await.unwrap_err();
+    c.upload_cycles(tokio_stream::iter(vec![upload_msg(m, 0, &cycles[0].1)]))
+        .await
+        .unwrap();
+    let e = c
+        .upload_cycles(tokio_stream::iter(vec![upload_msg(m, 0, &cycles[1].1)]))
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::AlreadyExists);
     // Unavailable (Busy).
-    let e = c.start_prognosis(pb::StartPrognosisRequest { motor_id: m, ..Default::default() }).await.unwrap_err();
+    let e = c
+        .start_prognosis(pb::StartPrognosisRequest {
+            motor_id: m,
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::Unavailable);
     // ResourceExhausted (TooLarge): a stream over the batch limit.
-    let msgs: Vec<_> = cycles.iter().map(|(k, d)| upload_msg(m, *k + 10, d)).collect();
+    let msgs: Vec<_> = cycles
+        .iter()
+        .map(|(k, d)| upload_msg(m, *k + 10, d))
+        .collect();
     let e = c.upload_cycles(tokio_stream::iter(msgs)).await.unwrap_err();
     assert_eq!(e.code(), Code::ResourceExhausted);
     // Internal, without the cause.
     let broken = corrupt_motor(&db).await;
-    let e = c.get_motor(pb::GetMotorRequest { motor_id: broken }).await.unwrap_err();
+    let e = c
+        .get_motor(pb::GetMotorRequest { motor_id: broken })
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::Internal);
     assert_eq!(e.message(), "internal error");
 

@@ -9,8 +9,19 @@ use serde_json::{Value, json};
 use service_common::*;
 use tokio_stream::StreamExt;
 
-fn msg(motor_id: i64, cycle: u32, d: &motor_phm::core::estimate::CycleData) -> pb::UploadCyclesRequest {
-    pb::UploadCyclesRequest { motor_id, cycle, dt: d.dt, voltage: d.voltage.clone(), current: d.current.clone(), speed: d.speed.clone() }
+fn msg(
+    motor_id: i64,
+    cycle: u32,
+    d: &motor_phm::core::estimate::CycleData,
+) -> pb::UploadCyclesRequest {
+    pb::UploadCyclesRequest {
+        motor_id,
+        cycle,
+        dt: d.dt,
+        voltage: d.voltage.clone(),
+        current: d.current.clone(),
+        speed: d.speed.clone(),
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -19,7 +30,14 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
     let h = Harness::start(args_for(&dir.path().join("phm.db"))).await;
     let mut c = h.grpc().await;
 
-    let fleet = c.put_fleet(pb::PutFleetRequest { fleet_id: "sat-2".into(), labels: [("orbit".to_owned(), "leo".to_owned())].into() }).await.unwrap().into_inner();
+    let fleet = c
+        .put_fleet(pb::PutFleetRequest {
+            fleet_id: "sat-2".into(),
+            labels: [("orbit".to_owned(), "leo".to_owned())].into(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(fleet.labels["orbit"], "leo");
     let motor = c
         .create_motor(pb::CreateMotorRequest {
@@ -31,81 +49,194 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
         .await
         .unwrap()
         .into_inner();
-    assert_eq!((motor.name.as_str(), motor.fleet.as_deref()), ("sim-case3", Some("sat-2")));
+    assert_eq!(
+        (motor.name.as_str(), motor.fleet.as_deref()),
+        ("sim-case3", Some("sat-2"))
+    );
     let m = motor.motor_id;
-    let got = c.get_motor(pb::GetMotorRequest { motor_id: m }).await.unwrap().into_inner();
+    let got = c
+        .get_motor(pb::GetMotorRequest { motor_id: m })
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(got, motor);
 
     // One stream of 110 cycles, sent as the rig produces them.
     let cycles = case3_cycles(110);
-    let stream = tokio_stream::iter(cycles.iter().map(|(k, d)| msg(m, *k, d)).collect::<Vec<_>>());
+    let stream = tokio_stream::iter(
+        cycles
+            .iter()
+            .map(|(k, d)| msg(m, *k, d))
+            .collect::<Vec<_>>(),
+    );
     let up = c.upload_cycles(stream).await.unwrap().into_inner();
-    assert_eq!((up.created, up.unchanged, up.estimates.len()), (110, 0, 110));
+    assert_eq!(
+        (up.created, up.unchanged, up.estimates.len()),
+        (110, 0, 110)
+    );
     let e0 = &up.estimates[0];
-    assert!((e0.health["torque_constant"].mean - 1.28).abs() < 0.01, "{e0:?}");
+    assert!(
+        (e0.health["torque_constant"].mean - 1.28).abs() < 0.01,
+        "{e0:?}"
+    );
     // The same stream again is a no-op with the stored estimates.
-    let again = c.upload_cycles(tokio_stream::iter(vec![msg(m, 0, &cycles[0].1)])).await.unwrap().into_inner();
+    let again = c
+        .upload_cycles(tokio_stream::iter(vec![msg(m, 0, &cycles[0].1)]))
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!((again.created, again.unchanged), (0, 1));
     assert_eq!(again.estimates[0].health, e0.health);
-    let page = c.list_estimates(pb::ListEstimatesRequest { motor_id: m, after: Some(99), limit: 5 }).await.unwrap().into_inner();
-    assert_eq!(page.estimates.iter().map(|e| e.cycle).collect::<Vec<_>>(), vec![100, 101, 102, 103, 104]);
+    let page = c
+        .list_estimates(pb::ListEstimatesRequest {
+            motor_id: m,
+            after: Some(99),
+            limit: 5,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        page.estimates.iter().map(|e| e.cycle).collect::<Vec<_>>(),
+        vec![100, 101, 102, 103, 104]
+    );
 
     // Prognosis, watched to the end.
     let job = c
-        .start_prognosis(pb::StartPrognosisRequest { motor_id: m, samples: Some(2000), seed: Some(1), ..Default::default() })
+        .start_prognosis(pb::StartPrognosisRequest {
+            motor_id: m,
+            samples: Some(2000),
+            seed: Some(1),
+            ..Default::default()
+        })
         .await
         .unwrap()
         .into_inner();
     assert_eq!(job.status(), pb::JobStatus::Queued);
-    let mut watch = c.watch_job(pb::WatchJobRequest { job_id: job.job_id }).await.unwrap().into_inner();
+    let mut watch = c
+        .watch_job(pb::WatchJobRequest { job_id: job.job_id })
+        .await
+        .unwrap()
+        .into_inner();
     let mut updates = Vec::new();
     while let Some(u) = watch.next().await {
         updates.push(u.unwrap());
     }
     let last = updates.last().unwrap();
     assert_eq!(last.status(), pb::JobStatus::Succeeded, "{last:?}");
-    assert!(updates.len() >= 2, "progress before the result: {}", updates.len());
-    assert!(updates.windows(2).all(|w| w[0].progress <= w[1].progress), "progress is monotone");
+    assert!(
+        updates.len() >= 2,
+        "progress before the result: {}",
+        updates.len()
+    );
+    assert!(
+        updates.windows(2).all(|w| w[0].progress <= w[1].progress),
+        "progress is monotone"
+    );
     let eol = last.system_eol.unwrap();
     assert!((eol.median - 364.0).abs() <= 6.0, "system EOL {eol:?}");
     let result: Value = serde_json::from_str(last.result_json.as_deref().unwrap()).unwrap();
     assert_eq!(result["system"]["eol"]["median"].as_f64(), Some(eol.median));
-    let polled = c.get_job(pb::GetJobRequest { job_id: job.job_id }).await.unwrap().into_inner();
+    let polled = c
+        .get_job(pb::GetJobRequest { job_id: job.job_id })
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(&polled, last);
     // A finished job cannot be cancelled.
-    let e = c.cancel_job(pb::CancelJobRequest { job_id: job.job_id }).await.unwrap_err();
+    let e = c
+        .cancel_job(pb::CancelJobRequest { job_id: job.job_id })
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), tonic::Code::AlreadyExists);
 
     // What-if, RUL, plan.
     let wi = c
-        .what_if(pb::WhatIfRequest { motor_id: m, replace: vec!["torque_constant".into()], mode: Some("frozen".into()), at_cycle: None })
+        .what_if(pb::WhatIfRequest {
+            motor_id: m,
+            replace: vec!["torque_constant".into()],
+            mode: Some("frozen".into()),
+            at_cycle: None,
+        })
         .await
         .unwrap()
         .into_inner();
     let wi: Value = serde_json::from_str(&wi.result_json).unwrap();
     let wi_eol = wi["system_eol"]["median"].as_f64().unwrap();
-    assert!(wi_eol > eol.median, "replacing the magnet cannot shorten life: {wi}");
-    let rul = c.get_motor_rul(pb::GetMotorRulRequest { motor_id: m }).await.unwrap().into_inner();
-    assert_eq!((rul.source.as_str(), rul.computed_at_cycle, rul.age_cycles), ("job", 109, 0));
-    let list = c.list_rul(pb::ListRulRequest { fleet: Some("sat-2".into()), ..Default::default() }).await.unwrap().into_inner();
-    assert_eq!(list.items.iter().map(|r| r.motor_id).collect::<Vec<_>>(), vec![m]);
-    let none = c.list_rul(pb::ListRulRequest { label: vec!["axis=y".into()], ..Default::default() }).await.unwrap().into_inner();
+    assert!(
+        wi_eol > eol.median,
+        "replacing the magnet cannot shorten life: {wi}"
+    );
+    let rul = c
+        .get_motor_rul(pb::GetMotorRulRequest { motor_id: m })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        (rul.source.as_str(), rul.computed_at_cycle, rul.age_cycles),
+        ("job", 109, 0)
+    );
+    let list = c
+        .list_rul(pb::ListRulRequest {
+            fleet: Some("sat-2".into()),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        list.items.iter().map(|r| r.motor_id).collect::<Vec<_>>(),
+        vec![m]
+    );
+    let none = c
+        .list_rul(pb::ListRulRequest {
+            label: vec!["axis=y".into()],
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
     assert!(none.items.is_empty());
     let plan = c
-        .plan_maintenance(pb::PlanMaintenanceRequest { fleet: "sat-2".into(), horizon: 400, window: Some(50), capacity: 1, risk_tolerance: 0.05 })
+        .plan_maintenance(pb::PlanMaintenanceRequest {
+            fleet: "sat-2".into(),
+            horizon: 400,
+            window: Some(50),
+            capacity: 1,
+            risk_tolerance: 0.05,
+        })
         .await
         .unwrap()
         .into_inner();
     assert_eq!(plan.services.len(), 1, "{plan:?}");
     let s = &plan.services[0];
-    assert_eq!((s.motor_id, s.replace.clone()), (m, vec!["load_torque".to_owned()]));
-    assert!(s.risk_before_service <= 0.05 && s.window_end <= 400, "{s:?}");
+    assert_eq!(
+        (s.motor_id, s.replace.clone()),
+        (m, vec!["load_torque".to_owned()])
+    );
+    assert!(
+        s.risk_before_service <= 0.05 && s.window_end <= 400,
+        "{s:?}"
+    );
 
     // Retire over gRPC; it is listed no more.
-    c.retire_motor(pb::RetireMotorRequest { motor_id: m }).await.unwrap();
-    let motors = c.list_motors(pb::ListMotorsRequest::default()).await.unwrap().into_inner();
+    c.retire_motor(pb::RetireMotorRequest { motor_id: m })
+        .await
+        .unwrap();
+    let motors = c
+        .list_motors(pb::ListMotorsRequest::default())
+        .await
+        .unwrap()
+        .into_inner();
     assert!(motors.motors.is_empty());
-    let motors = c.list_motors(pb::ListMotorsRequest { include_retired: true, ..Default::default() }).await.unwrap().into_inner();
+    let motors = c
+        .list_motors(pb::ListMotorsRequest {
+            include_retired: true,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(motors.motors.len(), 1);
 
     drop(c);
@@ -117,40 +248,73 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
 async fn health_and_reflection_work_without_the_proto() {
     use tonic_health::pb::health_check_response::ServingStatus;
     use tonic_health::pb::{HealthCheckRequest, health_client::HealthClient};
+    use tonic_reflection::pb::v1::ServerReflectionRequest;
     use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
     use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
     use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
-    use tonic_reflection::pb::v1::ServerReflectionRequest;
 
     let dir = tempfile::tempdir().unwrap();
     let h = Harness::start(args_for(&dir.path().join("phm.db"))).await;
     let channel = h.channel().await;
 
     let mut health = HealthClient::new(channel.clone());
-    let r = health.check(HealthCheckRequest { service: "motor_phm.v1.MotorPhm".into() }).await.unwrap().into_inner();
+    let r = health
+        .check(HealthCheckRequest {
+            service: "motor_phm.v1.MotorPhm".into(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(r.status(), ServingStatus::Serving);
-    let e = health.check(HealthCheckRequest { service: "no.such.Service".into() }).await.unwrap_err();
+    let e = health
+        .check(HealthCheckRequest {
+            service: "no.such.Service".into(),
+        })
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), tonic::Code::NotFound);
 
     let mut refl = ServerReflectionClient::new(channel);
     let reqs = vec![
-        ServerReflectionRequest { host: String::new(), message_request: Some(MessageRequest::ListServices(String::new())) },
         ServerReflectionRequest {
             host: String::new(),
-            message_request: Some(MessageRequest::FileContainingSymbol("motor_phm.v1.MotorPhm".into())),
+            message_request: Some(MessageRequest::ListServices(String::new())),
+        },
+        ServerReflectionRequest {
+            host: String::new(),
+            message_request: Some(MessageRequest::FileContainingSymbol(
+                "motor_phm.v1.MotorPhm".into(),
+            )),
         },
     ];
-    let mut responses = refl.server_reflection_info(tokio_stream::iter(reqs)).await.unwrap().into_inner();
+    let mut responses = refl
+        .server_reflection_info(tokio_stream::iter(reqs))
+        .await
+        .unwrap()
+        .into_inner();
     let first = responses.next().await.unwrap().unwrap();
-    let Some(MessageResponse::ListServicesResponse(list)) = first.message_response else { panic!("{first:?}") };
+    let Some(MessageResponse::ListServicesResponse(list)) = first.message_response else {
+        panic!("{first:?}")
+    };
     let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
-    assert!(names.contains(&"motor_phm.v1.MotorPhm".to_owned()), "{names:?}");
-    assert!(names.contains(&"grpc.health.v1.Health".to_owned()), "{names:?}");
+    assert!(
+        names.contains(&"motor_phm.v1.MotorPhm".to_owned()),
+        "{names:?}"
+    );
+    assert!(
+        names.contains(&"grpc.health.v1.Health".to_owned()),
+        "{names:?}"
+    );
     let second = responses.next().await.unwrap().unwrap();
-    let Some(MessageResponse::FileDescriptorResponse(fds)) = second.message_response else { panic!("{second:?}") };
+    let Some(MessageResponse::FileDescriptorResponse(fds)) = second.message_response else {
+        panic!("{second:?}")
+    };
     assert!(!fds.file_descriptor_proto.is_empty());
     let bytes = &fds.file_descriptor_proto[0];
-    assert!(bytes.windows(12).any(|w| w == b"UploadCycles"), "descriptor names the rpcs");
+    assert!(
+        bytes.windows(12).any(|w| w == b"UploadCycles"),
+        "descriptor names the rpcs"
+    );
 
     // REST health and docs.
     let (s, b) = h.get("/healthz").await;

@@ -18,7 +18,12 @@ async fn restart_mid_job_finishes_the_job_without_loss() {
     let (s, b) = a.upload_csv(m, &cycles).await;
     assert_eq!(s, 201, "{b}");
     // Enough samples that the fit is still running when the server stops.
-    let (s, created) = a.post(&format!("/v1/motors/{m}/prognoses"), &json!({"samples": 60000, "seed": 1})).await;
+    let (s, created) = a
+        .post(
+            &format!("/v1/motors/{m}/prognoses"),
+            &json!({"samples": 60000, "seed": 1}),
+        )
+        .await;
     assert_eq!(s, 202, "{created}");
     let job_id = created["job_id"].as_i64().unwrap();
     let start = Instant::now();
@@ -27,7 +32,10 @@ async fn restart_mid_job_finishes_the_job_without_loss() {
         if job["status"] == "running" && job["progress"].as_f64().unwrap() > 0.0 {
             break;
         }
-        assert_ne!(job["status"], "succeeded", "the fit finished before the restart; the test proves nothing");
+        assert_ne!(
+            job["status"], "succeeded",
+            "the fit finished before the restart; the test proves nothing"
+        );
         assert!(start.elapsed() < Duration::from_secs(120), "{job}");
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
@@ -36,9 +44,15 @@ async fn restart_mid_job_finishes_the_job_without_loss() {
 
     {
         use sqlx::Connection;
-        let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display())).await.unwrap();
+        let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display()))
+            .await
+            .unwrap();
         let (status, attempts): (String, i64) =
-            sqlx::query_as("select status, attempts from job where job_id = ?1").bind(job_id).fetch_one(&mut c).await.unwrap();
+            sqlx::query_as("select status, attempts from job where job_id = ?1")
+                .bind(job_id)
+                .fetch_one(&mut c)
+                .await
+                .unwrap();
         assert_eq!((status.as_str(), attempts), ("queued", 1));
         c.close().await.unwrap();
     }
@@ -46,7 +60,11 @@ async fn restart_mid_job_finishes_the_job_without_loss() {
     let b = Harness::start(args_for(&db)).await;
     let job = b.wait_job(job_id, Duration::from_secs(900)).await;
     assert_eq!(job["status"], "succeeded", "{job}");
-    assert_eq!(job["attempts"].as_i64(), Some(2), "rerun once after the restart: {job}");
+    assert_eq!(
+        job["attempts"].as_i64(),
+        Some(2),
+        "rerun once after the restart: {job}"
+    );
     let eol = job["result"]["system"]["eol"]["median"].as_f64().unwrap();
     assert!((eol - 364.0).abs() <= 6.0, "system EOL {eol}");
     // Nothing lost: every cycle and estimate is still there, the motor too.
@@ -59,7 +77,10 @@ async fn restart_mid_job_finishes_the_job_without_loss() {
     let c = Harness::start(args_for(&db)).await;
     tokio::time::sleep(Duration::from_millis(300)).await;
     let (_, job) = c.get(&format!("/v1/jobs/{job_id}")).await;
-    assert_eq!((job["status"].as_str(), job["attempts"].as_i64()), (Some("succeeded"), Some(2)));
+    assert_eq!(
+        (job["status"].as_str(), job["attempts"].as_i64()),
+        (Some("succeeded"), Some(2))
+    );
     c.server.shutdown().await.unwrap();
 }
 
@@ -76,7 +97,9 @@ async fn a_job_left_running_by_a_crash_is_requeued_and_cancel_survives_it() {
 
     // Simulate a crash: two rows claimed by a process that died, one of them with a cancel
     // request that the dead worker never saw.
-    let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display())).await.unwrap();
+    let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display()))
+        .await
+        .unwrap();
     let params = r#"{"method":"pf","samples":500,"seed":4,"interval":0.95,"current_cycle":null}"#;
     let crashed: i64 = sqlx::query_scalar(
         "insert into job (motor_id, kind, status, params, attempts, started_at) values (?1, 'prognosis', 'running', ?2, 1, 'x') returning job_id",
@@ -98,12 +121,21 @@ async fn a_job_left_running_by_a_crash_is_requeued_and_cancel_survives_it() {
 
     let b = Harness::start(args_for(&db)).await;
     let job = b.wait_job(crashed, Duration::from_secs(300)).await;
-    assert_eq!((job["status"].as_str(), job["attempts"].as_i64()), (Some("succeeded"), Some(2)), "{job}");
+    assert_eq!(
+        (job["status"].as_str(), job["attempts"].as_i64()),
+        (Some("succeeded"), Some(2)),
+        "{job}"
+    );
     let (_, job) = b.get(&format!("/v1/jobs/{cancelled}")).await;
     assert_eq!(job["status"], "cancelled", "{job}");
 
     // Cancelling a queued or running job over REST.
-    let (_, created) = b.post(&format!("/v1/motors/{m}/prognoses"), &json!({"samples": 50000})).await;
+    let (_, created) = b
+        .post(
+            &format!("/v1/motors/{m}/prognoses"),
+            &json!({"samples": 50000}),
+        )
+        .await;
     let id = created["job_id"].as_i64().unwrap();
     let (s, j) = b.post(&format!("/v1/jobs/{id}/cancel"), &json!({})).await;
     assert_eq!(s, 200, "{j}");

@@ -31,8 +31,15 @@ pub enum ErrorKind {
 
 impl ErrorKind {
     /// Every kind, for tests that walk the mappings.
-    pub const ALL: [ErrorKind; 7] =
-        [Self::InvalidInput, Self::NotFound, Self::Conflict, Self::Infeasible, Self::Busy, Self::TooLarge, Self::Internal];
+    pub const ALL: [ErrorKind; 7] = [
+        Self::InvalidInput,
+        Self::NotFound,
+        Self::Conflict,
+        Self::Infeasible,
+        Self::Busy,
+        Self::TooLarge,
+        Self::Internal,
+    ];
 
     /// Stable snake_case name used in error bodies (`invalid_input`, …).
     pub fn as_str(self) -> &'static str {
@@ -119,22 +126,33 @@ impl AppError {
 
     /// Bad input on `field`.
     pub fn invalid(field: impl Into<String>, reason: impl Into<String>) -> Self {
-        Self::InvalidInput { field: field.into(), reason: reason.into() }
+        Self::InvalidInput {
+            field: field.into(),
+            reason: reason.into(),
+        }
     }
 
     /// Unknown resource.
     pub fn not_found(what: &'static str, id: impl ToString) -> Self {
-        Self::NotFound { what, id: id.to_string() }
+        Self::NotFound {
+            what,
+            id: id.to_string(),
+        }
     }
 
     /// Conflict with stored state.
     pub fn conflict(field: Option<&str>, reason: impl Into<String>) -> Self {
-        Self::Conflict { field: field.map(str::to_owned), reason: reason.into() }
+        Self::Conflict {
+            field: field.map(str::to_owned),
+            reason: reason.into(),
+        }
     }
 
     /// The numerics cannot answer.
     pub fn infeasible(reason: impl Into<String>) -> Self {
-        Self::Infeasible { reason: reason.into() }
+        Self::Infeasible {
+            reason: reason.into(),
+        }
     }
 
     /// Internal failure (logged, never shown).
@@ -164,7 +182,10 @@ impl AppError {
 
 impl From<SpecError> for AppError {
     fn from(e: SpecError) -> Self {
-        Self::InvalidInput { field: e.field, reason: e.reason }
+        Self::InvalidInput {
+            field: e.field,
+            reason: e.reason,
+        }
     }
 }
 
@@ -172,9 +193,10 @@ impl From<StoreError> for AppError {
     fn from(e: StoreError) -> Self {
         match e {
             StoreError::Duplicate(what) => Self::conflict(None, format!("{what} already exists")),
-            StoreError::CycleConflict { cycle, .. } => {
-                Self::conflict(Some("cycle"), format!("cycle {cycle} is already stored with different samples"))
-            }
+            StoreError::CycleConflict { cycle, .. } => Self::conflict(
+                Some("cycle"),
+                format!("cycle {cycle} is already stored with different samples"),
+            ),
             StoreError::QueueFull { capacity } => Self::Busy {
                 reason: format!("the job queue is full ({capacity} jobs queued); retry later"),
                 retry_after_secs: 5,

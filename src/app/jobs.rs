@@ -44,23 +44,40 @@ impl PrognosisRequest {
     pub fn into_params(self) -> Result<PrognosisParams, AppError> {
         let method = self.method.unwrap_or_else(|| "mcmc".to_owned());
         if !METHODS.contains(&method.as_str()) {
-            return Err(AppError::invalid("method", format!("{method:?} is not one of mcmc, pf, rpf, skpf")));
+            return Err(AppError::invalid(
+                "method",
+                format!("{method:?} is not one of mcmc, pf, rpf, skpf"),
+            ));
         }
         let samples = self.samples.unwrap_or(10_000);
         if !(100..=100_000).contains(&samples) {
-            return Err(AppError::invalid("samples", format!("must be within 100..=100000, got {samples}")));
+            return Err(AppError::invalid(
+                "samples",
+                format!("must be within 100..=100000, got {samples}"),
+            ));
         }
         let interval = self.interval.unwrap_or(0.95);
         if !(interval > 0.0 && interval < 1.0) {
-            return Err(AppError::invalid("interval", format!("must be in (0, 1), got {interval}")));
+            return Err(AppError::invalid(
+                "interval",
+                format!("must be in (0, 1), got {interval}"),
+            ));
         }
         let seed = self.seed.unwrap_or_else(fresh_seed);
-        Ok(PrognosisParams { method, samples, seed, interval, current_cycle: self.current_cycle })
+        Ok(PrognosisParams {
+            method,
+            samples,
+            seed,
+            interval,
+            current_cycle: self.current_cycle,
+        })
     }
 }
 
 fn fresh_seed() -> u64 {
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
     // SplitMix64 finaliser: nearby clocks give unrelated seeds.
     let mut z = (nanos as u64).wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -105,7 +122,9 @@ impl JobRunner {
                     if shutdown.is_cancelled() {
                         return;
                     }
-                    let Ok(permit) = permits.clone().try_acquire_owned() else { break };
+                    let Ok(permit) = permits.clone().try_acquire_owned() else {
+                        break;
+                    };
                     match app.store().claim_next_job().await {
                         Ok(Some(job)) => {
                             let app = app.clone();
@@ -136,8 +155,13 @@ impl JobRunner {
     pub async fn shutdown(&self, grace: Duration) {
         self.shutdown.cancel();
         let all = u32::try_from(self.workers).unwrap_or(u32::MAX);
-        if tokio::time::timeout(grace, self.permits.acquire_many(all)).await.is_err() {
-            tracing::warn!("jobs still running at shutdown; they will be re-queued at the next start");
+        if tokio::time::timeout(grace, self.permits.acquire_many(all))
+            .await
+            .is_err()
+        {
+            tracing::warn!(
+                "jobs still running at shutdown; they will be re-queued at the next start"
+            );
         }
     }
 
@@ -157,17 +181,29 @@ impl App {
     /// # Errors
     /// [`AppError::NotFound`], [`AppError::InvalidInput`], [`AppError::Conflict`] (retired
     /// motor), [`AppError::Infeasible`] (no cycles yet), [`AppError::Busy`] (queue full).
-    pub async fn start_prognosis(&self, motor_id: i64, request: PrognosisRequest) -> Result<Job, AppError> {
+    pub async fn start_prognosis(
+        &self,
+        motor_id: i64,
+        request: PrognosisRequest,
+    ) -> Result<Job, AppError> {
         let entry = self.motor_entry(motor_id).await?;
         if entry.row.retired_at.is_some() {
-            return Err(AppError::conflict(None, format!("motor {motor_id} is retired")));
+            return Err(AppError::conflict(
+                None,
+                format!("motor {motor_id} is retired"),
+            ));
         }
         let params = request.into_params()?;
         if self.store().last_cycle(motor_id).await?.is_none() {
-            return Err(AppError::infeasible(format!("motor {motor_id} has no cycles yet: upload cycles before a prognosis")));
+            return Err(AppError::infeasible(format!(
+                "motor {motor_id} has no cycles yet: upload cycles before a prognosis"
+            )));
         }
         let value = serde_json::to_value(&params).map_err(AppError::internal)?;
-        let job = self.store().create_job(motor_id, &value, self.jobs().capacity).await?;
+        let job = self
+            .store()
+            .create_job(motor_id, &value, self.jobs().capacity)
+            .await?;
         self.jobs().wake.notify_one();
         self.jobs().notify_change(job.job_id);
         Ok(job)
@@ -178,7 +214,10 @@ impl App {
     /// # Errors
     /// [`AppError::NotFound`].
     pub async fn get_job(&self, job_id: i64) -> Result<Job, AppError> {
-        self.store().get_job(job_id).await?.ok_or_else(|| AppError::not_found("job", job_id))
+        self.store()
+            .get_job(job_id)
+            .await?
+            .ok_or_else(|| AppError::not_found("job", job_id))
     }
 
     /// Jobs of a motor, newest first.
@@ -198,10 +237,23 @@ impl App {
     pub async fn cancel_job(&self, job_id: i64) -> Result<Job, AppError> {
         let job = self.get_job(job_id).await?;
         if job.status.is_terminal() {
-            return Err(AppError::conflict(None, format!("job {job_id} already {}", job.status.as_str())));
+            return Err(AppError::conflict(
+                None,
+                format!("job {job_id} already {}", job.status.as_str()),
+            ));
         }
-        let job = self.store().cancel_job(job_id).await?.ok_or_else(|| AppError::not_found("job", job_id))?;
-        if let Some(flag) = self.jobs().cancel_flags.lock().unwrap_or_else(|p| p.into_inner()).get(&job_id) {
+        let job = self
+            .store()
+            .cancel_job(job_id)
+            .await?
+            .ok_or_else(|| AppError::not_found("job", job_id))?;
+        if let Some(flag) = self
+            .jobs()
+            .cancel_flags
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(&job_id)
+        {
             flag.store(true, Ordering::Relaxed);
         }
         self.jobs().notify_change(job_id);
@@ -222,23 +274,42 @@ impl App {
         let job_id = job.job_id;
         tracing::info!(job_id, attempt = job.attempts, "job started");
         let cancel = Arc::new(AtomicBool::new(job.cancel_requested));
-        self.jobs().cancel_flags.lock().unwrap_or_else(|p| p.into_inner()).insert(job_id, cancel.clone());
+        self.jobs()
+            .cancel_flags
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(job_id, cancel.clone());
         self.jobs().notify_change(job_id);
         let outcome = self.execute(&job, cancel.clone()).await;
-        self.jobs().cancel_flags.lock().unwrap_or_else(|p| p.into_inner()).remove(&job_id);
+        self.jobs()
+            .cancel_flags
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(&job_id);
         let store = self.store();
         let written = match outcome {
             Ok(PrognosisOutcome::Done { report, posterior }) => match ReportSummary::of(&report) {
-                Ok(summary) => {
-                    store.succeed_job(&job, &report, &posterior, summary.current_cycle, summary.system.rul.lower).await.map(|_| ())
-                }
+                Ok(summary) => store
+                    .succeed_job(
+                        &job,
+                        &report,
+                        &posterior,
+                        summary.current_cycle,
+                        summary.system.rul.lower,
+                    )
+                    .await
+                    .map(|_| ()),
                 Err(e) => {
                     tracing::error!(job_id, error = %e, "prognosis document lacks its summary");
-                    store.finish_job(job_id, JobStatus::Failed, Some("internal error")).await
+                    store
+                        .finish_job(job_id, JobStatus::Failed, Some("internal error"))
+                        .await
                 }
             },
             Ok(PrognosisOutcome::Stopped) if cancel.load(Ordering::Relaxed) => {
-                store.finish_job(job_id, JobStatus::Cancelled, Some("cancelled by request")).await
+                store
+                    .finish_job(job_id, JobStatus::Cancelled, Some("cancelled by request"))
+                    .await
             }
             // Stopped for a shutdown: back to the queue, to be rerun from the start.
             Ok(PrognosisOutcome::Stopped) => store.requeue_job(job_id).await,
@@ -246,7 +317,9 @@ impl App {
                 if matches!(e, AppError::Internal(_)) {
                     tracing::error!(job_id, error = %e, "job failed");
                 }
-                store.finish_job(job_id, JobStatus::Failed, Some(&e.public_message())).await
+                store
+                    .finish_job(job_id, JobStatus::Failed, Some(&e.public_message()))
+                    .await
             }
         };
         if let Err(e) = written {
@@ -256,11 +329,17 @@ impl App {
         self.jobs().notify_change(job_id);
     }
 
-    async fn execute(&self, job: &Job, cancel: Arc<AtomicBool>) -> Result<PrognosisOutcome, AppError> {
-        let params: PrognosisParams =
-            serde_json::from_value(job.params.clone()).map_err(|e| AppError::internal(format!("job params: {e}")))?;
+    async fn execute(
+        &self,
+        job: &Job,
+        cancel: Arc<AtomicBool>,
+    ) -> Result<PrognosisOutcome, AppError> {
+        let params: PrognosisParams = serde_json::from_value(job.params.clone())
+            .map_err(|e| AppError::internal(format!("job params: {e}")))?;
         let entry = self.motor_entry(job.motor_id).await?;
-        let estimates = self.all_estimates(job.motor_id, params.current_cycle).await?;
+        let estimates = self
+            .all_estimates(job.motor_id, params.current_cycle)
+            .await?;
         let shutdown = self.jobs().shutdown.clone();
         let (tx, mut rx) = tokio::sync::watch::channel(0.0f64);
         // Progress writer: at most ~10 writes per second, whatever the fit reports.

@@ -37,7 +37,12 @@ pub struct AppConfig {
 
 impl Default for AppConfig {
     fn default() -> Self {
-        Self { workers: 2, queue_capacity: 64, max_cycles_per_upload: 10_000, max_samples_per_cycle: 1_000_000 }
+        Self {
+            workers: 2,
+            queue_capacity: 64,
+            max_cycles_per_upload: 10_000,
+            max_samples_per_cycle: 1_000_000,
+        }
     }
 }
 
@@ -166,32 +171,67 @@ impl App {
     /// # Errors
     /// [`AppError::NotFound`].
     pub async fn motor_entry(&self, motor_id: i64) -> Result<Arc<MotorEntry>, AppError> {
-        if let Some(e) = self.inner.motors.read().unwrap_or_else(|p| p.into_inner()).get(&motor_id) {
+        if let Some(e) = self
+            .inner
+            .motors
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(&motor_id)
+        {
             return Ok(e.clone());
         }
-        let row = self.inner.store.get_motor(motor_id).await?.ok_or_else(|| AppError::not_found("motor", motor_id))?;
+        let row = self
+            .inner
+            .store
+            .get_motor(motor_id)
+            .await?
+            .ok_or_else(|| AppError::not_found("motor", motor_id))?;
         let entry = Arc::new(entry_of(row)?);
-        self.inner.motors.write().unwrap_or_else(|p| p.into_inner()).insert(motor_id, entry.clone());
+        self.inner
+            .motors
+            .write()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(motor_id, entry.clone());
         Ok(entry)
     }
 
     fn forget_motor(&self, motor_id: i64) {
-        self.inner.motors.write().unwrap_or_else(|p| p.into_inner()).remove(&motor_id);
+        self.inner
+            .motors
+            .write()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(&motor_id);
     }
 
     fn upload_lock(&self, motor_id: i64) -> Arc<tokio::sync::Mutex<()>> {
-        self.inner.upload_locks.lock().unwrap_or_else(|p| p.into_inner()).entry(motor_id).or_default().clone()
+        self.inner
+            .upload_locks
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .entry(motor_id)
+            .or_default()
+            .clone()
     }
 }
 
 fn entry_of(row: Motor) -> Result<MotorEntry, AppError> {
     // Stored specs were validated at creation; a failure here is a corrupt row, not bad input.
-    let spec = MotorSpec::from_value(row.spec.clone()).map_err(|e| AppError::internal(format!("stored spec of motor {}: {e}", row.motor_id)))?;
+    let spec = MotorSpec::from_value(row.spec.clone())
+        .map_err(|e| AppError::internal(format!("stored spec of motor {}: {e}", row.motor_id)))?;
     let auto_prognosis = row
         .auto_prognosis
         .clone()
         .map(serde_json::from_value)
         .transpose()
-        .map_err(|e| AppError::internal(format!("stored auto_prognosis of motor {}: {e}", row.motor_id)))?;
-    Ok(MotorEntry { row, spec, auto_prognosis })
+        .map_err(|e| {
+            AppError::internal(format!(
+                "stored auto_prognosis of motor {}: {e}",
+                row.motor_id
+            ))
+        })?;
+    Ok(MotorEntry {
+        row,
+        spec,
+        auto_prognosis,
+    })
 }

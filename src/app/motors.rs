@@ -14,8 +14,19 @@ pub const MAX_PAGE: u32 = 1000;
 /// # Errors
 /// [`AppError::InvalidInput`] on `field`.
 pub fn validate_fleet_id(field: &str, id: &str) -> Result<(), AppError> {
-    let ok = !id.is_empty() && id.len() <= 64 && id.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'));
-    if ok { Ok(()) } else { Err(AppError::invalid(field, "must be 1-64 characters of A-Z, a-z, 0-9, '.', '_', '-'")) }
+    let ok = !id.is_empty()
+        && id.len() <= 64
+        && id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'));
+    if ok {
+        Ok(())
+    } else {
+        Err(AppError::invalid(
+            field,
+            "must be 1-64 characters of A-Z, a-z, 0-9, '.', '_', '-'",
+        ))
+    }
 }
 
 /// Parses labels: a JSON object of string values, keys 1-64 characters.
@@ -23,13 +34,20 @@ pub fn validate_fleet_id(field: &str, id: &str) -> Result<(), AppError> {
 /// # Errors
 /// [`AppError::InvalidInput`] naming `field.key`.
 pub fn parse_labels(field: &str, v: &Value) -> Result<Labels, AppError> {
-    let obj = v.as_object().ok_or_else(|| AppError::invalid(field, "must be an object of string values"))?;
+    let obj = v
+        .as_object()
+        .ok_or_else(|| AppError::invalid(field, "must be an object of string values"))?;
     let mut out = Labels::new();
     for (k, v) in obj {
         if k.is_empty() || k.len() > 64 {
-            return Err(AppError::invalid(format!("{field}.{k}"), "label keys must be 1-64 characters"));
+            return Err(AppError::invalid(
+                format!("{field}.{k}"),
+                "label keys must be 1-64 characters",
+            ));
         }
-        let s = v.as_str().ok_or_else(|| AppError::invalid(format!("{field}.{k}"), "label values must be strings"))?;
+        let s = v.as_str().ok_or_else(|| {
+            AppError::invalid(format!("{field}.{k}"), "label values must be strings")
+        })?;
         out.insert(k.clone(), s.to_owned());
     }
     Ok(out)
@@ -42,9 +60,14 @@ pub fn parse_labels(field: &str, v: &Value) -> Result<Labels, AppError> {
 pub fn parse_selector(selectors: &[String]) -> Result<Labels, AppError> {
     let mut out = Labels::new();
     for s in selectors {
-        let (k, v) = s.split_once('=').ok_or_else(|| AppError::invalid("label", format!("{s:?} must be key=value")))?;
+        let (k, v) = s
+            .split_once('=')
+            .ok_or_else(|| AppError::invalid("label", format!("{s:?} must be key=value")))?;
         if k.is_empty() {
-            return Err(AppError::invalid("label", format!("{s:?} has an empty key")));
+            return Err(AppError::invalid(
+                "label",
+                format!("{s:?} has an empty key"),
+            ));
         }
         out.insert(k.to_owned(), v.to_owned());
     }
@@ -58,20 +81,39 @@ pub fn parse_selector(selectors: &[String]) -> Result<Labels, AppError> {
 pub fn parse_auto_prognosis(v: Value) -> Result<AutoPrognosis, AppError> {
     let a: AutoPrognosis = serde_path_to_error::deserialize(v).map_err(|e| {
         let path = e.path().to_string();
-        let field = if path == "." { "auto_prognosis".to_owned() } else { format!("auto_prognosis.{path}") };
+        let field = if path == "." {
+            "auto_prognosis".to_owned()
+        } else {
+            format!("auto_prognosis.{path}")
+        };
         AppError::invalid(field, e.into_inner().to_string())
     })?;
     if !["pf", "rpf", "skpf"].contains(&a.method.as_str()) {
-        return Err(AppError::invalid("auto_prognosis.method", format!("{:?} is not a particle filter: use pf, rpf or skpf", a.method)));
+        return Err(AppError::invalid(
+            "auto_prognosis.method",
+            format!(
+                "{:?} is not a particle filter: use pf, rpf or skpf",
+                a.method
+            ),
+        ));
     }
     if !(100..=100_000).contains(&a.samples) {
-        return Err(AppError::invalid("auto_prognosis.samples", "must be within 100..=100000"));
+        return Err(AppError::invalid(
+            "auto_prognosis.samples",
+            "must be within 100..=100000",
+        ));
     }
     if a.report_samples < 50 || a.report_samples > a.samples {
-        return Err(AppError::invalid("auto_prognosis.report_samples", "must be within 50..=samples"));
+        return Err(AppError::invalid(
+            "auto_prognosis.report_samples",
+            "must be within 50..=samples",
+        ));
     }
     if !(a.interval > 0.0 && a.interval < 1.0) {
-        return Err(AppError::invalid("auto_prognosis.interval", "must be in (0, 1)"));
+        return Err(AppError::invalid(
+            "auto_prognosis.interval",
+            "must be in (0, 1)",
+        ));
     }
     Ok(a)
 }
@@ -83,7 +125,9 @@ impl App {
     /// # Errors
     /// [`AppError::InvalidInput`] naming the field.
     pub async fn create_motor(&self, mut document: Value) -> Result<Arc<MotorEntry>, AppError> {
-        let obj = document.as_object_mut().ok_or_else(|| AppError::invalid(".", "the motor document must be a JSON object"))?;
+        let obj = document
+            .as_object_mut()
+            .ok_or_else(|| AppError::invalid(".", "the motor document must be a JSON object"))?;
         let fleet = match obj.remove("fleet") {
             None | Some(Value::Null) => None,
             Some(Value::String(s)) => {
@@ -108,7 +152,9 @@ impl App {
                 name: spec.name.clone(),
                 spec: document,
                 labels,
-                auto_prognosis: auto.as_ref().map(|a| serde_json::to_value(a).unwrap_or(Value::Null)),
+                auto_prognosis: auto
+                    .as_ref()
+                    .map(|a| serde_json::to_value(a).unwrap_or(Value::Null)),
             })
             .await?;
         let entry = Arc::new(entry_of(row)?);
@@ -127,7 +173,12 @@ impl App {
     ///
     /// # Errors
     /// [`AppError::InvalidInput`] for a bad limit or fleet id.
-    pub async fn list_motors(&self, filter: &MotorFilter, after: i64, limit: u32) -> Result<Vec<crate::store::Motor>, AppError> {
+    pub async fn list_motors(
+        &self,
+        filter: &MotorFilter,
+        after: i64,
+        limit: u32,
+    ) -> Result<Vec<crate::store::Motor>, AppError> {
         check_limit(limit)?;
         if let Some(f) = &filter.fleet_id {
             validate_fleet_id("fleet", f)?;
@@ -144,7 +195,10 @@ impl App {
         let changed = self.store().retire_motor(motor_id).await?;
         self.forget_motor(motor_id);
         if !changed {
-            return Err(AppError::conflict(None, format!("motor {motor_id} is already retired")));
+            return Err(AppError::conflict(
+                None,
+                format!("motor {motor_id} is already retired"),
+            ));
         }
         self.motor_entry(motor_id).await
     }
@@ -163,7 +217,10 @@ impl App {
     /// # Errors
     /// [`AppError::NotFound`].
     pub async fn get_fleet(&self, fleet_id: &str) -> Result<Fleet, AppError> {
-        self.store().get_fleet(fleet_id).await?.ok_or_else(|| AppError::not_found("fleet", fleet_id))
+        self.store()
+            .get_fleet(fleet_id)
+            .await?
+            .ok_or_else(|| AppError::not_found("fleet", fleet_id))
     }
 
     /// All fleets.
@@ -181,7 +238,10 @@ impl App {
 /// [`AppError::InvalidInput`] on `limit`.
 pub fn check_limit(limit: u32) -> Result<(), AppError> {
     if limit == 0 || limit > MAX_PAGE {
-        return Err(AppError::invalid("limit", format!("must be within 1..={MAX_PAGE}")));
+        return Err(AppError::invalid(
+            "limit",
+            format!("must be within 1..={MAX_PAGE}"),
+        ));
     }
     Ok(())
 }

@@ -8,24 +8,28 @@
 //! ([`ReportSummary`]).
 
 use super::error::AppError;
+use crate::core::degradation::HealthPosterior;
+use crate::core::degradation::particle::{ParticleFilter, ParticleOptions, PfKind};
 use crate::core::physics::HealthParameter;
+use crate::core::prognosis::{
+    self, FitSummary, Method, PrognosisError, PrognosisOptions, ReplacementMode, WhatIfOptions,
+};
 use crate::core::spec::MotorSpec;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::collections::BTreeMap;
-use crate::core::degradation::HealthPosterior;
-use crate::core::degradation::particle::{ParticleFilter, ParticleOptions, PfKind};
-use crate::core::prognosis::{self, FitSummary, Method, PrognosisError, PrognosisOptions, ReplacementMode, WhatIfOptions};
 
-pub use crate::core::estimate::{CycleData, CycleEstimate, MeanStd};
 use crate::core::estimate::EstimateError;
+pub use crate::core::estimate::{CycleData, CycleEstimate, MeanStd};
 
 impl From<EstimateError> for AppError {
     fn from(e: EstimateError) -> Self {
         match e {
             EstimateError::InvalidInput { field, reason } => AppError::invalid(field, reason),
             // Valid data on which the filter diverged: the numerics cannot answer.
-            EstimateError::Filter(f) => AppError::infeasible(format!("the health estimator diverged on this cycle: {f}")),
+            EstimateError::Filter(f) => {
+                AppError::infeasible(format!("the health estimator diverged on this cycle: {f}"))
+            }
         }
     }
 }
@@ -36,20 +40,39 @@ impl From<EstimateError> for AppError {
 /// [`AppError::InvalidInput`] naming the field (`speed[3]`, `dt`, …).
 pub fn validate_cycle(data: &CycleData) -> Result<(), AppError> {
     if !data.dt.is_finite() || data.dt <= 0.0 {
-        return Err(AppError::invalid("dt", format!("must be a finite number > 0, got {}", data.dt)));
+        return Err(AppError::invalid(
+            "dt",
+            format!("must be a finite number > 0, got {}", data.dt),
+        ));
     }
     let n = data.voltage.len();
     if n == 0 {
-        return Err(AppError::invalid("voltage", "must hold at least one sample"));
+        return Err(AppError::invalid(
+            "voltage",
+            "must hold at least one sample",
+        ));
     }
     for (name, v) in [("current", &data.current), ("speed", &data.speed)] {
         if v.len() != n {
-            return Err(AppError::invalid(name, format!("has {} samples but voltage has {n}: all channels must have the same length", v.len())));
+            return Err(AppError::invalid(
+                name,
+                format!(
+                    "has {} samples but voltage has {n}: all channels must have the same length",
+                    v.len()
+                ),
+            ));
         }
     }
-    for (name, v) in [("voltage", &data.voltage), ("current", &data.current), ("speed", &data.speed)] {
+    for (name, v) in [
+        ("voltage", &data.voltage),
+        ("current", &data.current),
+        ("speed", &data.speed),
+    ] {
         if let Some(k) = v.iter().position(|x| !x.is_finite()) {
-            return Err(AppError::invalid(format!("{name}[{k}]"), format!("must be a finite number, got {}", v[k])));
+            return Err(AppError::invalid(
+                format!("{name}[{k}]"),
+                format!("must be a finite number, got {}", v[k]),
+            ));
         }
     }
     Ok(())
@@ -112,7 +135,8 @@ impl ReportSummary {
     /// # Errors
     /// [`AppError::Internal`] if the document lacks the fields (a core/service mismatch).
     pub fn of(report: &Value) -> Result<Self, AppError> {
-        serde_json::from_value(report.clone()).map_err(|e| AppError::internal(format!("prognosis document: {e}")))
+        serde_json::from_value(report.clone())
+            .map_err(|e| AppError::internal(format!("prognosis document: {e}")))
     }
 }
 
@@ -122,7 +146,8 @@ impl ReportSummary {
 /// # Errors
 /// [`AppError::InvalidInput`] with field `line N` (1-based, the header is line 1).
 pub fn parse_cycles_csv(text: &str) -> Result<Vec<(u32, CycleData)>, AppError> {
-    crate::cli::csv::parse_cycles_csv(text).map_err(|e| AppError::invalid(format!("line {}", e.line), e.reason))
+    crate::cli::csv::parse_cycles_csv(text)
+        .map_err(|e| AppError::invalid(format!("line {}", e.line), e.reason))
 }
 
 /// Options of a prognosis fit, as stored with the job (the seed is always fixed before the
@@ -147,7 +172,12 @@ pub struct PrognosisParams {
 pub const METHODS: [&str; 4] = ["mcmc", "pf", "rpf", "skpf"];
 
 fn options_of(params: &PrognosisParams) -> Result<PrognosisOptions, AppError> {
-    let method = Method::parse(&params.method).ok_or_else(|| AppError::invalid("method", format!("{:?} is not one of mcmc, pf, rpf, skpf", params.method)))?;
+    let method = Method::parse(&params.method).ok_or_else(|| {
+        AppError::invalid(
+            "method",
+            format!("{:?} is not one of mcmc, pf, rpf, skpf", params.method),
+        )
+    })?;
     Ok(PrognosisOptions {
         current_cycle: params.current_cycle,
         method,
@@ -182,7 +212,9 @@ pub fn run_prognosis(
     progress: &dyn Fn(f64) -> bool,
 ) -> Result<PrognosisOutcome, AppError> {
     if estimates.is_empty() {
-        return Err(AppError::infeasible("the motor has no cycle estimates to fit"));
+        return Err(AppError::infeasible(
+            "the motor has no cycle estimates to fit",
+        ));
     }
     let opts = options_of(params)?;
     match prognosis::prognose(spec, estimates, &opts, progress) {
@@ -243,10 +275,19 @@ pub fn live_step(
         _ => PfKind::Sir,
     };
     let mut live = match state {
-        Some(v) => serde_json::from_value::<LiveState>(v).map_err(|e| AppError::internal(format!("live filter state: {e}")))?,
+        Some(v) => serde_json::from_value::<LiveState>(v)
+            .map_err(|e| AppError::internal(format!("live filter state: {e}")))?,
         None => {
-            let po = ParticleOptions { particles: options.samples as usize, seed: options.seed, ..ParticleOptions::default() };
-            LiveState { filter: prognosis::particle_filter_for(spec, kind, &BTreeMap::new(), po).map_err(PrognosisError::from)?, observations: 0 }
+            let po = ParticleOptions {
+                particles: options.samples as usize,
+                seed: options.seed,
+                ..ParticleOptions::default()
+            };
+            LiveState {
+                filter: prognosis::particle_filter_for(spec, kind, &BTreeMap::new(), po)
+                    .map_err(PrognosisError::from)?,
+                observations: 0,
+            }
         }
     };
     for (cycle, e) in history.iter().chain(new) {
@@ -256,14 +297,21 @@ pub fn live_step(
     }
     let report = if live.observations >= LIVE_MIN_OBSERVATIONS {
         let samples = (options.report_samples as usize).min(options.samples as usize);
-        let posterior = live.filter.posterior(samples).map_err(PrognosisError::from)?;
+        let posterior = live
+            .filter
+            .posterior(samples)
+            .map_err(PrognosisError::from)?;
         let components = prognosis::components_for(spec, &BTreeMap::new());
         let fit = FitSummary {
             method,
             fit_start: posterior.fit_start,
             observations: live.observations,
             samples,
-            noise_std: components.iter().map(|c| c.parameter).zip(live.filter.noise_std()).collect(),
+            noise_std: components
+                .iter()
+                .map(|c| c.parameter)
+                .zip(live.filter.noise_std())
+                .collect(),
             mcmc: None,
             noise_correlation: None,
             effective_sample_size: Some(live.filter.effective_sample_size()),
@@ -308,16 +356,33 @@ pub struct WhatIf {
 /// # Errors
 /// [`AppError::InvalidInput`] for a request the posterior cannot answer;
 /// [`AppError::Internal`] for a corrupt stored posterior.
-pub fn what_if(spec: &MotorSpec, posterior: &Value, params: &PrognosisParams, request: &WhatIf) -> Result<Value, AppError> {
-    let posterior: HealthPosterior =
-        serde_json::from_value(posterior.clone()).map_err(|e| AppError::internal(format!("stored posterior: {e}")))?;
+pub fn what_if(
+    spec: &MotorSpec,
+    posterior: &Value,
+    params: &PrognosisParams,
+    request: &WhatIf,
+) -> Result<Value, AppError> {
+    let posterior: HealthPosterior = serde_json::from_value(posterior.clone())
+        .map_err(|e| AppError::internal(format!("stored posterior: {e}")))?;
     let mode = match request.mode.as_str() {
         "frozen" => ReplacementMode::Frozen,
         "restart" => ReplacementMode::Restart,
-        other => return Err(AppError::invalid("mode", format!("{other:?} is not one of frozen, restart"))),
+        other => {
+            return Err(AppError::invalid(
+                "mode",
+                format!("{other:?} is not one of frozen, restart"),
+            ));
+        }
     };
-    let req = prognosis::WhatIfRequest { replace: request.replace.clone(), mode, at_cycle: request.at_cycle };
-    let opts = WhatIfOptions { interval: params.interval, ..WhatIfOptions::default() };
+    let req = prognosis::WhatIfRequest {
+        replace: request.replace.clone(),
+        mode,
+        at_cycle: request.at_cycle,
+    };
+    let opts = WhatIfOptions {
+        interval: params.interval,
+        ..WhatIfOptions::default()
+    };
     let result = prognosis::what_if(spec, &posterior, &req, &opts)?;
     serde_json::to_value(&result).map_err(AppError::internal)
 }

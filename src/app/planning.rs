@@ -111,9 +111,16 @@ pub fn normal_cdf(x: f64) -> f64 {
         + t * (1.000_023_68
             + t * (0.374_091_96
                 + t * (0.096_784_18
-                    + t * (-0.186_288_06 + t * (0.278_868_07 + t * (-1.135_203_98 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98
+                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
     let erfc = t * poly.exp();
-    if x >= 0.0 { 1.0 - 0.5 * erfc } else { 0.5 * erfc }
+    if x >= 0.0 {
+        1.0 - 0.5 * erfc
+    } else {
+        0.5 * erfc
+    }
 }
 
 /// Inverse of [`normal_cdf`] by bisection (enough for planning precision).
@@ -121,7 +128,11 @@ pub fn normal_quantile(p: f64) -> f64 {
     let (mut lo, mut hi) = (-10.0, 10.0);
     for _ in 0..80 {
         let mid = 0.5 * (lo + hi);
-        if normal_cdf(mid) < p { lo = mid } else { hi = mid }
+        if normal_cdf(mid) < p {
+            lo = mid
+        } else {
+            hi = mid
+        }
     }
     0.5 * (lo + hi)
 }
@@ -145,8 +156,18 @@ impl SplitNormal {
     pub fn fit(q: Quantiles, level: f64) -> Self {
         let z = normal_quantile(0.5 + level / 2.0).max(1e-6);
         let sigma_lower = ((q.median - q.lower) / z).max(1e-9);
-        let sigma_upper = if q.upper.is_finite() { ((q.upper - q.median) / z).max(1e-9) } else { sigma_lower };
-        Self { median: q.median, lower: q.lower, level, sigma_lower, sigma_upper }
+        let sigma_upper = if q.upper.is_finite() {
+            ((q.upper - q.median) / z).max(1e-9)
+        } else {
+            sigma_lower
+        };
+        Self {
+            median: q.median,
+            lower: q.lower,
+            level,
+            sigma_lower,
+            sigma_upper,
+        }
     }
 
     /// P(X ≤ x).
@@ -155,9 +176,17 @@ impl SplitNormal {
             return 0.0;
         }
         if !self.median.is_finite() {
-            return if x >= self.lower { (1.0 - self.level) / 2.0 } else { 0.0 };
+            return if x >= self.lower {
+                (1.0 - self.level) / 2.0
+            } else {
+                0.0
+            };
         }
-        let s = if x < self.median { self.sigma_lower } else { self.sigma_upper };
+        let s = if x < self.median {
+            self.sigma_lower
+        } else {
+            self.sigma_upper
+        };
         normal_cdf((x - self.median) / s)
     }
 }
@@ -178,10 +207,22 @@ fn best_replacement(report: &Value) -> (Vec<String>, Option<Quantiles>) {
     let mut best: Option<(bool, f64, Vec<String>, Quantiles)> = None;
     if let Some(list) = report.get("what_if").and_then(Value::as_array) {
         for w in list {
-            let replace: Vec<String> =
-                w.get("replace").and_then(Value::as_array).map(|a| a.iter().filter_map(|x| x.as_str().map(str::to_owned)).collect()).unwrap_or_default();
+            let replace: Vec<String> = w
+                .get("replace")
+                .and_then(Value::as_array)
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|x| x.as_str().map(str::to_owned))
+                        .collect()
+                })
+                .unwrap_or_default();
             let frozen = w.get("mode").and_then(Value::as_str) == Some("frozen");
-            let Some(eol) = w.get("system_eol").and_then(|e| serde_json::from_value::<Quantiles>(e.clone()).ok()) else { continue };
+            let Some(eol) = w
+                .get("system_eol")
+                .and_then(|e| serde_json::from_value::<Quantiles>(e.clone()).ok())
+            else {
+                continue;
+            };
             if replace.len() != 1 {
                 continue;
             }
@@ -197,7 +238,10 @@ fn best_replacement(report: &Value) -> (Vec<String>, Option<Quantiles>) {
     match best {
         Some((_, _, r, q)) => (r, Some(q)),
         None => {
-            let critical = report.get("critical_component").and_then(Value::as_str).map(str::to_owned);
+            let critical = report
+                .get("critical_component")
+                .and_then(Value::as_str)
+                .map(str::to_owned);
             (critical.into_iter().collect(), None)
         }
     }
@@ -209,27 +253,55 @@ impl App {
     /// # Errors
     /// [`AppError::NotFound`] for an unknown fleet; [`AppError::InvalidInput`] naming the
     /// field for a zero horizon, capacity or window, or a tolerance outside (0, 1).
-    pub async fn plan_maintenance(&self, fleet_id: &str, req: PlanRequest) -> Result<MaintenancePlan, AppError> {
+    pub async fn plan_maintenance(
+        &self,
+        fleet_id: &str,
+        req: PlanRequest,
+    ) -> Result<MaintenancePlan, AppError> {
         if req.horizon == 0 || req.horizon > 1_000_000 {
-            return Err(AppError::invalid("horizon", "must be within 1..=1000000 cycles"));
+            return Err(AppError::invalid(
+                "horizon",
+                "must be within 1..=1000000 cycles",
+            ));
         }
         if req.capacity == 0 {
-            return Err(AppError::invalid("capacity", "must be at least 1 replacement per window"));
+            return Err(AppError::invalid(
+                "capacity",
+                "must be at least 1 replacement per window",
+            ));
         }
         if !(req.risk_tolerance > 0.0 && req.risk_tolerance < 1.0) {
-            return Err(AppError::invalid("risk_tolerance", format!("must be in (0, 1), got {}", req.risk_tolerance)));
+            return Err(AppError::invalid(
+                "risk_tolerance",
+                format!("must be in (0, 1), got {}", req.risk_tolerance),
+            ));
         }
         let window = req.window.unwrap_or((req.horizon / 4).max(1));
         if window == 0 || window > req.horizon {
-            return Err(AppError::invalid("window", "must be within 1..=horizon cycles"));
+            return Err(AppError::invalid(
+                "window",
+                "must be within 1..=horizon cycles",
+            ));
         }
         self.get_fleet(fleet_id).await?;
         let windows = req.horizon.div_ceil(window);
-        let filter = MotorFilter { fleet_id: Some(fleet_id.to_owned()), ..MotorFilter::default() };
-        let motors = self.store().list_motors(&filter, 0, super::motors::MAX_PAGE).await?;
-        let ruls = self.store().list_rul(&filter, super::motors::MAX_PAGE).await?;
-        let without_prognosis =
-            motors.iter().map(|m| m.motor_id).filter(|id| !ruls.iter().any(|r| r.motor_id == *id)).collect();
+        let filter = MotorFilter {
+            fleet_id: Some(fleet_id.to_owned()),
+            ..MotorFilter::default()
+        };
+        let motors = self
+            .store()
+            .list_motors(&filter, 0, super::motors::MAX_PAGE)
+            .await?;
+        let ruls = self
+            .store()
+            .list_rul(&filter, super::motors::MAX_PAGE)
+            .await?;
+        let without_prognosis = motors
+            .iter()
+            .map(|m| m.motor_id)
+            .filter(|id| !ruls.iter().any(|r| r.motor_id == *id))
+            .collect();
 
         let mut candidates = Vec::new();
         let mut no_action = Vec::new();
@@ -237,7 +309,10 @@ impl App {
             let summary = ReportSummary::of(&r.result)?;
             let level = summary.interval.unwrap_or(0.95);
             let dist = SplitNormal::fit(summary.system.rul, level);
-            let age = f64::from(r.last_cycle.map_or(0, |l| l.saturating_sub(r.current_cycle)));
+            let age = f64::from(
+                r.last_cycle
+                    .map_or(0, |l| l.saturating_sub(r.current_cycle)),
+            );
             let survived = (1.0 - dist.cdf(age)).max(1e-12);
             // P(fail within t cycles from now | alive now).
             let risk = |t: f64| ((dist.cdf(age + t) - dist.cdf(age)) / survived).clamp(0.0, 1.0);
@@ -246,7 +321,9 @@ impl App {
                 no_action.push((r.motor_id, risk_horizon));
                 continue;
             }
-            let risk_at: Vec<f64> = (0..windows).map(|w| risk(f64::from(((w + 1) * window).min(req.horizon)))).collect();
+            let risk_at: Vec<f64> = (0..windows)
+                .map(|w| risk(f64::from(((w + 1) * window).min(req.horizon))))
+                .collect();
             let safe = risk_at.iter().rposition(|p| *p <= req.risk_tolerance);
             let (replace, after) = best_replacement(&r.result);
             let now = f64::from(r.last_cycle.unwrap_or(r.current_cycle));
@@ -265,12 +342,18 @@ impl App {
                 exceeds: safe.is_none(),
             });
         }
-        candidates.sort_by(|a, b| b.risk_horizon.total_cmp(&a.risk_horizon).then(a.motor_id.cmp(&b.motor_id)));
+        candidates.sort_by(|a, b| {
+            b.risk_horizon
+                .total_cmp(&a.risk_horizon)
+                .then(a.motor_id.cmp(&b.motor_id))
+        });
         let mut load = vec![0u32; windows as usize];
         let mut services = Vec::new();
         let mut unscheduled = Vec::new();
         for c in candidates {
-            let slot = (0..=c.deadline).rev().find(|w| load[*w as usize] < req.capacity);
+            let slot = (0..=c.deadline)
+                .rev()
+                .find(|w| load[*w as usize] < req.capacity);
             match slot {
                 Some(w) => {
                     load[w as usize] += 1;
@@ -323,7 +406,14 @@ mod tests {
 
     #[test]
     fn split_normal_matches_its_quantiles() {
-        let d = SplitNormal::fit(Quantiles { median: 100.0, lower: 80.0, upper: 150.0 }, 0.9);
+        let d = SplitNormal::fit(
+            Quantiles {
+                median: 100.0,
+                lower: 80.0,
+                upper: 150.0,
+            },
+            0.9,
+        );
         assert!((d.cdf(100.0) - 0.5).abs() < 1e-7);
         assert!((d.cdf(80.0) - 0.05).abs() < 1e-4);
         assert!((d.cdf(150.0) - 0.95).abs() < 1e-4);

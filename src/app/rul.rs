@@ -51,9 +51,19 @@ impl RulView {
             job_id: r.job_id,
             computed_at_cycle: r.current_cycle,
             last_cycle: r.last_cycle,
-            age_cycles: r.last_cycle.map_or(0, |l| l.saturating_sub(r.current_cycle)),
-            system_rul: r.result.pointer("/system/rul").cloned().unwrap_or(Value::Null),
-            system_eol: r.result.pointer("/system/eol").cloned().unwrap_or(Value::Null),
+            age_cycles: r
+                .last_cycle
+                .map_or(0, |l| l.saturating_sub(r.current_cycle)),
+            system_rul: r
+                .result
+                .pointer("/system/rul")
+                .cloned()
+                .unwrap_or(Value::Null),
+            system_eol: r
+                .result
+                .pointer("/system/eol")
+                .cloned()
+                .unwrap_or(Value::Null),
             summary,
             updated_at: r.updated_at,
             result: r.result,
@@ -90,7 +100,9 @@ impl App {
         let last = state.as_ref().map(|(c, _)| *c);
         new.retain(|(c, _)| last.is_none_or(|l| *c > l));
         new.sort_by_key(|(c, _)| *c);
-        let Some(&(newest, _)) = new.last() else { return Ok(None) };
+        let Some(&(newest, _)) = new.last() else {
+            return Ok(None);
+        };
         let history = if state.is_none() {
             let first_new = new[0].0;
             let mut h = self.all_estimates(motor_id, None).await?;
@@ -101,9 +113,13 @@ impl App {
         };
         let spec = entry.spec.clone();
         let auto = auto.clone();
-        let stepped =
-            tokio::task::spawn_blocking(move || numerics::live_step(&spec, &auto, state.map(|(_, s)| s), &history, &new)).await??;
-        let Some((state, report)) = stepped else { return Ok(None) };
+        let stepped = tokio::task::spawn_blocking(move || {
+            numerics::live_step(&spec, &auto, state.map(|(_, s)| s), &history, &new)
+        })
+        .await??;
+        let Some((state, report)) = stepped else {
+            return Ok(None);
+        };
         let rul = match &report {
             Some(r) => Some((r, ReportSummary::of(r)?.system.rul.lower)),
             None => None,
@@ -118,7 +134,11 @@ impl App {
     /// [`AppError::NotFound`] for an unknown motor or one without any prognosis yet.
     pub async fn get_rul(&self, motor_id: i64) -> Result<RulView, AppError> {
         self.motor_entry(motor_id).await?;
-        let r = self.store().get_rul(motor_id).await?.ok_or_else(|| AppError::not_found("prognosis of motor", motor_id))?;
+        let r = self
+            .store()
+            .get_rul(motor_id)
+            .await?
+            .ok_or_else(|| AppError::not_found("prognosis of motor", motor_id))?;
         RulView::of(r)
     }
 
@@ -127,12 +147,21 @@ impl App {
     ///
     /// # Errors
     /// [`AppError::NotFound`] for an unknown fleet; [`AppError::InvalidInput`] for a bad limit.
-    pub async fn list_rul(&self, filter: &MotorFilter, limit: u32) -> Result<Vec<RulView>, AppError> {
+    pub async fn list_rul(
+        &self,
+        filter: &MotorFilter,
+        limit: u32,
+    ) -> Result<Vec<RulView>, AppError> {
         check_limit(limit)?;
         if let Some(f) = &filter.fleet_id {
             self.get_fleet(f).await?;
         }
-        self.store().list_rul(filter, limit).await?.into_iter().map(RulView::of).collect()
+        self.store()
+            .list_rul(filter, limit)
+            .await?
+            .into_iter()
+            .map(RulView::of)
+            .collect()
     }
 
     /// What-if replacement on the motor's latest fit.
@@ -143,7 +172,10 @@ impl App {
     pub async fn what_if(&self, motor_id: i64, request: WhatIfRequest) -> Result<Value, AppError> {
         let entry = self.motor_entry(motor_id).await?;
         if request.replace.is_empty() {
-            return Err(AppError::invalid("replace", "name at least one health parameter"));
+            return Err(AppError::invalid(
+                "replace",
+                "name at least one health parameter",
+            ));
         }
         let mut replace = Vec::new();
         for (i, name) in request.replace.iter().enumerate() {
@@ -151,38 +183,67 @@ impl App {
                 AppError::invalid(format!("replace[{i}]"), format!("unknown health parameter {name:?}: use torque_constant, load_torque or friction"))
             })?;
             if !entry.spec.health_parameters.contains(&p) {
-                return Err(AppError::invalid(format!("replace[{i}]"), format!("{name} is not a health parameter of this motor")));
+                return Err(AppError::invalid(
+                    format!("replace[{i}]"),
+                    format!("{name} is not a health parameter of this motor"),
+                ));
             }
             if replace.contains(&p) {
-                return Err(AppError::invalid(format!("replace[{i}]"), format!("{name} is listed twice")));
+                return Err(AppError::invalid(
+                    format!("replace[{i}]"),
+                    format!("{name} is listed twice"),
+                ));
             }
             replace.push(p);
         }
         let mode = request.mode.unwrap_or_else(|| "frozen".to_owned());
         if mode != "frozen" && mode != "restart" {
-            return Err(AppError::invalid("mode", format!("{mode:?} is not one of frozen, restart")));
+            return Err(AppError::invalid(
+                "mode",
+                format!("{mode:?} is not one of frozen, restart"),
+            ));
         }
         let job = self
             .store()
             .latest_succeeded_job(motor_id)
             .await?
-            .ok_or_else(|| AppError::infeasible(format!("motor {motor_id} has no finished prognosis: run one first")))?;
-        let mut params: PrognosisParams =
-            serde_json::from_value(job.params.clone()).map_err(|e| AppError::internal(format!("job params: {e}")))?;
+            .ok_or_else(|| {
+                AppError::infeasible(format!(
+                    "motor {motor_id} has no finished prognosis: run one first"
+                ))
+            })?;
+        let mut params: PrognosisParams = serde_json::from_value(job.params.clone())
+            .map_err(|e| AppError::internal(format!("job params: {e}")))?;
         let summary = ReportSummary::of(job.result.as_ref().unwrap_or(&Value::Null))?;
         params.current_cycle = Some(summary.current_cycle);
         if let Some(at) = request.at_cycle
             && at < summary.current_cycle
         {
-            return Err(AppError::invalid("at_cycle", format!("must not be before the fit's current cycle {}", summary.current_cycle)));
+            return Err(AppError::invalid(
+                "at_cycle",
+                format!(
+                    "must not be before the fit's current cycle {}",
+                    summary.current_cycle
+                ),
+            ));
         }
         let posterior = self
             .store()
             .get_posterior(job.job_id)
             .await?
-            .ok_or_else(|| AppError::infeasible(format!("the posterior of job {} is not stored: run a new prognosis", job.job_id)))?;
-        let what = WhatIf { replace, mode, at_cycle: request.at_cycle };
+            .ok_or_else(|| {
+                AppError::infeasible(format!(
+                    "the posterior of job {} is not stored: run a new prognosis",
+                    job.job_id
+                ))
+            })?;
+        let what = WhatIf {
+            replace,
+            mode,
+            at_cycle: request.at_cycle,
+        };
         let spec = entry.spec.clone();
-        tokio::task::spawn_blocking(move || numerics::what_if(&spec, &posterior, &params, &what)).await?
+        tokio::task::spawn_blocking(move || numerics::what_if(&spec, &posterior, &params, &what))
+            .await?
     }
 }

@@ -49,13 +49,21 @@ pub enum FieldPrefix {
 
 fn prefixed(prefix: FieldPrefix, index: usize, e: AppError) -> AppError {
     match (prefix, e) {
-        (FieldPrefix::Batch, AppError::InvalidInput { field, reason }) => AppError::invalid(format!("cycles[{index}].{field}"), reason),
+        (FieldPrefix::Batch, AppError::InvalidInput { field, reason }) => {
+            AppError::invalid(format!("cycles[{index}].{field}"), reason)
+        }
         (_, e) => e,
     }
 }
 
 fn samples_of(cycle: u32, d: &CycleData) -> CycleSamples {
-    CycleSamples { cycle, dt: d.dt, voltage: encode_f64s(&d.voltage), current: encode_f64s(&d.current), speed: encode_f64s(&d.speed) }
+    CycleSamples {
+        cycle,
+        dt: d.dt,
+        voltage: encode_f64s(&d.voltage),
+        current: encode_f64s(&d.current),
+        speed: encode_f64s(&d.speed),
+    }
 }
 
 impl App {
@@ -67,32 +75,62 @@ impl App {
     ///
     /// # Errors
     /// [`AppError::NotFound`], [`AppError::InvalidInput`] (field named), [`AppError::Conflict`].
-    pub async fn upload_cycles(&self, motor_id: i64, inputs: Vec<CycleInput>, prefix: FieldPrefix) -> Result<UploadOutcome, AppError> {
+    pub async fn upload_cycles(
+        &self,
+        motor_id: i64,
+        inputs: Vec<CycleInput>,
+        prefix: FieldPrefix,
+    ) -> Result<UploadOutcome, AppError> {
         // Run to completion even if the client goes away mid-request: a stored cycle always
         // gets its live-filter step.
         let app = self.clone();
         tokio::spawn(async move { app.upload_cycles_inner(motor_id, inputs, prefix).await }).await?
     }
 
-    async fn upload_cycles_inner(&self, motor_id: i64, inputs: Vec<CycleInput>, prefix: FieldPrefix) -> Result<UploadOutcome, AppError> {
+    async fn upload_cycles_inner(
+        &self,
+        motor_id: i64,
+        inputs: Vec<CycleInput>,
+        prefix: FieldPrefix,
+    ) -> Result<UploadOutcome, AppError> {
         let entry = self.motor_entry(motor_id).await?;
         if entry.row.retired_at.is_some() {
-            return Err(AppError::conflict(None, format!("motor {motor_id} is retired and accepts no cycles")));
+            return Err(AppError::conflict(
+                None,
+                format!("motor {motor_id} is retired and accepts no cycles"),
+            ));
         }
         if inputs.is_empty() {
             return Err(AppError::invalid("cycles", "the upload holds no cycle"));
         }
         let cfg = self.config();
         if inputs.len() > cfg.max_cycles_per_upload {
-            return Err(AppError::TooLarge { what: format!("an upload of {} cycles", inputs.len()), limit: format!("{} cycles", cfg.max_cycles_per_upload) });
+            return Err(AppError::TooLarge {
+                what: format!("an upload of {} cycles", inputs.len()),
+                limit: format!("{} cycles", cfg.max_cycles_per_upload),
+            });
         }
         let mut seen = BTreeSet::new();
         for (i, c) in inputs.iter().enumerate() {
             if !seen.insert(c.cycle) {
-                return Err(prefixed(prefix, i, AppError::invalid("cycle", format!("cycle {} appears twice in the upload", c.cycle))));
+                return Err(prefixed(
+                    prefix,
+                    i,
+                    AppError::invalid(
+                        "cycle",
+                        format!("cycle {} appears twice in the upload", c.cycle),
+                    ),
+                ));
             }
             if c.data.voltage.len() > cfg.max_samples_per_cycle {
-                return Err(prefixed(prefix, i, AppError::invalid("voltage", format!("at most {} samples per cycle", cfg.max_samples_per_cycle))));
+                return Err(prefixed(
+                    prefix,
+                    i,
+                    AppError::invalid(
+                        "voltage",
+                        format!("at most {} samples per cycle", cfg.max_samples_per_cycle),
+                    ),
+                ));
             }
             numerics::validate_cycle(&c.data).map_err(|e| prefixed(prefix, i, e))?;
         }
@@ -105,7 +143,10 @@ impl App {
             let estimates: Result<Vec<CycleEstimate>, AppError> = inputs
                 .iter()
                 .enumerate()
-                .map(|(i, c)| numerics::estimate_cycle(&spec.spec, &c.data).map_err(|e| prefixed(prefix, i, e)))
+                .map(|(i, c)| {
+                    numerics::estimate_cycle(&spec.spec, &c.data)
+                        .map_err(|e| prefixed(prefix, i, e))
+                })
                 .collect();
             (inputs, estimates)
         })
@@ -125,28 +166,43 @@ impl App {
 
         let lock = self.upload_lock(motor_id);
         let _guard = lock.lock().await;
-        let stored = self.store().store_cycles(motor_id, &rows).await.map_err(|e| match e {
-            StoreError::CycleConflict { index, cycle } => {
-                let field = match prefix {
-                    FieldPrefix::None => "cycle".to_owned(),
-                    FieldPrefix::Batch => format!("cycles[{index}].cycle"),
-                };
-                AppError::conflict(Some(&field), format!("cycle {cycle} is already stored with different samples"))
-            }
-            other => other.into(),
-        })?;
+        let stored = self
+            .store()
+            .store_cycles(motor_id, &rows)
+            .await
+            .map_err(|e| match e {
+                StoreError::CycleConflict { index, cycle } => {
+                    let field = match prefix {
+                        FieldPrefix::None => "cycle".to_owned(),
+                        FieldPrefix::Batch => format!("cycles[{index}].cycle"),
+                    };
+                    AppError::conflict(
+                        Some(&field),
+                        format!("cycle {cycle} is already stored with different samples"),
+                    )
+                }
+                other => other.into(),
+            })?;
         let mut results = Vec::with_capacity(inputs.len());
         let mut new_for_filter: Vec<(u32, CycleEstimate)> = Vec::new();
         for ((c, est), old) in inputs.iter().zip(estimates).zip(stored) {
             match old {
                 None => {
                     new_for_filter.push((c.cycle, est.clone()));
-                    results.push(CycleResult { cycle: c.cycle, estimate: est, created: true });
+                    results.push(CycleResult {
+                        cycle: c.cycle,
+                        estimate: est,
+                        created: true,
+                    });
                 }
                 Some(v) => {
-                    let estimate: CycleEstimate =
-                        serde_json::from_value(v).map_err(|e| AppError::internal(format!("stored estimate: {e}")))?;
-                    results.push(CycleResult { cycle: c.cycle, estimate, created: false });
+                    let estimate: CycleEstimate = serde_json::from_value(v)
+                        .map_err(|e| AppError::internal(format!("stored estimate: {e}")))?;
+                    results.push(CycleResult {
+                        cycle: c.cycle,
+                        estimate,
+                        created: false,
+                    });
                 }
             }
         }
@@ -154,7 +210,9 @@ impl App {
         if let Some(auto) = &entry.auto_prognosis
             && !new_for_filter.is_empty()
         {
-            rul = self.advance_live_filter(&entry, auto, new_for_filter).await?;
+            rul = self
+                .advance_live_filter(&entry, auto, new_for_filter)
+                .await?;
         }
         let cycles = results;
         Ok(UploadOutcome { cycles, rul })
@@ -164,7 +222,12 @@ impl App {
     ///
     /// # Errors
     /// [`AppError::NotFound`], [`AppError::InvalidInput`] for a bad limit.
-    pub async fn list_estimates(&self, motor_id: i64, after: Option<u32>, limit: u32) -> Result<Vec<StoredEstimate>, AppError> {
+    pub async fn list_estimates(
+        &self,
+        motor_id: i64,
+        after: Option<u32>,
+        limit: u32,
+    ) -> Result<Vec<StoredEstimate>, AppError> {
         check_limit(limit)?;
         self.motor_entry(motor_id).await?;
         Ok(self.store().list_estimates(motor_id, after, limit).await?)
@@ -174,7 +237,11 @@ impl App {
     ///
     /// # Errors
     /// Database errors or a corrupt stored estimate.
-    pub async fn all_estimates(&self, motor_id: i64, until: Option<u32>) -> Result<Vec<(u32, CycleEstimate)>, AppError> {
+    pub async fn all_estimates(
+        &self,
+        motor_id: i64,
+        until: Option<u32>,
+    ) -> Result<Vec<(u32, CycleEstimate)>, AppError> {
         let mut out = Vec::new();
         let mut after = None;
         loop {
@@ -185,8 +252,8 @@ impl App {
                 if until.is_some_and(|u| e.cycle > u) {
                     return Ok(out);
                 }
-                let est: CycleEstimate =
-                    serde_json::from_value(e.estimate).map_err(|err| AppError::internal(format!("stored estimate: {err}")))?;
+                let est: CycleEstimate = serde_json::from_value(e.estimate)
+                    .map_err(|err| AppError::internal(format!("stored estimate: {err}")))?;
                 out.push((e.cycle, est));
             }
         }

@@ -31,13 +31,22 @@ pub fn status_of(e: AppError) -> Status {
         None => e.public_message(),
     };
     match (&e, kind) {
-        (AppError::InvalidInput { field, reason }, _) => {
-            Status::with_error_details(code, message, ErrorDetails::with_bad_request_violation(field.clone(), reason.clone()))
-        }
-        (AppError::Busy { retry_after_secs, .. }, _) => Status::with_error_details(
+        (AppError::InvalidInput { field, reason }, _) => Status::with_error_details(
             code,
             message,
-            ErrorDetails::with_retry_info(Some(std::time::Duration::from_secs(u64::from(*retry_after_secs)))),
+            ErrorDetails::with_bad_request_violation(field.clone(), reason.clone()),
+        ),
+        (
+            AppError::Busy {
+                retry_after_secs, ..
+            },
+            _,
+        ) => Status::with_error_details(
+            code,
+            message,
+            ErrorDetails::with_retry_info(Some(std::time::Duration::from_secs(u64::from(
+                *retry_after_secs,
+            )))),
         ),
         _ => Status::new(code, message),
     }

@@ -24,7 +24,8 @@ pub mod pb {
     tonic::include_proto!("motor_phm.v1");
 
     /// Encoded file descriptor set of the proto, for reflection.
-    pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("motor_phm_descriptor");
+    pub const FILE_DESCRIPTOR_SET: &[u8] =
+        tonic::include_file_descriptor_set!("motor_phm_descriptor");
 }
 
 pub use pb::motor_phm_server::MotorPhmServer;
@@ -45,14 +46,21 @@ impl MotorPhmService {
 }
 
 fn id(field: &str, v: i64) -> Result<i64, Status> {
-    if v > 0 { Ok(v) } else { Err(status_of(AppError::invalid(field, "must be a positive id"))) }
+    if v > 0 {
+        Ok(v)
+    } else {
+        Err(status_of(AppError::invalid(field, "must be a positive id")))
+    }
 }
 
 fn labels_of(m: std::collections::HashMap<String, String>) -> Result<Labels, AppError> {
     let mut out = Labels::new();
     for (k, v) in m {
         if k.is_empty() || k.len() > 64 {
-            return Err(AppError::invalid(format!("labels.{k}"), "label keys must be 1-64 characters"));
+            return Err(AppError::invalid(
+                format!("labels.{k}"),
+                "label keys must be 1-64 characters",
+            ));
         }
         out.insert(k, v);
     }
@@ -60,17 +68,26 @@ fn labels_of(m: std::collections::HashMap<String, String>) -> Result<Labels, App
 }
 
 fn fleet_pb(f: Fleet) -> pb::Fleet {
-    pb::Fleet { fleet_id: f.fleet_id, labels: f.labels.into_iter().collect(), motors: f.motors, created_at: f.created_at }
+    pb::Fleet {
+        fleet_id: f.fleet_id,
+        labels: f.labels.into_iter().collect(),
+        motors: f.motors,
+        created_at: f.created_at,
+    }
 }
 
 fn motor_pb(m: &crate::store::Motor) -> pb::Motor {
-    let auto = m.auto_prognosis.as_ref().and_then(|v| serde_json::from_value::<AutoPrognosis>(v.clone()).ok()).map(|a| pb::AutoPrognosis {
-        method: a.method,
-        samples: Some(a.samples),
-        seed: Some(a.seed),
-        interval: Some(a.interval),
-        report_samples: Some(a.report_samples),
-    });
+    let auto = m
+        .auto_prognosis
+        .as_ref()
+        .and_then(|v| serde_json::from_value::<AutoPrognosis>(v.clone()).ok())
+        .map(|a| pb::AutoPrognosis {
+            method: a.method,
+            samples: Some(a.samples),
+            seed: Some(a.seed),
+            interval: Some(a.interval),
+            report_samples: Some(a.report_samples),
+        });
     pb::Motor {
         motor_id: m.motor_id,
         name: m.name.clone(),
@@ -84,7 +101,11 @@ fn motor_pb(m: &crate::store::Motor) -> pb::Motor {
 }
 
 fn interval_pb(q: Quantiles) -> pb::Interval {
-    pb::Interval { median: q.median, lower: q.lower, upper: q.upper }
+    pb::Interval {
+        median: q.median,
+        lower: q.lower,
+        upper: q.upper,
+    }
 }
 
 fn status_pb(s: JobStatus) -> pb::JobStatus {
@@ -133,10 +154,26 @@ fn rul_pb(r: RulView) -> pb::Rul {
     }
 }
 
-fn estimate_pb(cycle: u32, e: &crate::app::numerics::CycleEstimate, created: bool) -> pb::CycleEstimate {
+fn estimate_pb(
+    cycle: u32,
+    e: &crate::app::numerics::CycleEstimate,
+    created: bool,
+) -> pb::CycleEstimate {
     pb::CycleEstimate {
         cycle,
-        health: e.health.iter().map(|(k, v)| (k.as_str().to_owned(), pb::MeanStd { mean: v.mean, std: v.std })).collect(),
+        health: e
+            .health
+            .iter()
+            .map(|(k, v)| {
+                (
+                    k.as_str().to_owned(),
+                    pb::MeanStd {
+                        mean: v.mean,
+                        std: v.std,
+                    },
+                )
+            })
+            .collect(),
         performance: e.performance,
         created,
         health_index: Default::default(),
@@ -162,40 +199,66 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
     async fn put_fleet(&self, req: Request<pb::PutFleetRequest>) -> RpcResult<pb::Fleet> {
         let r = req.into_inner();
         let labels = labels_of(r.labels).map_err(status_of)?;
-        let f = self.app.put_fleet(&r.fleet_id, &labels).await.map_err(status_of)?;
+        let f = self
+            .app
+            .put_fleet(&r.fleet_id, &labels)
+            .await
+            .map_err(status_of)?;
         Ok(Response::new(fleet_pb(f)))
     }
 
     async fn get_fleet(&self, req: Request<pb::GetFleetRequest>) -> RpcResult<pb::Fleet> {
-        let f = self.app.get_fleet(&req.into_inner().fleet_id).await.map_err(status_of)?;
+        let f = self
+            .app
+            .get_fleet(&req.into_inner().fleet_id)
+            .await
+            .map_err(status_of)?;
         Ok(Response::new(fleet_pb(f)))
     }
 
-    async fn list_fleets(&self, _req: Request<pb::ListFleetsRequest>) -> RpcResult<pb::ListFleetsResponse> {
+    async fn list_fleets(
+        &self,
+        _req: Request<pb::ListFleetsRequest>,
+    ) -> RpcResult<pb::ListFleetsResponse> {
         let fleets = self.app.list_fleets().await.map_err(status_of)?;
-        Ok(Response::new(pb::ListFleetsResponse { fleets: fleets.into_iter().map(fleet_pb).collect() }))
+        Ok(Response::new(pb::ListFleetsResponse {
+            fleets: fleets.into_iter().map(fleet_pb).collect(),
+        }))
     }
 
     async fn create_motor(&self, req: Request<pb::CreateMotorRequest>) -> RpcResult<pb::Motor> {
         let r = req.into_inner();
         let mut doc: Value =
             crate::http::extract::parse_json(r.spec_json.as_bytes()).map_err(|e| match e {
-                AppError::InvalidInput { field, reason } => {
-                    status_of(AppError::invalid(if field == "." { "spec_json".to_owned() } else { format!("spec_json.{field}") }, reason))
-                }
+                AppError::InvalidInput { field, reason } => status_of(AppError::invalid(
+                    if field == "." {
+                        "spec_json".to_owned()
+                    } else {
+                        format!("spec_json.{field}")
+                    },
+                    reason,
+                )),
                 other => status_of(other),
             })?;
-        let obj = doc.as_object_mut().ok_or_else(|| status_of(AppError::invalid("spec_json", "must be a JSON object")))?;
+        let obj = doc
+            .as_object_mut()
+            .ok_or_else(|| status_of(AppError::invalid("spec_json", "must be a JSON object")))?;
         for k in ["fleet", "labels", "auto_prognosis"] {
             if obj.contains_key(k) {
-                return Err(status_of(AppError::invalid(format!("spec_json.{k}"), format!("set {k} in its own request field"))));
+                return Err(status_of(AppError::invalid(
+                    format!("spec_json.{k}"),
+                    format!("set {k} in its own request field"),
+                )));
             }
         }
         if let Some(f) = r.fleet {
             obj.insert("fleet".into(), Value::String(f));
         }
         if !r.labels.is_empty() {
-            obj.insert("labels".into(), serde_json::to_value(r.labels).map_err(|e| status_of(AppError::internal(e)))?);
+            obj.insert(
+                "labels".into(),
+                serde_json::to_value(r.labels).map_err(|e| status_of(AppError::internal(e)))?,
+            );
         }
         if let Some(a) = r.auto_prognosis {
             let mut m = serde_json::Map::new();
@@ -219,25 +282,48 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
     }
 
     async fn get_motor(&self, req: Request<pb::GetMotorRequest>) -> RpcResult<pb::Motor> {
-        let m = self.app.get_motor(id("motor_id", req.into_inner().motor_id)?).await.map_err(status_of)?;
+        let m = self
+            .app
+            .get_motor(id("motor_id", req.into_inner().motor_id)?)
+            .await
+            .map_err(status_of)?;
         Ok(Response::new(motor_pb(&m.row)))
     }
 
-    async fn list_motors(&self, req: Request<pb::ListMotorsRequest>) -> RpcResult<pb::ListMotorsResponse> {
+    async fn list_motors(
+        &self,
+        req: Request<pb::ListMotorsRequest>,
+    ) -> RpcResult<pb::ListMotorsResponse> {
         let r = req.into_inner();
         let filter = filter_of(r.fleet, &r.label, r.include_retired).map_err(status_of)?;
         let limit = limit_of(r.limit, 100);
-        let motors = self.app.list_motors(&filter, r.after, limit).await.map_err(status_of)?;
-        let next_after = (motors.len() == limit as usize).then(|| motors.last().map(|m| m.motor_id)).flatten();
-        Ok(Response::new(pb::ListMotorsResponse { motors: motors.iter().map(motor_pb).collect(), next_after }))
+        let motors = self
+            .app
+            .list_motors(&filter, r.after, limit)
+            .await
+            .map_err(status_of)?;
+        let next_after = (motors.len() == limit as usize)
+            .then(|| motors.last().map(|m| m.motor_id))
+            .flatten();
+        Ok(Response::new(pb::ListMotorsResponse {
+            motors: motors.iter().map(motor_pb).collect(),
+            next_after,
+        }))
     }
 
     async fn retire_motor(&self, req: Request<pb::RetireMotorRequest>) -> RpcResult<pb::Motor> {
-        let m = self.app.retire_motor(id("motor_id", req.into_inner().motor_id)?).await.map_err(status_of)?;
+        let m = self
+            .app
+            .retire_motor(id("motor_id", req.into_inner().motor_id)?)
+            .await
+            .map_err(status_of)?;
         Ok(Response::new(motor_pb(&m.row)))
     }
 
-    async fn upload_cycles(&self, req: Request<Streaming<pb::UploadCyclesRequest>>) -> RpcResult<pb::UploadCyclesResponse> {
+    async fn upload_cycles(
+        &self,
+        req: Request<Streaming<pb::UploadCyclesRequest>>,
+    ) -> RpcResult<pb::UploadCyclesResponse> {
         let mut stream = req.into_inner();
         let max = self.app.config().max_cycles_per_upload;
         let mut motor_id = None;
@@ -250,63 +336,128 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
                 Some(first) if first != m.motor_id => {
                     return Err(status_of(AppError::invalid(
                         format!("cycles[{i}].motor_id"),
-                        format!("a stream uploads cycles of one motor ({first}), got {}", m.motor_id),
+                        format!(
+                            "a stream uploads cycles of one motor ({first}), got {}",
+                            m.motor_id
+                        ),
                     )));
                 }
                 Some(_) => {}
             }
             if inputs.len() >= max {
-                return Err(status_of(AppError::TooLarge { what: "the upload stream".into(), limit: format!("{max} cycles") }));
+                return Err(status_of(AppError::TooLarge {
+                    what: "the upload stream".into(),
+                    limit: format!("{max} cycles"),
+                }));
             }
-            inputs.push(CycleInput { cycle: m.cycle, data: CycleData { dt: m.dt, voltage: m.voltage, current: m.current, speed: m.speed } });
+            inputs.push(CycleInput {
+                cycle: m.cycle,
+                data: CycleData {
+                    dt: m.dt,
+                    voltage: m.voltage,
+                    current: m.current,
+                    speed: m.speed,
+                },
+            });
         }
         let Some(motor_id) = motor_id else {
-            return Err(status_of(AppError::invalid("cycles", "the stream holds no cycle")));
+            return Err(status_of(AppError::invalid(
+                "cycles",
+                "the stream holds no cycle",
+            )));
         };
-        let out = self.app.upload_cycles(motor_id, inputs, FieldPrefix::Batch).await.map_err(status_of)?;
+        let out = self
+            .app
+            .upload_cycles(motor_id, inputs, FieldPrefix::Batch)
+            .await
+            .map_err(status_of)?;
         let created = out.cycles.iter().filter(|c| c.created).count() as u32;
         Ok(Response::new(pb::UploadCyclesResponse {
-            estimates: out.cycles.iter().map(|c| estimate_pb(c.cycle, &c.estimate, c.created)).collect(),
+            estimates: out
+                .cycles
+                .iter()
+                .map(|c| estimate_pb(c.cycle, &c.estimate, c.created))
+                .collect(),
             created,
             unchanged: out.cycles.len() as u32 - created,
-            rul: out.rul.as_ref().and_then(|r| live_pb(motor_id, r)).into_iter().collect(),
+            rul: out
+                .rul
+                .as_ref()
+                .and_then(|r| live_pb(motor_id, r))
+                .into_iter()
+                .collect(),
         }))
     }
 
-    async fn list_estimates(&self, req: Request<pb::ListEstimatesRequest>) -> RpcResult<pb::ListEstimatesResponse> {
+    async fn list_estimates(
+        &self,
+        req: Request<pb::ListEstimatesRequest>,
+    ) -> RpcResult<pb::ListEstimatesResponse> {
         let r = req.into_inner();
         let limit = limit_of(r.limit, 100);
-        let page = self.app.list_estimates(id("motor_id", r.motor_id)?, r.after, limit).await.map_err(status_of)?;
+        let page = self
+            .app
+            .list_estimates(id("motor_id", r.motor_id)?, r.after, limit)
+            .await
+            .map_err(status_of)?;
         let mut estimates = Vec::with_capacity(page.len());
         for e in &page {
-            let est: crate::app::numerics::CycleEstimate = serde_json::from_value(e.estimate.clone())
-                .map_err(|err| status_of(AppError::internal(format!("stored estimate: {err}"))))?;
+            let est: crate::app::numerics::CycleEstimate =
+                serde_json::from_value(e.estimate.clone()).map_err(|err| {
+                    status_of(AppError::internal(format!("stored estimate: {err}")))
+                })?;
             estimates.push(estimate_pb(e.cycle, &est, false));
         }
-        let next_after = (page.len() == limit as usize).then(|| page.last().map(|e| e.cycle)).flatten();
-        Ok(Response::new(pb::ListEstimatesResponse { estimates, next_after }))
+        let next_after = (page.len() == limit as usize)
+            .then(|| page.last().map(|e| e.cycle))
+            .flatten();
+        Ok(Response::new(pb::ListEstimatesResponse {
+            estimates,
+            next_after,
+        }))
     }
 
     async fn start_prognosis(&self, req: Request<pb::StartPrognosisRequest>) -> RpcResult<pb::Job> {
         let r = req.into_inner();
-        let request = PrognosisRequest { method: r.method, samples: r.samples, seed: r.seed, interval: r.interval, current_cycle: r.current_cycle };
-        let job = self.app.start_prognosis(id("motor_id", r.motor_id)?, request).await.map_err(status_of)?;
+        let request = PrognosisRequest {
+            method: r.method,
+            samples: r.samples,
+            seed: r.seed,
+            interval: r.interval,
+            current_cycle: r.current_cycle,
+        };
+        let job = self
+            .app
+            .start_prognosis(id("motor_id", r.motor_id)?, request)
+            .await
+            .map_err(status_of)?;
         Ok(Response::new(job_pb(job)))
     }
 
     async fn get_job(&self, req: Request<pb::GetJobRequest>) -> RpcResult<pb::Job> {
-        let job = self.app.get_job(id("job_id", req.into_inner().job_id)?).await.map_err(status_of)?;
+        let job = self
+            .app
+            .get_job(id("job_id", req.into_inner().job_id)?)
+            .await
+            .map_err(status_of)?;
         Ok(Response::new(job_pb(job)))
     }
 
     async fn cancel_job(&self, req: Request<pb::CancelJobRequest>) -> RpcResult<pb::Job> {
-        let job = self.app.cancel_job(id("job_id", req.into_inner().job_id)?).await.map_err(status_of)?;
+        let job = self
+            .app
+            .cancel_job(id("job_id", req.into_inner().job_id)?)
+            .await
+            .map_err(status_of)?;
         Ok(Response::new(job_pb(job)))
     }
 
     type WatchJobStream = Pin<Box<dyn Stream<Item = Result<pb::Job, Status>> + Send + 'static>>;
 
-    async fn watch_job(&self, req: Request<pb::WatchJobRequest>) -> RpcResult<Self::WatchJobStream> {
+    async fn watch_job(
+        &self,
+        req: Request<pb::WatchJobRequest>,
+    ) -> RpcResult<Self::WatchJobStream> {
         let job_id = id("job_id", req.into_inner().job_id)?;
         // Fail fast on an unknown job, before the stream starts.
         let first = self.app.get_job(job_id).await.map_err(status_of)?;
@@ -358,34 +509,67 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
                 };
             }
         });
-        Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
     }
 
     async fn get_motor_rul(&self, req: Request<pb::GetMotorRulRequest>) -> RpcResult<pb::Rul> {
-        let r = self.app.get_rul(id("motor_id", req.into_inner().motor_id)?).await.map_err(status_of)?;
+        let r = self
+            .app
+            .get_rul(id("motor_id", req.into_inner().motor_id)?)
+            .await
+            .map_err(status_of)?;
         Ok(Response::new(rul_pb(r)))
     }
 
     async fn list_rul(&self, req: Request<pb::ListRulRequest>) -> RpcResult<pb::ListRulResponse> {
         let r = req.into_inner();
         let filter = filter_of(r.fleet, &r.label, r.include_retired).map_err(status_of)?;
-        let items = self.app.list_rul(&filter, limit_of(r.limit, 100)).await.map_err(status_of)?;
-        Ok(Response::new(pb::ListRulResponse { items: items.into_iter().map(rul_pb).collect() }))
+        let items = self
+            .app
+            .list_rul(&filter, limit_of(r.limit, 100))
+            .await
+            .map_err(status_of)?;
+        Ok(Response::new(pb::ListRulResponse {
+            items: items.into_iter().map(rul_pb).collect(),
+        }))
     }
 
     async fn what_if(&self, req: Request<pb::WhatIfRequest>) -> RpcResult<pb::WhatIfResponse> {
         let r = req.into_inner();
-        let request = WhatIfRequest { replace: r.replace, mode: r.mode, at_cycle: r.at_cycle };
-        let out = self.app.what_if(id("motor_id", r.motor_id)?, request).await.map_err(status_of)?;
-        Ok(Response::new(pb::WhatIfResponse { result_json: out.to_string() }))
+        let request = WhatIfRequest {
+            replace: r.replace,
+            mode: r.mode,
+            at_cycle: r.at_cycle,
+        };
+        let out = self
+            .app
+            .what_if(id("motor_id", r.motor_id)?, request)
+            .await
+            .map_err(status_of)?;
+        Ok(Response::new(pb::WhatIfResponse {
+            result_json: out.to_string(),
+        }))
     }
 
-    async fn plan_maintenance(&self, req: Request<pb::PlanMaintenanceRequest>) -> RpcResult<pb::MaintenancePlan> {
+    async fn plan_maintenance(
+        &self,
+        req: Request<pb::PlanMaintenanceRequest>,
+    ) -> RpcResult<pb::MaintenancePlan> {
         let r = req.into_inner();
         validate_fleet_id("fleet", &r.fleet).map_err(status_of)?;
         let plan = self
             .app
-            .plan_maintenance(&r.fleet, PlanRequest { horizon: r.horizon, window: r.window, capacity: r.capacity, risk_tolerance: r.risk_tolerance })
+            .plan_maintenance(
+                &r.fleet,
+                PlanRequest {
+                    horizon: r.horizon,
+                    window: r.window,
+                    capacity: r.capacity,
+                    risk_tolerance: r.risk_tolerance,
+                },
+            )
             .await
             .map_err(status_of)?;
         Ok(Response::new(pb::MaintenancePlan {
@@ -421,15 +605,27 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
                     deadline_window: u.deadline_window,
                 })
                 .collect(),
-            no_action: plan.no_action.into_iter().map(|(motor_id, risk)| pb::MotorRisk { motor_id, risk }).collect(),
+            no_action: plan
+                .no_action
+                .into_iter()
+                .map(|(motor_id, risk)| pb::MotorRisk { motor_id, risk })
+                .collect(),
             without_prognosis: plan.without_prognosis,
         }))
     }
 }
 
-fn filter_of(fleet: Option<String>, labels: &[String], include_retired: bool) -> Result<MotorFilter, AppError> {
+fn filter_of(
+    fleet: Option<String>,
+    labels: &[String],
+    include_retired: bool,
+) -> Result<MotorFilter, AppError> {
     if let Some(f) = &fleet {
         validate_fleet_id("fleet", f)?;
     }
-    Ok(MotorFilter { fleet_id: fleet, labels: parse_selector(labels)?, include_retired })
+    Ok(MotorFilter {
+        fleet_id: fleet,
+        labels: parse_selector(labels)?,
+        include_retired,
+    })
 }

@@ -58,10 +58,20 @@ impl IntoResponse for HttpError {
             // The cause goes to the log, never to the client.
             tracing::error!(error = %e, "request failed");
         }
-        let body = ErrorBody { error: ErrorDetail { kind: kind.as_str(), message: e.public_message(), field: e.field().map(str::to_owned) } };
+        let body = ErrorBody {
+            error: ErrorDetail {
+                kind: kind.as_str(),
+                message: e.public_message(),
+                field: e.field().map(str::to_owned),
+            },
+        };
         let mut resp = (status_of(kind), Json(body)).into_response();
-        if let AppError::Busy { retry_after_secs, .. } = e {
-            resp.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from(retry_after_secs));
+        if let AppError::Busy {
+            retry_after_secs, ..
+        } = e
+        {
+            resp.headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(retry_after_secs));
         }
         resp
     }

@@ -33,7 +33,12 @@ where
 
 /// True for `application/json` and `application/*+json`.
 pub fn is_json(content_type: &str) -> bool {
-    let mime = content_type.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+    let mime = content_type
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
     mime == "application/json" || (mime.starts_with("application/") && mime.ends_with("+json"))
 }
 
@@ -44,7 +49,11 @@ pub fn is_json(content_type: &str) -> bool {
 pub async fn read_body<S: Send + Sync>(req: Request, state: &S) -> Result<Bytes, HttpError> {
     Bytes::from_request(req, state).await.map_err(|rejection| {
         if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
-            AppError::TooLarge { what: "the request body".into(), limit: "the configured body limit".into() }.into()
+            AppError::TooLarge {
+                what: "the request body".into(),
+                limit: "the configured body limit".into(),
+            }
+            .into()
         } else {
             AppError::invalid("body", "the request body could not be read").into()
         }
@@ -70,14 +79,24 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, AppError> {
         }
         if inner.is_syntax() {
             // A lexical problem inside a value (a number out of f64 range, e.g. 1e999).
-            return AppError::invalid(path, format!("not a valid finite JSON value: {}", strip_position(&inner.to_string())));
+            return AppError::invalid(
+                path,
+                format!(
+                    "not a valid finite JSON value: {}",
+                    strip_position(&inner.to_string())
+                ),
+            );
         }
         let msg = inner.to_string();
         // serde reports a missing field on its parent; name the field itself.
         if let Some(rest) = msg.strip_prefix("missing field `")
             && let Some(name) = rest.split('`').next()
         {
-            let field = if path == "." { name.to_owned() } else { format!("{path}.{name}") };
+            let field = if path == "." {
+                name.to_owned()
+            } else {
+                format!("{path}.{name}")
+            };
             return AppError::invalid(field, "missing field");
         }
         AppError::invalid(path, strip_position(&msg))
@@ -97,7 +116,10 @@ fn strip_position(msg: &str) -> String {
 /// # Errors
 /// [`AppError::InvalidInput`] on `field`.
 pub fn parse_id(field: &str, s: &str) -> Result<i64, AppError> {
-    s.parse::<i64>().ok().filter(|v| *v > 0).ok_or_else(|| AppError::invalid(field, format!("{s:?} is not a positive integer id")))
+    s.parse::<i64>()
+        .ok()
+        .filter(|v| *v > 0)
+        .ok_or_else(|| AppError::invalid(field, format!("{s:?} is not a positive integer id")))
 }
 
 /// Query-string pairs, percent-decoded, in order (repeated keys kept).
@@ -120,7 +142,9 @@ fn percent_decode(s: &str) -> String {
         match bytes[i] {
             b'+' => out.push(b' '),
             b'%' if i + 2 < bytes.len() => {
-                let hex = std::str::from_utf8(&bytes[i + 1..i + 3]).ok().and_then(|h| u8::from_str_radix(h, 16).ok());
+                let hex = std::str::from_utf8(&bytes[i + 1..i + 3])
+                    .ok()
+                    .and_then(|h| u8::from_str_radix(h, 16).ok());
                 match hex {
                     Some(b) => {
                         out.push(b);
@@ -151,19 +175,33 @@ impl Query {
     /// [`AppError::InvalidInput`] naming the parameter.
     pub fn only(&self, known: &[&str]) -> Result<(), AppError> {
         match self.0.iter().find(|(k, _)| !known.contains(&k.as_str())) {
-            Some((k, _)) => Err(AppError::invalid(k.clone(), format!("unknown query parameter; expected one of {}", known.join(", ")))),
+            Some((k, _)) => Err(AppError::invalid(
+                k.clone(),
+                format!(
+                    "unknown query parameter; expected one of {}",
+                    known.join(", ")
+                ),
+            )),
             None => Ok(()),
         }
     }
 
     /// The last value of `key`.
     pub fn get(&self, key: &str) -> Option<&str> {
-        self.0.iter().rev().find(|(k, _)| k == key).map(|(_, v)| v.as_str())
+        self.0
+            .iter()
+            .rev()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.as_str())
     }
 
     /// All values of `key`.
     pub fn all(&self, key: &str) -> Vec<String> {
-        self.0.iter().filter(|(k, _)| k == key).map(|(_, v)| v.clone()).collect()
+        self.0
+            .iter()
+            .filter(|(k, _)| k == key)
+            .map(|(_, v)| v.clone())
+            .collect()
     }
 
     /// `key` parsed, or `default`.
@@ -173,7 +211,9 @@ impl Query {
     pub fn parse<T: std::str::FromStr>(&self, key: &str, default: T) -> Result<T, AppError> {
         match self.get(key) {
             None => Ok(default),
-            Some(v) => v.parse().map_err(|_| AppError::invalid(key, format!("{v:?} is not valid here"))),
+            Some(v) => v
+                .parse()
+                .map_err(|_| AppError::invalid(key, format!("{v:?} is not valid here"))),
         }
     }
 
@@ -182,7 +222,12 @@ impl Query {
     /// # Errors
     /// [`AppError::InvalidInput`] naming the parameter.
     pub fn parse_opt<T: std::str::FromStr>(&self, key: &str) -> Result<Option<T>, AppError> {
-        self.get(key).map(|v| v.parse().map_err(|_| AppError::invalid(key, format!("{v:?} is not valid here")))).transpose()
+        self.get(key)
+            .map(|v| {
+                v.parse()
+                    .map_err(|_| AppError::invalid(key, format!("{v:?} is not valid here")))
+            })
+            .transpose()
     }
 }
 
@@ -193,7 +238,10 @@ mod tests {
     #[test]
     fn query_decoding() {
         let q = Query::new(Some("label=site%3Dlab&label=role=wheel&limit=5&x+y=a+b"));
-        assert_eq!(q.all("label"), vec!["site=lab".to_owned(), "role=wheel".to_owned()]);
+        assert_eq!(
+            q.all("label"),
+            vec!["site=lab".to_owned(), "role=wheel".to_owned()]
+        );
         assert_eq!(q.parse("limit", 10u32).unwrap(), 5);
         assert_eq!(q.get("x y"), Some("a b"));
         assert_eq!(percent_decode("100%"), "100%");

@@ -33,7 +33,12 @@ pub async fn healthz(State(app): State<App>) -> HttpResult<Json<Value>> {
 /// Lists fleets.
 #[utoipa::path(get, path = "/v1/fleets", tag = "fleets", responses((status = 200, description = "Fleets by id", body = Vec<FleetView>)))]
 pub async fn list_fleets(State(app): State<App>) -> HttpResult<Json<Value>> {
-    let items: Vec<FleetView> = app.list_fleets().await?.into_iter().map(FleetView::from).collect();
+    let items: Vec<FleetView> = app
+        .list_fleets()
+        .await?
+        .into_iter()
+        .map(FleetView::from)
+        .collect();
     Ok(Json(json!({"items": items})))
 }
 
@@ -41,16 +46,27 @@ pub async fn list_fleets(State(app): State<App>) -> HttpResult<Json<Value>> {
 #[utoipa::path(put, path = "/v1/fleets/{fleet_id}", tag = "fleets", request_body = FleetBody,
     params(("fleet_id" = String, Path, description = "Fleet id: 1-64 of A-Z a-z 0-9 . _ -")),
     responses((status = 200, description = "The fleet", body = FleetView), (status = 400, description = "Bad id or labels", body = super::error::ErrorBody)))]
-pub async fn put_fleet(State(app): State<App>, Path(fleet_id): Path<String>, req: Request) -> HttpResult<Json<FleetView>> {
+pub async fn put_fleet(
+    State(app): State<App>,
+    Path(fleet_id): Path<String>,
+    req: Request,
+) -> HttpResult<Json<FleetView>> {
     let bytes = read_body(req, &()).await?;
-    let body: FleetBody = if bytes.iter().all(u8::is_ascii_whitespace) { FleetBody::default() } else { parse_json(&bytes)? };
+    let body: FleetBody = if bytes.iter().all(u8::is_ascii_whitespace) {
+        FleetBody::default()
+    } else {
+        parse_json(&bytes)?
+    };
     Ok(Json(app.put_fleet(&fleet_id, &body.labels).await?.into()))
 }
 
 /// Reads a fleet.
 #[utoipa::path(get, path = "/v1/fleets/{fleet_id}", tag = "fleets", params(("fleet_id" = String, Path, description = "Fleet id")),
     responses((status = 200, description = "The fleet", body = FleetView), (status = 404, description = "Unknown fleet", body = super::error::ErrorBody)))]
-pub async fn get_fleet(State(app): State<App>, Path(fleet_id): Path<String>) -> HttpResult<Json<FleetView>> {
+pub async fn get_fleet(
+    State(app): State<App>,
+    Path(fleet_id): Path<String>,
+) -> HttpResult<Json<FleetView>> {
     Ok(Json(app.get_fleet(&fleet_id).await?.into()))
 }
 
@@ -60,10 +76,18 @@ pub async fn get_fleet(State(app): State<App>, Path(fleet_id): Path<String>) -> 
 /// `auto_prognosis` fields.
 #[utoipa::path(post, path = "/v1/motors", tag = "motors", request_body(content = Object, description = "MOTOR.json + optional fleet, labels, auto_prognosis"),
     responses((status = 201, description = "Created", body = MotorView), (status = 400, description = "Bad document; `field` names the path", body = super::error::ErrorBody)))]
-pub async fn create_motor(State(app): State<App>, JsonBody(doc): JsonBody<Value>) -> HttpResult<Response> {
+pub async fn create_motor(
+    State(app): State<App>,
+    JsonBody(doc): JsonBody<Value>,
+) -> HttpResult<Response> {
     let m = app.create_motor(doc).await?;
     let location = format!("/v1/motors/{}", m.row.motor_id);
-    Ok((StatusCode::CREATED, [(header::LOCATION, location)], Json(MotorView::from(&*m))).into_response())
+    Ok((
+        StatusCode::CREATED,
+        [(header::LOCATION, location)],
+        Json(MotorView::from(&*m)),
+    )
+        .into_response())
 }
 
 fn motor_filter(q: &Query, fleet: Option<String>) -> Result<MotorFilter, AppError> {
@@ -71,7 +95,11 @@ fn motor_filter(q: &Query, fleet: Option<String>) -> Result<MotorFilter, AppErro
     if let Some(f) = &fleet_id {
         validate_fleet_id("fleet", f)?;
     }
-    Ok(MotorFilter { fleet_id, labels: parse_selector(&q.all("label"))?, include_retired: q.parse("include_retired", false)? })
+    Ok(MotorFilter {
+        fleet_id,
+        labels: parse_selector(&q.all("label"))?,
+        include_retired: q.parse("include_retired", false)?,
+    })
 }
 
 /// Lists motors (keyset paging by id).
@@ -81,20 +109,33 @@ fn motor_filter(q: &Query, fleet: Option<String>) -> Result<MotorFilter, AppErro
            ("include_retired" = Option<bool>, Query, description = "Default false"),
            ("after" = Option<i64>, Query, description = "Motor id cursor"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100")),
     responses((status = 200, description = "A page", body = MotorPage), (status = 400, description = "Bad parameter", body = super::error::ErrorBody)))]
-pub async fn list_motors(State(app): State<App>, RawQuery(raw): RawQuery) -> HttpResult<Json<MotorPage>> {
+pub async fn list_motors(
+    State(app): State<App>,
+    RawQuery(raw): RawQuery,
+) -> HttpResult<Json<MotorPage>> {
     let q = Query::new(raw.as_deref());
     q.only(&["fleet", "label", "include_retired", "after", "limit"])?;
     let filter = motor_filter(&q, None)?;
     let limit = q.parse("limit", 100u32)?;
-    let motors = app.list_motors(&filter, q.parse("after", 0i64)?, limit).await?;
-    let next_after = (motors.len() == limit as usize).then(|| motors.last().map(|m| m.motor_id)).flatten();
-    Ok(Json(MotorPage { items: motors.iter().map(MotorView::from).collect(), next_after }))
+    let motors = app
+        .list_motors(&filter, q.parse("after", 0i64)?, limit)
+        .await?;
+    let next_after = (motors.len() == limit as usize)
+        .then(|| motors.last().map(|m| m.motor_id))
+        .flatten();
+    Ok(Json(MotorPage {
+        items: motors.iter().map(MotorView::from).collect(),
+        next_after,
+    }))
 }
 
 /// Reads a motor.
 #[utoipa::path(get, path = "/v1/motors/{motor_id}", tag = "motors", params(("motor_id" = i64, Path, description = "Motor id")),
     responses((status = 200, description = "The motor", body = MotorView), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
-pub async fn get_motor(State(app): State<App>, Path(id): Path<String>) -> HttpResult<Json<MotorView>> {
+pub async fn get_motor(
+    State(app): State<App>,
+    Path(id): Path<String>,
+) -> HttpResult<Json<MotorView>> {
     let m = app.get_motor(parse_id("motor_id", &id)?).await?;
     Ok(Json(MotorView::from(&*m)))
 }
@@ -103,7 +144,10 @@ pub async fn get_motor(State(app): State<App>, Path(id): Path<String>) -> HttpRe
 #[utoipa::path(post, path = "/v1/motors/{motor_id}/retire", tag = "motors", params(("motor_id" = i64, Path, description = "Motor id")),
     responses((status = 200, description = "The retired motor", body = MotorView), (status = 404, description = "Unknown motor", body = super::error::ErrorBody),
               (status = 409, description = "Already retired", body = super::error::ErrorBody)))]
-pub async fn retire_motor(State(app): State<App>, Path(id): Path<String>) -> HttpResult<Json<MotorView>> {
+pub async fn retire_motor(
+    State(app): State<App>,
+    Path(id): Path<String>,
+) -> HttpResult<Json<MotorView>> {
     let m = app.retire_motor(parse_id("motor_id", &id)?).await?;
     Ok(Json(MotorView::from(&*m)))
 }
@@ -113,14 +157,26 @@ pub async fn retire_motor(State(app): State<App>, Path(id): Path<String>) -> Htt
 fn live_of(rul: Option<&Value>) -> Option<LiveRul> {
     let r = rul?;
     Some(LiveRul {
-        computed_at_cycle: r.get("current_cycle").and_then(Value::as_u64).and_then(|c| u32::try_from(c).ok()).unwrap_or(0),
+        computed_at_cycle: r
+            .get("current_cycle")
+            .and_then(Value::as_u64)
+            .and_then(|c| u32::try_from(c).ok())
+            .unwrap_or(0),
         system_rul: r.pointer("/system/rul").cloned().unwrap_or(Value::Null),
         system_eol: r.pointer("/system/eol").cloned().unwrap_or(Value::Null),
     })
 }
 
 fn input_of(b: CycleBody) -> CycleInput {
-    CycleInput { cycle: b.cycle, data: CycleData { dt: b.dt, voltage: b.voltage, current: b.current, speed: b.speed } }
+    CycleInput {
+        cycle: b.cycle,
+        data: CycleData {
+            dt: b.dt,
+            voltage: b.voltage,
+            current: b.current,
+            speed: b.speed,
+        },
+    }
 }
 
 fn batch_response(out: &UploadOutcome) -> Response {
@@ -131,7 +187,11 @@ fn batch_response(out: &UploadOutcome) -> Response {
         unchanged: out.cycles.len() - created,
         rul: live_of(out.rul.as_ref()),
     };
-    let status = if created > 0 { StatusCode::CREATED } else { StatusCode::OK };
+    let status = if created > 0 {
+        StatusCode::CREATED
+    } else {
+        StatusCode::OK
+    };
     (status, Json(body)).into_response()
 }
 
@@ -148,32 +208,77 @@ fn batch_response(out: &UploadOutcome) -> Response {
               (status = 404, description = "Unknown motor", body = super::error::ErrorBody),
               (status = 409, description = "Cycle stored with different samples, or motor retired", body = super::error::ErrorBody),
               (status = 413, description = "Body over the limit", body = super::error::ErrorBody)))]
-pub async fn upload_cycles(State(app): State<App>, Path(id): Path<String>, headers: HeaderMap, req: Request) -> HttpResult<Response> {
+pub async fn upload_cycles(
+    State(app): State<App>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    req: Request,
+) -> HttpResult<Response> {
     let motor_id = parse_id("motor_id", &id)?;
-    let ct = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("application/json").to_owned();
-    let mime = ct.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+    let ct = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("application/json")
+        .to_owned();
+    let mime = ct
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
     let bytes = read_body(req, &()).await?;
     if mime == "text/csv" {
-        let text = std::str::from_utf8(&bytes).map_err(|_| AppError::invalid("body", "the CSV is not UTF-8"))?;
+        let text = std::str::from_utf8(&bytes)
+            .map_err(|_| AppError::invalid("body", "the CSV is not UTF-8"))?;
         let cycles = numerics::parse_cycles_csv(text)?;
-        let inputs = cycles.into_iter().map(|(cycle, data)| CycleInput { cycle, data }).collect();
-        let out = app.upload_cycles(motor_id, inputs, FieldPrefix::Batch).await?;
+        let inputs = cycles
+            .into_iter()
+            .map(|(cycle, data)| CycleInput { cycle, data })
+            .collect();
+        let out = app
+            .upload_cycles(motor_id, inputs, FieldPrefix::Batch)
+            .await?;
         return Ok(batch_response(&out));
     }
     if !is_json(&ct) {
-        return Err(HttpError(AppError::invalid("content-type", "expected application/json or text/csv")));
+        return Err(HttpError(AppError::invalid(
+            "content-type",
+            "expected application/json or text/csv",
+        )));
     }
     let first = bytes.iter().find(|b| !b.is_ascii_whitespace()).copied();
     if first == Some(b'[') {
         let bodies: Vec<CycleBody> = parse_json(&bytes)?;
-        let out = app.upload_cycles(motor_id, bodies.into_iter().map(input_of).collect(), FieldPrefix::Batch).await?;
+        let out = app
+            .upload_cycles(
+                motor_id,
+                bodies.into_iter().map(input_of).collect(),
+                FieldPrefix::Batch,
+            )
+            .await?;
         return Ok(batch_response(&out));
     }
     let body: CycleBody = parse_json(&bytes)?;
-    let out = app.upload_cycles(motor_id, vec![input_of(body)], FieldPrefix::None).await?;
-    let cycle = out.cycles.first().ok_or_else(|| AppError::internal("empty upload result"))?;
-    let status = if cycle.created { StatusCode::CREATED } else { StatusCode::OK };
-    Ok((status, Json(SingleUpload { cycle: cycle.into(), rul: live_of(out.rul.as_ref()) })).into_response())
+    let out = app
+        .upload_cycles(motor_id, vec![input_of(body)], FieldPrefix::None)
+        .await?;
+    let cycle = out
+        .cycles
+        .first()
+        .ok_or_else(|| AppError::internal("empty upload result"))?;
+    let status = if cycle.created {
+        StatusCode::CREATED
+    } else {
+        StatusCode::OK
+    };
+    Ok((
+        status,
+        Json(SingleUpload {
+            cycle: cycle.into(),
+            rul: live_of(out.rul.as_ref()),
+        }),
+    )
+        .into_response())
 }
 
 /// Components (initial, threshold) of the latest prognosis, for health indices.
@@ -182,7 +287,12 @@ async fn components_of(app: &App, motor_id: i64) -> Option<BTreeMap<String, (f64
     let list = rul.result.get("components")?.as_array()?;
     Some(
         list.iter()
-            .filter_map(|c| Some((c.get("parameter")?.as_str()?.to_owned(), (c.get("initial")?.as_f64()?, c.get("threshold")?.as_f64()?))))
+            .filter_map(|c| {
+                Some((
+                    c.get("parameter")?.as_str()?.to_owned(),
+                    (c.get("initial")?.as_f64()?, c.get("threshold")?.as_f64()?),
+                ))
+            })
             .collect(),
     )
 }
@@ -192,20 +302,28 @@ async fn components_of(app: &App, motor_id: i64) -> Option<BTreeMap<String, (f64
     params(("motor_id" = i64, Path, description = "Motor id"), ("after" = Option<u32>, Query, description = "Cycle cursor"),
            ("limit" = Option<u32>, Query, description = "1..=1000, default 100")),
     responses((status = 200, description = "A page, by cycle", body = EstimatePage), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
-pub async fn list_estimates(State(app): State<App>, Path(id): Path<String>, RawQuery(raw): RawQuery) -> HttpResult<Json<EstimatePage>> {
+pub async fn list_estimates(
+    State(app): State<App>,
+    Path(id): Path<String>,
+    RawQuery(raw): RawQuery,
+) -> HttpResult<Json<EstimatePage>> {
     let motor_id = parse_id("motor_id", &id)?;
     let q = Query::new(raw.as_deref());
     q.only(&["after", "limit"])?;
     let limit = q.parse("limit", 100u32)?;
-    let page = app.list_estimates(motor_id, q.parse_opt("after")?, limit).await?;
+    let page = app
+        .list_estimates(motor_id, q.parse_opt("after")?, limit)
+        .await?;
     let components = components_of(&app, motor_id).await;
     let mut items = Vec::with_capacity(page.len());
     for e in &page {
-        let est: numerics::CycleEstimate =
-            serde_json::from_value(e.estimate.clone()).map_err(|err| AppError::internal(format!("stored estimate: {err}")))?;
+        let est: numerics::CycleEstimate = serde_json::from_value(e.estimate.clone())
+            .map_err(|err| AppError::internal(format!("stored estimate: {err}")))?;
         items.push(EstimateView::new(e.cycle, &est, components.as_ref()));
     }
-    let next_after = (page.len() == limit as usize).then(|| page.last().map(|e| e.cycle)).flatten();
+    let next_after = (page.len() == limit as usize)
+        .then(|| page.last().map(|e| e.cycle))
+        .flatten();
     Ok(Json(EstimatePage { items, next_after }))
 }
 
@@ -218,24 +336,48 @@ pub async fn list_estimates(State(app): State<App>, Path(id): Path<String>, RawQ
               (status = 404, description = "Unknown motor", body = super::error::ErrorBody),
               (status = 422, description = "No cycles to fit", body = super::error::ErrorBody),
               (status = 503, description = "Queue full (Retry-After)", body = super::error::ErrorBody)))]
-pub async fn start_prognosis(State(app): State<App>, Path(id): Path<String>, req: Request) -> HttpResult<Response> {
+pub async fn start_prognosis(
+    State(app): State<App>,
+    Path(id): Path<String>,
+    req: Request,
+) -> HttpResult<Response> {
     let motor_id = parse_id("motor_id", &id)?;
     let bytes = read_body(req, &()).await?;
-    let body: PrognosisRequest = if bytes.iter().all(u8::is_ascii_whitespace) { PrognosisRequest::default() } else { parse_json(&bytes)? };
+    let body: PrognosisRequest = if bytes.iter().all(u8::is_ascii_whitespace) {
+        PrognosisRequest::default()
+    } else {
+        parse_json(&bytes)?
+    };
     let job = app.start_prognosis(motor_id, body).await?;
     let location = format!("/v1/jobs/{}", job.job_id);
-    Ok((StatusCode::ACCEPTED, [(header::LOCATION, location)], Json(JobCreated { job_id: job.job_id, status: job.status.as_str() })).into_response())
+    Ok((
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, location)],
+        Json(JobCreated {
+            job_id: job.job_id,
+            status: job.status.as_str(),
+        }),
+    )
+        .into_response())
 }
 
 /// Lists a motor's jobs, newest first.
 #[utoipa::path(get, path = "/v1/motors/{motor_id}/prognoses", tag = "prognosis",
     params(("motor_id" = i64, Path, description = "Motor id"), ("limit" = Option<u32>, Query, description = "1..=1000, default 20")),
     responses((status = 200, description = "Jobs", body = JobList), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
-pub async fn list_jobs(State(app): State<App>, Path(id): Path<String>, RawQuery(raw): RawQuery) -> HttpResult<Json<JobList>> {
+pub async fn list_jobs(
+    State(app): State<App>,
+    Path(id): Path<String>,
+    RawQuery(raw): RawQuery,
+) -> HttpResult<Json<JobList>> {
     let q = Query::new(raw.as_deref());
     q.only(&["limit"])?;
-    let jobs = app.list_jobs(parse_id("motor_id", &id)?, q.parse("limit", 20u32)?).await?;
-    Ok(Json(JobList { items: jobs.into_iter().map(JobView::from).collect() }))
+    let jobs = app
+        .list_jobs(parse_id("motor_id", &id)?, q.parse("limit", 20u32)?)
+        .await?;
+    Ok(Json(JobList {
+        items: jobs.into_iter().map(JobView::from).collect(),
+    }))
 }
 
 /// Reads a job: status, progress, and the prognosis document once succeeded.
@@ -249,7 +391,10 @@ pub async fn get_job(State(app): State<App>, Path(id): Path<String>) -> HttpResu
 #[utoipa::path(post, path = "/v1/jobs/{job_id}/cancel", tag = "prognosis", params(("job_id" = i64, Path, description = "Job id")),
     responses((status = 200, description = "The job after the request", body = JobView), (status = 404, description = "Unknown job", body = super::error::ErrorBody),
               (status = 409, description = "Already finished", body = super::error::ErrorBody)))]
-pub async fn cancel_job(State(app): State<App>, Path(id): Path<String>) -> HttpResult<Json<JobView>> {
+pub async fn cancel_job(
+    State(app): State<App>,
+    Path(id): Path<String>,
+) -> HttpResult<Json<JobView>> {
     Ok(Json(app.cancel_job(parse_id("job_id", &id)?).await?.into()))
 }
 
@@ -265,7 +410,11 @@ pub async fn get_rul(State(app): State<App>, Path(id): Path<String>) -> HttpResu
 
 async fn rul_list(app: &App, raw: Option<&str>, fleet: Option<String>) -> HttpResult<Json<Value>> {
     let q = Query::new(raw);
-    q.only(&if fleet.is_some() { vec!["label", "include_retired", "limit"] } else { vec!["fleet", "label", "include_retired", "limit"] })?;
+    q.only(&if fleet.is_some() {
+        vec!["label", "include_retired", "limit"]
+    } else {
+        vec!["fleet", "label", "include_retired", "limit"]
+    })?;
     let filter = motor_filter(&q, fleet)?;
     let items = app.list_rul(&filter, q.parse("limit", 100u32)?).await?;
     Ok(Json(json!({"items": items})))
@@ -285,7 +434,11 @@ pub async fn list_rul(State(app): State<App>, RawQuery(raw): RawQuery) -> HttpRe
     params(("fleet_id" = String, Path, description = "Fleet id"), ("label" = Option<String>, Query, description = "key=value; repeat to AND"),
            ("include_retired" = Option<bool>, Query, description = "Default false"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100")),
     responses((status = 200, description = "Ordered by system RUL lower bound", body = RulList), (status = 404, description = "Unknown fleet", body = super::error::ErrorBody)))]
-pub async fn fleet_rul(State(app): State<App>, Path(fleet_id): Path<String>, RawQuery(raw): RawQuery) -> HttpResult<Json<Value>> {
+pub async fn fleet_rul(
+    State(app): State<App>,
+    Path(fleet_id): Path<String>,
+    RawQuery(raw): RawQuery,
+) -> HttpResult<Json<Value>> {
     rul_list(&app, raw.as_deref(), Some(fleet_id)).await
 }
 
@@ -296,7 +449,11 @@ pub async fn fleet_rul(State(app): State<App>, Path(fleet_id): Path<String>, Raw
               (status = 400, description = "Unknown health parameter or mode", body = super::error::ErrorBody),
               (status = 404, description = "Unknown motor", body = super::error::ErrorBody),
               (status = 422, description = "No finished prognosis", body = super::error::ErrorBody)))]
-pub async fn what_if(State(app): State<App>, Path(id): Path<String>, JsonBody(body): JsonBody<WhatIfRequest>) -> HttpResult<Json<Value>> {
+pub async fn what_if(
+    State(app): State<App>,
+    Path(id): Path<String>,
+    JsonBody(body): JsonBody<WhatIfRequest>,
+) -> HttpResult<Json<Value>> {
     Ok(Json(app.what_if(parse_id("motor_id", &id)?, body).await?))
 }
 

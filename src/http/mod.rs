@@ -48,7 +48,10 @@ pub struct HttpLimits {
 
 impl Default for HttpLimits {
     fn default() -> Self {
-        Self { body_limit: 16 * 1024 * 1024, request_timeout: Duration::from_secs(120) }
+        Self {
+            body_limit: 16 * 1024 * 1024,
+            request_timeout: Duration::from_secs(120),
+        }
     }
 }
 
@@ -87,20 +90,29 @@ pub fn router(app: App, limits: &HttpLimits) -> Router {
         .route("/v1/fleets", get(h::list_fleets))
         .route("/v1/fleets/{fleet_id}", get(h::get_fleet).put(h::put_fleet))
         .route("/v1/fleets/{fleet_id}/rul", get(h::fleet_rul))
-        .route("/v1/fleets/{fleet_id}/maintenance-plan", post(h::plan_maintenance))
+        .route(
+            "/v1/fleets/{fleet_id}/maintenance-plan",
+            post(h::plan_maintenance),
+        )
         .route("/v1/motors", post(h::create_motor).get(h::list_motors))
         .route("/v1/motors/{motor_id}", get(h::get_motor))
         .route("/v1/motors/{motor_id}/retire", post(h::retire_motor))
         .route("/v1/motors/{motor_id}/cycles", post(h::upload_cycles))
         .route("/v1/motors/{motor_id}/estimates", get(h::list_estimates))
-        .route("/v1/motors/{motor_id}/prognoses", post(h::start_prognosis).get(h::list_jobs))
+        .route(
+            "/v1/motors/{motor_id}/prognoses",
+            post(h::start_prognosis).get(h::list_jobs),
+        )
         .route("/v1/jobs/{job_id}", get(h::get_job))
         .route("/v1/jobs/{job_id}/cancel", post(h::cancel_job))
         .route("/v1/motors/{motor_id}/rul", get(h::get_rul))
         .route("/v1/rul", get(h::list_rul))
         .route("/v1/motors/{motor_id}/what-if", post(h::what_if))
         .method_not_allowed_fallback(|| async {
-            error::HttpError(AppError::invalid("method", "this method is not allowed on this path"))
+            error::HttpError(AppError::invalid(
+                "method",
+                "this method is not allowed on this path",
+            ))
         })
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(limits.body_limit))
@@ -108,6 +120,9 @@ pub fn router(app: App, limits: &HttpLimits) -> Router {
     Router::new()
         .merge(SwaggerUi::new("/swagger-ui").url("/v1/openapi.json", ApiDoc::openapi()))
         .merge(api)
-        .layer(TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, limits.request_timeout))
+        .layer(TimeoutLayer::with_status_code(
+            StatusCode::REQUEST_TIMEOUT,
+            limits.request_timeout,
+        ))
         .layer(TraceLayer::new_for_http())
 }

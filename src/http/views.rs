@@ -24,7 +24,12 @@ pub struct FleetView {
 
 impl From<Fleet> for FleetView {
     fn from(f: Fleet) -> Self {
-        Self { fleet_id: f.fleet_id, labels: f.labels, motors: f.motors, created_at: f.created_at }
+        Self {
+            fleet_id: f.fleet_id,
+            labels: f.labels,
+            motors: f.motors,
+            created_at: f.created_at,
+        }
     }
 }
 
@@ -114,13 +119,29 @@ pub struct EstimateView {
     pub health_index: Option<BTreeMap<String, f64>>,
 }
 
-fn health_of(h: &BTreeMap<crate::core::physics::HealthParameter, MeanStd>) -> BTreeMap<String, MeanStdView> {
-    h.iter().map(|(k, v)| (k.as_str().to_owned(), MeanStdView { mean: v.mean, std: v.std })).collect()
+fn health_of(
+    h: &BTreeMap<crate::core::physics::HealthParameter, MeanStd>,
+) -> BTreeMap<String, MeanStdView> {
+    h.iter()
+        .map(|(k, v)| {
+            (
+                k.as_str().to_owned(),
+                MeanStdView {
+                    mean: v.mean,
+                    std: v.std,
+                },
+            )
+        })
+        .collect()
 }
 
 impl EstimateView {
     /// From a stored estimate, with health indices from `components` (initial, threshold).
-    pub fn new(cycle: u32, e: &CycleEstimate, components: Option<&BTreeMap<String, (f64, f64)>>) -> Self {
+    pub fn new(
+        cycle: u32,
+        e: &CycleEstimate,
+        components: Option<&BTreeMap<String, (f64, f64)>>,
+    ) -> Self {
         let health_index = components.map(|c| {
             e.health
                 .iter()
@@ -131,7 +152,12 @@ impl EstimateView {
                 })
                 .collect()
         });
-        Self { cycle, health: health_of(&e.health), performance: e.performance, health_index }
+        Self {
+            cycle,
+            health: health_of(&e.health),
+            performance: e.performance,
+            health_index,
+        }
     }
 }
 
@@ -163,7 +189,10 @@ pub struct UploadedCycle {
 
 impl From<&CycleResult> for UploadedCycle {
     fn from(r: &CycleResult) -> Self {
-        Self { estimate: EstimateView::new(r.cycle, &r.estimate, None), created: r.created }
+        Self {
+            estimate: EstimateView::new(r.cycle, &r.estimate, None),
+            created: r.created,
+        }
     }
 }
 

@@ -13,10 +13,15 @@ pub fn encode_f64s(values: &[f64]) -> Vec<u8> {
 
 /// Decodes little-endian f64 bytes; `None` if the length is not a multiple of 8.
 pub fn decode_f64s(bytes: &[u8]) -> Option<Vec<f64>> {
-    if bytes.len() % 8 != 0 {
+    if !bytes.len().is_multiple_of(8) {
         return None;
     }
-    Some(bytes.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect())
+    Some(
+        bytes
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+            .collect(),
+    )
 }
 
 #[cfg(test)]
@@ -29,7 +34,10 @@ mod tests {
         let b = encode_f64s(&v);
         assert_eq!(b.len(), 48);
         let back = decode_f64s(&b).unwrap();
-        assert_eq!(back.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), v.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+        assert_eq!(
+            back.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            v.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        );
         assert!(decode_f64s(&b[..7]).is_none());
     }
 }

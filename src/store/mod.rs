@@ -11,7 +11,9 @@ mod blob;
 pub use blob::{decode_f64s, encode_f64s};
 
 use serde_json::Value;
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteRow, SqliteSynchronous};
+use sqlx::sqlite::{
+    SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteRow, SqliteSynchronous,
+};
 use sqlx::{Row, SqlitePool};
 use std::collections::BTreeMap;
 use std::str::FromStr;
@@ -173,9 +175,15 @@ impl JobStatus {
 
     /// Parses the stored name.
     pub fn parse(s: &str) -> Option<Self> {
-        [Self::Queued, Self::Running, Self::Succeeded, Self::Failed, Self::Cancelled]
-            .into_iter()
-            .find(|x| x.as_str() == s)
+        [
+            Self::Queued,
+            Self::Running,
+            Self::Succeeded,
+            Self::Failed,
+            Self::Cancelled,
+        ]
+        .into_iter()
+        .find(|x| x.as_str() == s)
     }
 
     /// True for succeeded, failed and cancelled.
@@ -285,11 +293,17 @@ fn json_text(v: &Value) -> String {
 }
 
 fn parse_json(what: &'static str, s: &str) -> Result<Value, StoreError> {
-    serde_json::from_str(s).map_err(|e| StoreError::Corrupt { what, reason: e.to_string() })
+    serde_json::from_str(s).map_err(|e| StoreError::Corrupt {
+        what,
+        reason: e.to_string(),
+    })
 }
 
 fn parse_labels(s: &str) -> Result<Labels, StoreError> {
-    serde_json::from_str(s).map_err(|e| StoreError::Corrupt { what: "labels", reason: e.to_string() })
+    serde_json::from_str(s).map_err(|e| StoreError::Corrupt {
+        what: "labels",
+        reason: e.to_string(),
+    })
 }
 
 fn labels_text(l: &Labels) -> String {
@@ -297,7 +311,10 @@ fn labels_text(l: &Labels) -> String {
 }
 
 fn cycle_u32(v: i64) -> Result<u32, StoreError> {
-    u32::try_from(v).map_err(|_| StoreError::Corrupt { what: "cycle", reason: format!("{v} out of range") })
+    u32::try_from(v).map_err(|_| StoreError::Corrupt {
+        what: "cycle",
+        reason: format!("{v} out of range"),
+    })
 }
 
 fn unique_to_duplicate(what: &'static str) -> impl Fn(sqlx::Error) -> StoreError {
@@ -328,10 +345,16 @@ fn job_from_row(r: &SqliteRow) -> Result<Job, StoreError> {
     Ok(Job {
         job_id: r.try_get("job_id")?,
         motor_id: r.try_get("motor_id")?,
-        status: JobStatus::parse(&status).ok_or(StoreError::Corrupt { what: "job.status", reason: status })?,
+        status: JobStatus::parse(&status).ok_or(StoreError::Corrupt {
+            what: "job.status",
+            reason: status,
+        })?,
         progress: r.try_get("progress")?,
         params: parse_json("job.params", &r.try_get::<String, _>("params")?)?,
-        result: r.try_get::<Option<String>, _>("result")?.map(|s| parse_json("job.result", &s)).transpose()?,
+        result: r
+            .try_get::<Option<String>, _>("result")?
+            .map(|s| parse_json("job.result", &s))
+            .transpose()?,
         error: r.try_get("error")?,
         attempts: r.try_get("attempts")?,
         cancel_requested: r.try_get::<i64, _>("cancel_requested")? != 0,
@@ -344,7 +367,9 @@ fn job_from_row(r: &SqliteRow) -> Result<Job, StoreError> {
 /// `labels` JSON object contains every pair of `wanted` (checked in Rust: label filters are
 /// small and the candidate set is already narrowed by fleet).
 fn labels_match(motor: &Labels, fleet: &Labels, wanted: &Labels) -> bool {
-    wanted.iter().all(|(k, v)| motor.get(k).or_else(|| fleet.get(k)) == Some(v))
+    wanted
+        .iter()
+        .all(|(k, v)| motor.get(k).or_else(|| fleet.get(k)) == Some(v))
 }
 
 impl Store {
@@ -365,7 +390,10 @@ impl Store {
             .acquire_timeout(Duration::from_secs(30))
             .connect_with(options.clone())
             .await?;
-        sqlx::migrate!("./migrations").run(&writer).await.map_err(|e| StoreError::Sqlx(e.into()))?;
+        sqlx::migrate!("./migrations")
+            .run(&writer)
+            .await
+            .map_err(|e| StoreError::Sqlx(e.into()))?;
         let pool = SqlitePoolOptions::new()
             .max_connections(max_connections.max(1))
             .acquire_timeout(Duration::from_secs(10))
@@ -401,7 +429,9 @@ impl Store {
             .bind(labels_text(labels))
             .execute(&self.writer)
             .await?;
-        self.get_fleet(fleet_id).await?.ok_or(StoreError::Sqlx(sqlx::Error::RowNotFound))
+        self.get_fleet(fleet_id)
+            .await?
+            .ok_or(StoreError::Sqlx(sqlx::Error::RowNotFound))
     }
 
     /// One fleet.
@@ -442,10 +472,12 @@ impl Store {
     pub async fn insert_motor(&self, m: &NewMotor) -> Result<Motor, StoreError> {
         let mut tx = self.writer.begin().await?;
         if let Some(f) = &m.fleet_id {
-            sqlx::query("insert into fleet (fleet_id) values (?1) on conflict (fleet_id) do nothing")
-                .bind(f)
-                .execute(&mut *tx)
-                .await?;
+            sqlx::query(
+                "insert into fleet (fleet_id) values (?1) on conflict (fleet_id) do nothing",
+            )
+            .bind(f)
+            .execute(&mut *tx)
+            .await?;
         }
         let row = sqlx::query(
             "insert into motor (fleet_id, name, spec, labels, auto_prognosis) values (?1, ?2, ?3, ?4, ?5) \
@@ -478,11 +510,21 @@ impl Store {
     ///
     /// # Errors
     /// Database errors.
-    pub async fn list_motors(&self, filter: &MotorFilter, after: i64, limit: u32) -> Result<Vec<Motor>, StoreError> {
+    pub async fn list_motors(
+        &self,
+        filter: &MotorFilter,
+        after: i64,
+        limit: u32,
+    ) -> Result<Vec<Motor>, StoreError> {
         // Label filtering happens in Rust, so page by scanning until `limit` matches.
         let mut out = Vec::new();
         let mut cursor = after;
-        let fleets: BTreeMap<String, Labels> = self.list_fleets().await?.into_iter().map(|f| (f.fleet_id, f.labels)).collect();
+        let fleets: BTreeMap<String, Labels> = self
+            .list_fleets()
+            .await?
+            .into_iter()
+            .map(|f| (f.fleet_id, f.labels))
+            .collect();
         loop {
             let rows = sqlx::query(
                 "select motor_id, fleet_id, name, spec, labels, auto_prognosis, created_at, retired_at from motor \
@@ -501,7 +543,11 @@ impl Store {
                 let m = motor_from_row(r)?;
                 cursor = m.motor_id;
                 let empty = Labels::new();
-                let fl = m.fleet_id.as_ref().and_then(|f| fleets.get(f)).unwrap_or(&empty);
+                let fl = m
+                    .fleet_id
+                    .as_ref()
+                    .and_then(|f| fleets.get(f))
+                    .unwrap_or(&empty);
                 if labels_match(&m.labels, fl, &filter.labels) {
                     out.push(m);
                     if out.len() >= limit as usize {
@@ -567,7 +613,13 @@ impl Store {
                 current: r.try_get("current")?,
                 speed: r.try_get("speed")?,
             };
-            out.insert(cycle, (samples, parse_json("cycle.estimate", &r.try_get::<String, _>("estimate")?)?));
+            out.insert(
+                cycle,
+                (
+                    samples,
+                    parse_json("cycle.estimate", &r.try_get::<String, _>("estimate")?)?,
+                ),
+            );
         }
         Ok(out)
     }
@@ -580,7 +632,11 @@ impl Store {
     /// # Errors
     /// [`StoreError::CycleConflict`] if a cycle is stored with different samples; nothing is
     /// written then.
-    pub async fn store_cycles(&self, motor_id: i64, cycles: &[NewCycle]) -> Result<Vec<Option<Value>>, StoreError> {
+    pub async fn store_cycles(
+        &self,
+        motor_id: i64,
+        cycles: &[NewCycle],
+    ) -> Result<Vec<Option<Value>>, StoreError> {
         // A single cycle is one INSERT in autocommit mode (atomic by itself): one round trip
         // to the writer, the upload hot path. Batches share one transaction, which sqlx rolls
         // back if it is dropped unfinished.
@@ -595,7 +651,11 @@ impl Store {
     }
 }
 
-async fn store_cycles_on(conn: &mut sqlx::SqliteConnection, motor_id: i64, cycles: &[NewCycle]) -> Result<Vec<Option<Value>>, StoreError> {
+async fn store_cycles_on(
+    conn: &mut sqlx::SqliteConnection,
+    motor_id: i64,
+    cycles: &[NewCycle],
+) -> Result<Vec<Option<Value>>, StoreError> {
     {
         let mut out = Vec::with_capacity(cycles.len());
         for (index, c) in cycles.iter().enumerate() {
@@ -633,22 +693,31 @@ async fn store_cycles_on(conn: &mut sqlx::SqliteConnection, motor_id: i64, cycle
                 && row.try_get::<Vec<u8>, _>("speed")? == s.speed;
             if !same {
                 // The caller rolls the batch back: nothing of it is written.
-                return Err(StoreError::CycleConflict { index, cycle: s.cycle });
+                return Err(StoreError::CycleConflict {
+                    index,
+                    cycle: s.cycle,
+                });
             }
-            out.push(Some(parse_json("cycle.estimate", &row.try_get::<String, _>("estimate")?)?));
+            out.push(Some(parse_json(
+                "cycle.estimate",
+                &row.try_get::<String, _>("estimate")?,
+            )?));
         }
         Ok(out)
     }
 }
 
 impl Store {
-
     /// Inserts cycles and their estimates in one transaction: all or nothing.
     ///
     /// # Errors
     /// [`StoreError::Duplicate`] if a cycle already exists (a concurrent upload won the race);
     /// nothing is written then.
-    pub async fn insert_cycles(&self, motor_id: i64, cycles: &[NewCycle]) -> Result<(), StoreError> {
+    pub async fn insert_cycles(
+        &self,
+        motor_id: i64,
+        cycles: &[NewCycle],
+    ) -> Result<(), StoreError> {
         let mut tx = self.writer.begin().await?;
         for c in cycles {
             let s = &c.samples;
@@ -677,7 +746,12 @@ impl Store {
     ///
     /// # Errors
     /// Database errors.
-    pub async fn list_estimates(&self, motor_id: i64, after: Option<u32>, limit: u32) -> Result<Vec<StoredEstimate>, StoreError> {
+    pub async fn list_estimates(
+        &self,
+        motor_id: i64,
+        after: Option<u32>,
+        limit: u32,
+    ) -> Result<Vec<StoredEstimate>, StoreError> {
         let rows = sqlx::query("select cycle, estimate from cycle where motor_id = ?1 and cycle > ?2 order by cycle limit ?3")
             .bind(motor_id)
             .bind(after.map_or(-1, i64::from))
@@ -699,8 +773,10 @@ impl Store {
     /// # Errors
     /// Database errors.
     pub async fn last_cycle(&self, motor_id: i64) -> Result<Option<u32>, StoreError> {
-        let v: Option<i64> =
-            sqlx::query_scalar("select max(cycle) from cycle where motor_id = ?1").bind(motor_id).fetch_one(&self.pool).await?;
+        let v: Option<i64> = sqlx::query_scalar("select max(cycle) from cycle where motor_id = ?1")
+            .bind(motor_id)
+            .fetch_one(&self.pool)
+            .await?;
         v.map(cycle_u32).transpose()
     }
 
@@ -710,7 +786,12 @@ impl Store {
     ///
     /// # Errors
     /// [`StoreError::QueueFull`].
-    pub async fn create_job(&self, motor_id: i64, params: &Value, capacity: u32) -> Result<Job, StoreError> {
+    pub async fn create_job(
+        &self,
+        motor_id: i64,
+        params: &Value,
+        capacity: u32,
+    ) -> Result<Job, StoreError> {
         // The count and the insert share one write transaction (BEGIN IMMEDIATE semantics are
         // not needed: SQLite serialises writers and the insert re-checks under the lock).
         let mut tx = self.writer.begin().await?;
@@ -728,7 +809,9 @@ impl Store {
         };
         let job_id: i64 = row.try_get("job_id")?;
         tx.commit().await?;
-        self.get_job(job_id).await?.ok_or(StoreError::Sqlx(sqlx::Error::RowNotFound))
+        self.get_job(job_id)
+            .await?
+            .ok_or(StoreError::Sqlx(sqlx::Error::RowNotFound))
     }
 
     /// One job.
@@ -823,7 +906,16 @@ impl Store {
             .bind(json_text(posterior))
             .execute(&mut *tx)
             .await?;
-        upsert_rul(&mut tx, job.motor_id, RulSource::Job, Some(job.job_id), current_cycle, rul_lower, result).await?;
+        upsert_rul(
+            &mut tx,
+            job.motor_id,
+            RulSource::Job,
+            Some(job.job_id),
+            current_cycle,
+            rul_lower,
+            result,
+        )
+        .await?;
         tx.commit().await?;
         Ok(true)
     }
@@ -832,7 +924,12 @@ impl Store {
     ///
     /// # Errors
     /// Database errors.
-    pub async fn finish_job(&self, job_id: i64, status: JobStatus, error: Option<&str>) -> Result<(), StoreError> {
+    pub async fn finish_job(
+        &self,
+        job_id: i64,
+        status: JobStatus,
+        error: Option<&str>,
+    ) -> Result<(), StoreError> {
         sqlx::query(
             "update job set status = ?2, error = ?3, finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') \
              where job_id = ?1 and status in ('running', 'queued')",
@@ -871,7 +968,10 @@ impl Store {
         )
         .execute(&mut *tx)
         .await?;
-        let r = sqlx::query("update job set status = 'queued', progress = 0 where status = 'running'").execute(&mut *tx).await?;
+        let r =
+            sqlx::query("update job set status = 'queued', progress = 0 where status = 'running'")
+                .execute(&mut *tx)
+                .await?;
         tx.commit().await?;
         Ok(r.rows_affected())
     }
@@ -904,10 +1004,11 @@ impl Store {
     /// # Errors
     /// Database errors.
     pub async fn is_cancel_requested(&self, job_id: i64) -> Result<bool, StoreError> {
-        let v: Option<i64> = sqlx::query_scalar("select cancel_requested from job where job_id = ?1")
-            .bind(job_id)
-            .fetch_optional(&self.pool)
-            .await?;
+        let v: Option<i64> =
+            sqlx::query_scalar("select cancel_requested from job where job_id = ?1")
+                .bind(job_id)
+                .fetch_optional(&self.pool)
+                .await?;
         Ok(v.unwrap_or(1) != 0)
     }
 
@@ -933,8 +1034,12 @@ impl Store {
     /// Database errors.
     pub async fn get_posterior(&self, job_id: i64) -> Result<Option<Value>, StoreError> {
         let text: Option<String> =
-            sqlx::query_scalar("select posterior from posterior where job_id = ?1").bind(job_id).fetch_optional(&self.pool).await?;
-        text.map(|t| parse_json("posterior.posterior", &t)).transpose()
+            sqlx::query_scalar("select posterior from posterior where job_id = ?1")
+                .bind(job_id)
+                .fetch_optional(&self.pool)
+                .await?;
+        text.map(|t| parse_json("posterior.posterior", &t))
+            .transpose()
     }
 
     // ---------------------------------------------------------------- RUL and live filter
@@ -961,7 +1066,16 @@ impl Store {
         .execute(&mut *tx)
         .await?;
         if let Some((result, lower)) = rul {
-            upsert_rul(&mut tx, motor_id, RulSource::Live, None, last_cycle, lower, result).await?;
+            upsert_rul(
+                &mut tx,
+                motor_id,
+                RulSource::Live,
+                None,
+                last_cycle,
+                lower,
+                result,
+            )
+            .await?;
         }
         tx.commit().await?;
         Ok(())
@@ -976,8 +1090,13 @@ impl Store {
             .bind(motor_id)
             .fetch_optional(&self.pool)
             .await?;
-        row.map(|r| Ok((cycle_u32(r.try_get("last_cycle")?)?, parse_json("live_filter.state", &r.try_get::<String, _>("state")?)?)))
-            .transpose()
+        row.map(|r| {
+            Ok((
+                cycle_u32(r.try_get("last_cycle")?)?,
+                parse_json("live_filter.state", &r.try_get::<String, _>("state")?)?,
+            ))
+        })
+        .transpose()
     }
 
     /// A motor's latest prognosis.
@@ -1001,7 +1120,11 @@ impl Store {
     ///
     /// # Errors
     /// Database errors.
-    pub async fn list_rul(&self, filter: &MotorFilter, limit: u32) -> Result<Vec<RulRecord>, StoreError> {
+    pub async fn list_rul(
+        &self,
+        filter: &MotorFilter,
+        limit: u32,
+    ) -> Result<Vec<RulRecord>, StoreError> {
         let rows = sqlx::query(
             "select r.motor_id, m.fleet_id, m.name, m.labels, coalesce(f.labels, '{}') as fleet_labels, r.source, r.job_id, \
              r.current_cycle, r.system_rul_lower, r.result, r.updated_at, \
@@ -1048,7 +1171,10 @@ fn rul_from_row(r: &SqliteRow) -> Result<RulRecord, StoreError> {
         current_cycle: cycle_u32(r.try_get("current_cycle")?)?,
         system_rul_lower: r.try_get("system_rul_lower")?,
         result: parse_json("rul.result", &r.try_get::<String, _>("result")?)?,
-        last_cycle: r.try_get::<Option<i64>, _>("last_cycle")?.map(cycle_u32).transpose()?,
+        last_cycle: r
+            .try_get::<Option<i64>, _>("last_cycle")?
+            .map(cycle_u32)
+            .transpose()?,
         updated_at: r.try_get("updated_at")?,
     })
 }

@@ -31,10 +31,18 @@ pub fn motor_doc(extra: Value) -> Value {
 
 /// Cycles 0..n of the paper's case 3 (seed 1).
 pub fn case3_cycles(n: u32) -> Vec<(u32, CycleData)> {
-    simulate_cycles(&MotorParams::PAPER_SIMULATION, &paper_case(3), &CycleConfig::paper_simulation(), Integrator::Euler, NoiseStd::default(), 1, n)
-        .into_iter()
-        .map(|c| (c.cycle, CycleData::from_trajectory(&c.data)))
-        .collect()
+    simulate_cycles(
+        &MotorParams::PAPER_SIMULATION,
+        &paper_case(3),
+        &CycleConfig::paper_simulation(),
+        Integrator::Euler,
+        NoiseStd::default(),
+        1,
+        n,
+    )
+    .into_iter()
+    .map(|c| (c.cycle, CycleData::from_trajectory(&c.data)))
+    .collect()
 }
 
 /// The JSON body of a single-cycle upload.
@@ -58,7 +66,10 @@ pub struct Harness {
 impl Harness {
     pub async fn start(args: ServeArgs) -> Self {
         let server = spawn(args).await.expect("server starts");
-        Self { server, http: reqwest::Client::new() }
+        Self {
+            server,
+            http: reqwest::Client::new(),
+        }
     }
 
     pub fn url(&self, path: &str) -> String {
@@ -74,7 +85,11 @@ impl Harness {
     }
 
     pub async fn channel(&self) -> tonic::transport::Channel {
-        tonic::transport::Endpoint::from_shared(format!("http://{}", self.server.grpc_addr)).unwrap().connect().await.unwrap()
+        tonic::transport::Endpoint::from_shared(format!("http://{}", self.server.grpc_addr))
+            .unwrap()
+            .connect()
+            .await
+            .unwrap()
     }
 
     /// Sends a request and returns (status, JSON body).
@@ -82,7 +97,8 @@ impl Harness {
         let resp = req.send().await.expect("request sent");
         let status = resp.status().as_u16();
         let text = resp.text().await.unwrap();
-        let body = serde_json::from_str(&text).unwrap_or_else(|_| panic!("status {status}: body is not JSON: {text:?}"));
+        let body = serde_json::from_str(&text)
+            .unwrap_or_else(|_| panic!("status {status}: body is not JSON: {text:?}"));
         (status, body)
     }
 
@@ -94,8 +110,19 @@ impl Harness {
         self.send(self.http.post(self.url(path)).json(body)).await
     }
 
-    pub async fn post_raw(&self, path: &str, content_type: &str, body: impl Into<reqwest::Body>) -> (u16, Value) {
-        self.send(self.http.post(self.url(path)).header("content-type", content_type).body(body)).await
+    pub async fn post_raw(
+        &self,
+        path: &str,
+        content_type: &str,
+        body: impl Into<reqwest::Body>,
+    ) -> (u16, Value) {
+        self.send(
+            self.http
+                .post(self.url(path))
+                .header("content-type", content_type)
+                .body(body),
+        )
+        .await
     }
 
     /// Creates a motor and returns its id.
@@ -108,7 +135,8 @@ impl Harness {
     /// Uploads cycles as one CSV batch.
     pub async fn upload_csv(&self, motor_id: i64, cycles: &[(u32, CycleData)]) -> (u16, Value) {
         let csv = motor_phm::cli::csv::write_cycles_csv(cycles.iter().map(|(c, d)| (*c, d)));
-        self.post_raw(&format!("/v1/motors/{motor_id}/cycles"), "text/csv", csv).await
+        self.post_raw(&format!("/v1/motors/{motor_id}/cycles"), "text/csv", csv)
+            .await
     }
 
     /// Polls a job until it is terminal (or panics after `timeout`).
@@ -120,7 +148,10 @@ impl Harness {
             if ["succeeded", "failed", "cancelled"].contains(&job["status"].as_str().unwrap()) {
                 return job;
             }
-            assert!(start.elapsed() < timeout, "job {job_id} not finished after {timeout:?}: {job}");
+            assert!(
+                start.elapsed() < timeout,
+                "job {job_id} not finished after {timeout:?}: {job}"
+            );
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     }
@@ -130,9 +161,13 @@ impl Harness {
 pub fn assert_error(status: u16, body: &Value, want_status: u16, kind: &str, field: Option<&str>) {
     assert_eq!(status, want_status, "{body}");
     assert_eq!(body["error"]["kind"], kind, "{body}");
-    assert!(body["error"]["message"].as_str().is_some_and(|m| !m.is_empty()), "{body}");
-    match field {
-        Some(f) => assert_eq!(body["error"]["field"], f, "{body}"),
-        None => {}
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .is_some_and(|m| !m.is_empty()),
+        "{body}"
+    );
+    if let Some(f) = field {
+        assert_eq!(body["error"]["field"], f, "{body}");
     }
 }
