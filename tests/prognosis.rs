@@ -310,6 +310,17 @@ fn particle_filter_methods_on_case3() {
     );
     let width = |r: &PrognosisReport| r.system.eol.upper.unwrap() - r.system.eol.lower.unwrap();
     assert!(
+        sir.fit.distinct_particles.unwrap() < 100,
+        "{:?}",
+        sir.fit.distinct_particles
+    );
+    assert!(
+        sir.fit.warnings.iter().any(|w| w.contains("collapsed")),
+        "{:?}",
+        sir.fit.warnings
+    );
+    assert!(rpf.fit.warnings.is_empty(), "{:?}", rpf.fit.warnings);
+    assert!(
         width(&sir) < width(&rpf),
         "SIR {:?} vs RPF {:?}",
         sir.system.eol,
@@ -490,7 +501,7 @@ fn case3_end_to_end_with_the_real_ekf_meets_every_check_of_the_issue() {
 
 #[test]
 fn case3_coverage_over_50_seeds_with_the_real_ekf() {
-    use motor_phm::core::prognosis::prognose;
+    use motor_phm::core::prognosis::{prognose, report_from_posterior};
     let opts = PrognosisOptions {
         samples: 4000,
         mcmc_burn_in: 1500,
@@ -499,11 +510,11 @@ fn case3_coverage_over_50_seeds_with_the_real_ekf() {
         ..Default::default()
     };
     let seeds = 50u64;
-    let mut covered = 0;
+    let (mut covered, mut covered_50) = (0, 0);
     let mut medians = Vec::new();
     for seed in 0..seeds {
         let est = ekf_estimates(3, 109, 500 + seed);
-        let r = prognose(
+        let out = prognose(
             &spec(3),
             &est,
             &PrognosisOptions {
@@ -512,14 +523,222 @@ fn case3_coverage_over_50_seeds_with_the_real_ekf() {
             },
             &|_| true,
         )
-        .unwrap()
-        .report;
+        .unwrap();
+        let r = &out.report;
         covered += usize::from(r.system.eol.contains(364));
         medians.push(r.system.eol.median.unwrap());
+        // Calibration check at another level from the same posterior.
+        let half = PrognosisOptions {
+            interval: 0.5,
+            ..opts.clone()
+        };
+        let r50 = report_from_posterior(&spec(3), &out.posterior, &half, r.fit.clone(), &|_| true)
+            .unwrap();
+        covered_50 += usize::from(r50.system.eol.contains(364));
     }
     let picp = covered as f64 / seeds as f64;
+    let picp_50 = covered_50 as f64 / seeds as f64;
     println!(
-        "case 3, real EKF: 95 % EOL interval covers 364 in {covered}/{seeds} = {picp:.2}; medians {medians:?}"
+        "case 3, real EKF: the 95 % EOL interval covers 364 in {covered}/{seeds} = {picp:.2}, the 50 % one in {covered_50}/{seeds} = {picp_50:.2}; medians {medians:?}"
     );
-    assert!(picp >= 0.9, "coverage {picp}");
+    assert!(picp >= 0.9, "95 % coverage {picp}");
+    // Integer EOL bounds are inclusive, so intervals cover somewhat more than their level; a
+    // 50 % interval covering almost always (or rarely) would mean a mis-scaled posterior.
+    assert!((0.3..=0.9).contains(&picp_50), "50 % coverage {picp_50}");
+}
+
+#[test]
+fn incremental_particle_filter_matches_the_batch_fit_through_stored_state() {
+    use motor_phm::core::degradation::particle::{ParticleFilter, ParticleOptions, PfKind};
+    use motor_phm::core::prognosis::{
+        observation_from_estimate, particle_filter_for, prognose, rul_summary,
+    };
+    use std::collections::BTreeMap;
+    let s = spec(3);
+    let est = ekf_estimates(3, 109, 2);
+    let samples = 3000;
+    let batch = prognose(
+        &s,
+        &est,
+        &PrognosisOptions {
+            method: Method::Skpf,
+            samples,
+            seed: 9,
+            what_if_samples: 50,
+            ..Default::default()
+        },
+        &|_| true,
+    )
+    .unwrap();
+    // The service: one upload per cycle, the filter state stored as JSON in between.
+    let pf = particle_filter_for(
+        &s,
+        PfKind::ShiftingKernel,
+        &BTreeMap::new(),
+        ParticleOptions {
+            particles: samples,
+            seed: 9,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let mut stored = serde_json::to_string(&pf).unwrap();
+    for (cycle, e) in &est {
+        let mut pf: ParticleFilter = serde_json::from_str(&stored).unwrap();
+        pf.step(&observation_from_estimate(&s, *cycle, e).unwrap())
+            .unwrap();
+        stored = serde_json::to_string(&pf).unwrap();
+    }
+    let pf: ParticleFilter = serde_json::from_str(&stored).unwrap();
+    assert_eq!(
+        pf.posterior(samples).unwrap(),
+        batch.posterior,
+        "incremental and batch filters differ"
+    );
+    let quick = rul_summary(&s, &pf, 500, 0.95).unwrap();
+    let full = batch.report.system.eol;
+    assert_eq!(quick.current_cycle, 109);
+    assert!(
+        quick
+            .system_eol
+            .median
+            .unwrap()
+            .abs_diff(full.median.unwrap())
+            <= 2,
+        "{quick:?} vs {full:?}"
+    );
+    assert!(quick.system_eol.contains(364), "{quick:?}");
+    assert!((quick.performance - 0.9263).abs() < 2e-3);
+    assert_eq!(quick.components.len(), 2);
+}
+
+#[test]
+fn first_prediction_time_starts_the_fit_at_the_onset() {
+    use motor_phm::core::physics::simulate::DegradationScenario;
+    use motor_phm::core::prognosis::FirstPredictionTime;
+    use std::collections::BTreeMap;
+    // A bearing that is healthy until cycle 80, then degrades exponentially.
+    let s = spec(2);
+    let deg = BTreeMap::from([(
+        HealthParameter::LoadTorque,
+        DegradationScenario::Exponential {
+            rate: 8e-3,
+            onset: 80.0,
+        },
+    )]);
+    let perf = s.performance_model();
+    let (_, thr) = s.initial_performance_and_threshold();
+    let truth = (0..5000u32)
+        .find(|&t| perf.evaluate(&health_at(&s.model, &deg, f64::from(t))) < thr)
+        .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let data: Vec<Observation> = (0..=200u32)
+        .map(|k| {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            Observation {
+                cycle: k,
+                values: vec![health_at(&s.model, &deg, f64::from(k)).load_torque + 0.0006 * z],
+                covariance: None,
+            }
+        })
+        .collect();
+    let base = PrognosisOptions {
+        samples: 3000,
+        what_if_samples: 50,
+        ..Default::default()
+    };
+    let auto = prognose_observations(
+        &s,
+        &data,
+        &PrognosisOptions {
+            first_prediction_time: FirstPredictionTime::Auto,
+            ..base.clone()
+        },
+        &|_| true,
+    )
+    .unwrap()
+    .report;
+    let off = prognose_observations(&s, &data, &base, &|_| true)
+        .unwrap()
+        .report;
+    let fpt = auto.fit.fit_start;
+    println!(
+        "true EOL {truth}; FPT {fpt}: {:?}; from cycle 0: {:?}",
+        auto.system.eol, off.system.eol
+    );
+    assert!((80..=110).contains(&fpt), "FPT {fpt}");
+    let err = |r: &PrognosisReport| r.system.eol.median.unwrap().abs_diff(truth);
+    assert!(
+        err(&auto) < err(&off),
+        "the fit from the FPT must beat the fit from cycle 0"
+    );
+    assert!(
+        auto.system.eol.contains(truth),
+        "{:?} vs {truth}",
+        auto.system.eol
+    );
+}
+
+#[test]
+fn three_health_parameters_with_a_stable_friction() {
+    use motor_phm::core::prognosis::prognose;
+    // All three parameters estimated; only k_T and T_L degrade (case 3), b stays nominal.
+    let s = MotorSpec::from_json(
+        &MOTOR.replace("HP", r#"["torque_constant", "load_torque", "friction"]"#),
+    )
+    .unwrap();
+    use motor_phm::core::estimate::{CycleData, estimate_cycle};
+    use motor_phm::core::physics::simulate::simulate_cycles;
+    let est: Vec<_> = simulate_cycles(
+        &s.model,
+        &paper_case(3),
+        &s.cycle,
+        s.integrator,
+        s.measurement_noise_std,
+        3,
+        110,
+    )
+    .iter()
+    .map(|c| {
+        (
+            c.cycle,
+            estimate_cycle(&s, &CycleData::from_trajectory(&c.data)).unwrap(),
+        )
+    })
+    .collect();
+    let r = prognose(
+        &s,
+        &est,
+        &PrognosisOptions {
+            samples: 4000,
+            what_if_samples: 300,
+            ..Default::default()
+        },
+        &|_| true,
+    )
+    .unwrap()
+    .report;
+    // T_L and b are nearly confounded in one cycle (both load the shaft at steady speed): the
+    // intervals widen, but must still hold the truth, and the chains must still agree.
+    assert!(r.system.eol.contains(364), "{:?}", r.system.eol);
+    let d = r.fit.mcmc.as_ref().unwrap();
+    assert!(
+        d.max_split_r_hat < 1.05 && d.min_effective_sample_size > 100.0,
+        "{d:?}"
+    );
+    assert_eq!(
+        d.parameter_names.len(),
+        2 + 2 + 2 + 6,
+        "3 models × 2 + 3×3 noise Cholesky"
+    );
+    assert!(within(
+        r.components[0].eol.unwrap().median.unwrap(),
+        682,
+        15
+    ));
+    assert!(r.components[1].eol.unwrap().contains(526));
+    // Higher friction raises the current and with it the peak torque: b alone never fails S.
+    assert_eq!(r.components[2].parameter, HealthParameter::Friction);
+    assert!(r.components[2].threshold.is_none() && r.components[2].eol.is_none());
+    assert_eq!(r.critical_component, Some(HealthParameter::LoadTorque));
 }

@@ -33,7 +33,7 @@ use crate::core::estimate::CycleEstimate;
 use crate::core::physics::{HealthParameter, Integrator};
 use crate::core::spec::MotorSpec;
 use crate::core::uncertain::{Interval, Samples};
-use engine::{Engine, Scenario, Treatment};
+use engine::{Engine, Guess, Scenario, Treatment};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -122,9 +122,9 @@ pub struct PrognosisOptions {
     pub survival_horizons: Vec<u32>,
     /// Samples used for the S band (default 200).
     pub band_samples: usize,
-    /// Maximum number of cycles in the S band (default 100; the stride is chosen to fit).
+    /// Maximum number of cycles in the S band (default 60; the stride is chosen to fit).
     pub band_points: usize,
-    /// Samples used for each what-if scenario (default 2000).
+    /// Samples used for each what-if scenario (default 1000).
     pub what_if_samples: usize,
     /// MCMC chains (default 4) and burn-in per chain (default 2000).
     pub mcmc_chains: usize,
@@ -147,8 +147,8 @@ impl Default for PrognosisOptions {
             horizon: 5000,
             survival_horizons: vec![10, 50, 100],
             band_samples: 200,
-            band_points: 100,
-            what_if_samples: 2000,
+            band_points: 60,
+            what_if_samples: 1000,
             mcmc_chains: 4,
             mcmc_burn_in: 2000,
             particle: ParticleOptions::default(),
@@ -337,6 +337,69 @@ pub struct FitSummary {
     /// Decision-function history (SKPF only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub decision: Option<Vec<DecisionPoint>>,
+    /// Distinct particles in the final cloud (particle filters only): a few means the cloud has
+    /// collapsed (SIR) and the intervals are too narrow.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distinct_particles: Option<usize>,
+    /// Human-readable warnings about the fit (non-convergence, a collapsed cloud, …).
+    #[serde(default)]
+    pub warnings: Vec<String>,
+}
+
+impl FitSummary {
+    /// The summary of a particle filter's fit (for [`report_from_posterior`] on an
+    /// incrementally stepped filter), after `observations` steps.
+    pub fn from_filter(method: Method, pf: &ParticleFilter, observations: usize) -> Self {
+        let skpf = pf.kind == PfKind::ShiftingKernel;
+        let mut s = Self {
+            method,
+            fit_start: pf.first_cycle.unwrap_or(0),
+            observations,
+            samples: pf.len(),
+            noise_std: pf
+                .components
+                .iter()
+                .map(|c| c.parameter)
+                .zip(pf.noise_std())
+                .collect(),
+            mcmc: None,
+            noise_correlation: None,
+            effective_sample_size: Some(pf.effective_sample_size()),
+            anomalies: skpf.then(|| pf.anomalies.clone()),
+            decision: skpf.then(|| pf.decision.clone()),
+            distinct_particles: Some(pf.distinct_particles()),
+            warnings: Vec::new(),
+        };
+        s.add_warnings();
+        s
+    }
+
+    /// Warnings from the diagnostics: split R-hat above 1.05, ESS below 400 (MCMC); fewer
+    /// distinct particles than 1 % of the cloud (particle filters).
+    fn add_warnings(&mut self) {
+        if let Some(d) = &self.mcmc {
+            if d.max_split_r_hat > 1.05 || d.max_split_r_hat.is_nan() {
+                self.warnings.push(format!(
+                    "MCMC not converged: max split R-hat {:.3} > 1.05; use more burn-in or samples",
+                    d.max_split_r_hat
+                ));
+            }
+            if d.min_effective_sample_size < 400.0 || d.min_effective_sample_size.is_nan() {
+                self.warnings.push(format!(
+                    "MCMC effective sample size {:.0} < 400: interval bounds are noisy",
+                    d.min_effective_sample_size
+                ));
+            }
+        }
+        if let Some(k) = self.distinct_particles
+            && (k as f64) < 0.01 * self.samples as f64
+        {
+            self.warnings.push(format!(
+                "the particle cloud has collapsed to {k} distinct particles of {}: the intervals are too narrow (use rpf or skpf)",
+                self.samples
+            ));
+        }
+    }
 }
 
 /// The prognosis document (the CLI's JSON output).
@@ -571,6 +634,8 @@ pub fn prognose_observations(
                 effective_sample_size: None,
                 anomalies: None,
                 decision: None,
+                distinct_particles: None,
+                warnings: Vec::new(),
             };
             (fit.posterior, summary)
         }
@@ -592,26 +657,15 @@ pub fn prognose_observations(
                     return Err(PrognosisError::Cancelled);
                 }
             }
-            let summary = FitSummary {
-                method: opts.method,
-                fit_start: data[0].cycle,
-                observations: data.len(),
-                samples: opts.samples,
-                noise_std: components
-                    .iter()
-                    .map(|c| c.parameter)
-                    .zip(pf.noise_std())
-                    .collect(),
-                mcmc: None,
-                noise_correlation: None,
-                effective_sample_size: Some(pf.effective_sample_size()),
-                anomalies: (kind == PfKind::ShiftingKernel).then(|| pf.anomalies.clone()),
-                decision: (kind == PfKind::ShiftingKernel).then(|| pf.decision.clone()),
-            };
+            let summary = FitSummary::from_filter(opts.method, &pf, data.len());
             (pf.posterior(opts.samples)?, summary)
         }
     };
     posterior.current_cycle = current;
+    let mut fit = fit;
+    if fit.mcmc.is_some() {
+        fit.add_warnings();
+    }
     let report = report_from_posterior(spec, &posterior, opts, fit, &|f| progress(0.6 + 0.4 * f))?;
     Ok(Prognosis { report, posterior })
 }
@@ -702,16 +756,15 @@ pub fn report_from_posterior(
     // System EOL per sample (and S now).
     let mut eol: Vec<Option<u32>> = Vec::with_capacity(n);
     let mut s_now = Vec::with_capacity(n);
-    let mut guess = current.saturating_add(1);
+    let mut guess = Guess::Near(current.saturating_add(1));
     for s in 0..n {
         if s % 512 == 0 && !progress(0.5 * s as f64 / n as f64) {
             return Err(PrognosisError::Cancelled);
         }
-        s_now.push(engine.performance(s, &none, current));
-        let e = engine.system_eol(s, &none, current, end, guess);
-        if let Some(e) = e {
-            guess = e;
-        }
+        let now = engine.performance(s, &none, current);
+        s_now.push(now);
+        let e = engine.system_eol(s, &none, current, end, guess, Some(now < threshold));
+        guess = Guess::after(e);
         eol.push(e);
     }
     let eol_interval = CycleInterval::from_samples(&eol, level);
@@ -750,15 +803,13 @@ pub fn report_from_posterior(
         let (eol_c, rul_c, hi) = match thr {
             Some(thr) => {
                 let sign = p.degradation_sign();
-                let mut g = current.saturating_add(1);
+                let mut g = Guess::Near(current.saturating_add(1));
                 let e: Vec<Option<u32>> = (0..n)
                     .map(|s| {
-                        let r = engine::first_failure(current, end, g, |t| {
+                        let r = engine::first_failure(current, end, g, None, |t| {
                             sign * (engine.component(s, j, &none, f64::from(t)) - thr) > 0.0
                         });
-                        if let Some(r) = r {
-                            g = r;
-                        }
+                        g = Guess::after(r);
                         r
                     })
                     .collect();
@@ -916,18 +967,19 @@ fn run_what_if(
         })
         .collect();
     let scenario = Scenario { at, treatment };
-    let mut guess = at.saturating_add(1);
+    let mut guess = Guess::Near(at.saturating_add(1));
     let mut new_eol = Vec::with_capacity(subset.len());
     let mut added = Vec::new();
     for &s in subset {
         // Failing before the replacement: the replacement comes too late.
         let e = match base_eol[s] {
             Some(b) if b < at => Some(b),
-            _ => engine.system_eol(s, &scenario, at, end, guess),
+            _ => {
+                let e = engine.system_eol(s, &scenario, at, end, guess, None);
+                guess = Guess::after(e);
+                e
+            }
         };
-        if let Some(e) = e {
-            guess = e;
-        }
         if let (Some(e), Some(b)) = (e, base_eol[s]) {
             added.push(f64::from(e) - f64::from(b));
         }
@@ -995,19 +1047,132 @@ pub fn component_crossings(
 ) -> Vec<Option<u32>> {
     let model = posterior.components[j].model.model();
     let end = from.saturating_add(horizon);
-    let mut guess = from.saturating_add(1);
+    let mut guess = Guess::Near(from.saturating_add(1));
     (0..posterior.len())
         .map(|s| {
             let theta = posterior.theta(s, j);
-            let r = engine::first_failure(from, end, guess, |t| {
+            let r = engine::first_failure(from, end, guess, None, |t| {
                 sign * (model.value(theta, f64::from(t)) - threshold) > 0.0
             });
-            if let Some(r) = r {
-                guess = r;
-            }
+            guess = Guess::after(r);
             r
         })
         .collect()
+}
+
+/// A quick RUL summary of an incrementally stepped particle filter (the service's per-upload
+/// answer), from an evenly spaced subsample of its particles.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RulSummary {
+    /// The filter's current cycle.
+    pub current_cycle: u32,
+    /// Interval level.
+    pub interval: f64,
+    /// Posterior median of S now.
+    pub performance: f64,
+    /// System EOL.
+    pub system_eol: CycleInterval,
+    /// System RUL.
+    pub system_rul: CycleInterval,
+    /// Per component: (parameter, posterior median now, component EOL if it has a threshold).
+    pub components: Vec<ComponentNow>,
+    /// Effective sample size of the cloud.
+    pub effective_sample_size: f64,
+    /// True if the last step was flagged as an anomaly (SKPF).
+    pub anomaly: bool,
+    /// Particles used for the summary.
+    pub samples: usize,
+}
+
+/// One component of a [`RulSummary`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ComponentNow {
+    /// The parameter.
+    pub parameter: HealthParameter,
+    /// Posterior median now.
+    pub current: f64,
+    /// Component EOL (`None` if the parameter alone cannot fail the system).
+    pub eol: Option<CycleInterval>,
+}
+
+/// System and component EOL from the current particles of `filter` (`samples` of them, e.g.
+/// 500: ≈ 5-10 ms in a release build for the Sect. 3 motor).
+///
+/// # Errors
+/// [`PrognosisError::Filter`] before the first step; [`PrognosisError::InvalidInput`] for a
+/// filter whose components are not the motor's or a bad `interval`.
+pub fn rul_summary(
+    spec: &MotorSpec,
+    filter: &ParticleFilter,
+    samples: usize,
+    interval: f64,
+) -> Result<RulSummary, PrognosisError> {
+    if !(interval > 0.0 && interval < 1.0) {
+        return Err(PrognosisError::InvalidInput {
+            field: "interval",
+            reason: format!("must be in (0, 1), got {interval}"),
+        });
+    }
+    let posterior = filter.posterior(samples.max(1))?;
+    check_posterior(spec, &posterior)?;
+    let current = posterior.current_cycle;
+    let (_, threshold) = spec.initial_performance_and_threshold();
+    let perf = spec.performance_model();
+    let engine = Engine::new(perf.clone(), spec.model, threshold, &posterior);
+    let none = Scenario::none(posterior.components.len());
+    let end = current.saturating_add(5000);
+    let mut guess = Guess::Near(current.saturating_add(1));
+    let mut s_now = Vec::with_capacity(posterior.len());
+    let eol: Vec<Option<u32>> = (0..posterior.len())
+        .map(|s| {
+            let now = engine.performance(s, &none, current);
+            s_now.push(now);
+            let e = engine.system_eol(s, &none, current, end, guess, Some(now < threshold));
+            guess = Guess::after(e);
+            e
+        })
+        .collect();
+    let system_eol = CycleInterval::from_samples(&eol, interval);
+    let components = posterior
+        .components
+        .iter()
+        .enumerate()
+        .map(|(j, c)| {
+            let now: Vec<f64> = (0..posterior.len())
+                .map(|s| engine.component(s, j, &none, f64::from(current)))
+                .collect();
+            let eol = perf
+                .component_threshold(&spec.model, c.parameter, threshold)
+                .ok()
+                .map(|thr| {
+                    let e = component_crossings(
+                        &posterior,
+                        j,
+                        thr,
+                        c.parameter.degradation_sign(),
+                        current,
+                        5000,
+                    );
+                    CycleInterval::from_samples(&e, interval)
+                });
+            ComponentNow {
+                parameter: c.parameter,
+                current: Samples::new(now).median().unwrap_or(f64::NAN),
+                eol,
+            }
+        })
+        .collect();
+    Ok(RulSummary {
+        current_cycle: current,
+        interval,
+        performance: Samples::new(s_now).median().unwrap_or(f64::NAN),
+        system_eol,
+        system_rul: system_eol.minus(current),
+        components,
+        effective_sample_size: filter.effective_sample_size(),
+        anomaly: filter.decision.last().is_some_and(|d| d.anomaly),
+        samples: posterior.len(),
+    })
 }
 
 /// Options of a standalone what-if.
@@ -1080,12 +1245,10 @@ pub fn what_if(
     let end = current.saturating_add(opts.horizon);
     let none = Scenario::none(posterior.components.len());
     let mut base = vec![None; n];
-    let mut g = current.saturating_add(1);
+    let mut g = Guess::Near(current.saturating_add(1));
     for &s in &subset {
-        base[s] = engine.system_eol(s, &none, current, end, g);
-        if let Some(e) = base[s] {
-            g = e;
-        }
+        base[s] = engine.system_eol(s, &none, current, end, g, None);
+        g = Guess::after(base[s]);
     }
     Ok(run_what_if(
         &engine,
