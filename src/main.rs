@@ -6,6 +6,7 @@ use clap::Parser;
 #[derive(Debug, Parser)]
 #[command(
     name = "motor-phm serve",
+    bin_name = "motor-phm serve",
     about = "Serve the REST (axum) and gRPC (tonic) APIs over a SQLite database"
 )]
 struct ServeCli {
