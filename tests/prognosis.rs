@@ -302,14 +302,36 @@ fn particle_filter_methods_on_case3() {
         assert!(r.fit.effective_sample_size.unwrap() > 1000.0);
         assert_eq!(r.method, method);
     }
-    // SIR never rejuvenates its static parameters: it collapses to very few distinct particles,
-    // and its interval is much narrower than the regularized filter's.
+    // Default SIR (Gordon roughening) keeps a diverse cloud and a sound EOL.
+    let rough = run(
+        3,
+        &data,
+        &PrognosisOptions {
+            method: Method::Pf,
+            what_if_samples: 100,
+            ..Default::default()
+        },
+    );
+    let eol = rough.system.eol;
+    assert!(within(eol.median.unwrap(), 364, 10), "SIR: {eol:?}");
+    assert!(
+        rough.fit.distinct_particles.unwrap() > 1000,
+        "{:?}",
+        rough.fit.distinct_particles
+    );
+    // Textbook SIR (no roughening) never rejuvenates its static parameters: it collapses to
+    // very few distinct particles, and its interval is much narrower than the regularized
+    // filter's.
     let sir = run(
         3,
         &data,
         &PrognosisOptions {
             method: Method::Pf,
             what_if_samples: 100,
+            particle: motor_phm::core::degradation::particle::ParticleOptions {
+                roughening: 0.0,
+                ..Default::default()
+            },
             ..Default::default()
         },
     );

@@ -4,6 +4,7 @@
 //! - `simulate --scenario FILE.json --out FILE.csv`
 //! - `estimate --motor MOTOR.json --cycles FILE.csv` (one JSON object per cycle per line, with
 //!   the integrator that produced it)
+//! - `serve [flags]`: the REST and gRPC server (see [`crate::server::ServeArgs`])
 //! - `prognose --motor MOTOR.json --cycles FILE.csv [--current-cycle N] [--method M] [--samples N]
 //!   [--seed S] [--interval L]` (one JSON document, see [`prognose`])
 
@@ -56,6 +57,8 @@ pub enum Command {
     /// The whole offline pipeline on the embedded default (the paper's Sect. 3 motor, case 3
     /// to cycle 109): simulate, estimate, fit, predict; prints the prognosis and the truth.
     Demo(demo::DemoArgs),
+    /// Serve the REST (axum) and gRPC (tonic) APIs over a SQLite database.
+    Serve(crate::server::ServeArgs),
 }
 
 /// Entry point of the binary: parses the arguments, runs, and maps errors to exit code 1
@@ -81,6 +84,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Estimate { motor, cycles } => estimate(&motor, &cycles),
         Command::Prognose(args) => prognose::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::Serve(args) => serve(args),
     }
 }
 
@@ -103,6 +107,20 @@ pub fn read_cycles(path: &std::path::Path) -> Result<Vec<(u32, CycleData)>> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     csv::parse_cycles_csv(&text).with_context(|| format!("invalid cycles CSV {}", path.display()))
+}
+
+fn serve(args: crate::server::ServeArgs) -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "motor_phm=info,tower_http=info".into()),
+        )
+        .init();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    runtime.block_on(crate::server::serve(args))
 }
 
 fn simulate(scenario: &std::path::Path, out: &std::path::Path) -> Result<()> {

@@ -13,7 +13,7 @@ pub fn encode_f64s(values: &[f64]) -> Vec<u8> {
 
 /// Decodes little-endian f64 bytes; `None` if the length is not a multiple of 8.
 pub fn decode_f64s(bytes: &[u8]) -> Option<Vec<f64>> {
-    if bytes.len() % 8 != 0 {
+    if !bytes.len().is_multiple_of(8) {
         return None;
     }
     Some(

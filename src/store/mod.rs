@@ -34,6 +34,14 @@ pub enum StoreError {
         /// Configured capacity.
         capacity: u32,
     },
+    /// Cycle `cycles[index]` of a batch is stored already with different samples.
+    #[error("cycle {cycle} is already stored with different samples")]
+    CycleConflict {
+        /// Position in the batch.
+        index: usize,
+        /// Cycle index.
+        cycle: u32,
+    },
     /// A stored document does not decode (a bug or a hand-edited database).
     #[error("corrupt stored {what}: {reason}")]
     Corrupt {
@@ -268,10 +276,16 @@ pub struct MotorFilter {
     pub include_retired: bool,
 }
 
-/// The store: a pool of SQLite connections.
+/// The store: a pool of reader connections and one writer connection.
+///
+/// SQLite has one writer at a time. Several pooled connections writing concurrently make
+/// SQLite's busy handler sleep and retry (milliseconds at a time, the p99 of uploads); one
+/// writer connection instead queues writers fairly in the pool, in process, without sleeps.
+/// Readers use WAL snapshots and never wait for the writer.
 #[derive(Clone, Debug)]
 pub struct Store {
     pool: SqlitePool,
+    writer: SqlitePool,
 }
 
 fn json_text(v: &Value) -> String {
@@ -371,21 +385,27 @@ impl Store {
             .synchronous(SqliteSynchronous::Normal)
             .busy_timeout(Duration::from_secs(5))
             .foreign_keys(true);
+        let writer = SqlitePoolOptions::new()
+            .max_connections(1)
+            .acquire_timeout(Duration::from_secs(30))
+            .connect_with(options.clone())
+            .await?;
+        sqlx::migrate!("./migrations")
+            .run(&writer)
+            .await
+            .map_err(|e| StoreError::Sqlx(e.into()))?;
         let pool = SqlitePoolOptions::new()
             .max_connections(max_connections.max(1))
             .acquire_timeout(Duration::from_secs(10))
             .connect_with(options)
             .await?;
-        sqlx::migrate!("./migrations")
-            .run(&pool)
-            .await
-            .map_err(|e| StoreError::Sqlx(e.into()))?;
-        Ok(Self { pool })
+        Ok(Self { pool, writer })
     }
 
     /// Closes the pool (waits for connections to be returned).
     pub async fn close(&self) {
         self.pool.close().await;
+        self.writer.close().await;
     }
 
     /// A trivial query, for readiness checks.
@@ -393,7 +413,7 @@ impl Store {
     /// # Errors
     /// The database is unreachable.
     pub async fn ping(&self) -> Result<(), StoreError> {
-        sqlx::query("select 1").execute(&self.pool).await?;
+        sqlx::query("select 1").execute(&self.writer).await?;
         Ok(())
     }
 
@@ -407,7 +427,7 @@ impl Store {
         sqlx::query("insert into fleet (fleet_id, labels) values (?1, ?2) on conflict (fleet_id) do update set labels = excluded.labels")
             .bind(fleet_id)
             .bind(labels_text(labels))
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         self.get_fleet(fleet_id)
             .await?
@@ -450,7 +470,7 @@ impl Store {
     /// # Errors
     /// Database errors.
     pub async fn insert_motor(&self, m: &NewMotor) -> Result<Motor, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         if let Some(f) = &m.fleet_id {
             sqlx::query(
                 "insert into fleet (fleet_id) values (?1) on conflict (fleet_id) do nothing",
@@ -547,7 +567,7 @@ impl Store {
             "update motor set retired_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') where motor_id = ?1 and retired_at is null",
         )
         .bind(motor_id)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(r.rows_affected() == 1)
     }
@@ -572,7 +592,7 @@ impl Store {
         let lo = *cycles.iter().min().unwrap_or(&0);
         let hi = *cycles.iter().max().unwrap_or(&0);
         let rows = sqlx::query(
-            "select c.cycle, c.dt, c.voltage, c.current, c.speed, e.estimate from cycle c join estimate e using (motor_id, cycle) \
+            "select c.cycle, c.dt, c.voltage, c.current, c.speed, c.estimate from cycle c \
              where c.motor_id = ?1 and c.cycle between ?2 and ?3",
         )
         .bind(motor_id)
@@ -597,13 +617,97 @@ impl Store {
                 cycle,
                 (
                     samples,
-                    parse_json("estimate.estimate", &r.try_get::<String, _>("estimate")?)?,
+                    parse_json("cycle.estimate", &r.try_get::<String, _>("estimate")?)?,
                 ),
             );
         }
         Ok(out)
     }
 
+    /// Stores a batch of cycles with their estimates in one transaction, all or nothing.
+    /// A cycle already stored with byte-identical samples is left alone and its stored
+    /// estimate returned (`Some`); a new one is inserted (`None`). The insert is tried first
+    /// (`on conflict do nothing`), so a new cycle costs no extra read.
+    ///
+    /// # Errors
+    /// [`StoreError::CycleConflict`] if a cycle is stored with different samples; nothing is
+    /// written then.
+    pub async fn store_cycles(
+        &self,
+        motor_id: i64,
+        cycles: &[NewCycle],
+    ) -> Result<Vec<Option<Value>>, StoreError> {
+        // A single cycle is one INSERT in autocommit mode (atomic by itself): one round trip
+        // to the writer, the upload hot path. Batches share one transaction, which sqlx rolls
+        // back if it is dropped unfinished.
+        if cycles.len() == 1 {
+            let mut conn = self.writer.acquire().await?;
+            return store_cycles_on(&mut conn, motor_id, cycles).await;
+        }
+        let mut tx = self.writer.begin().await?;
+        let out = store_cycles_on(&mut tx, motor_id, cycles).await?;
+        tx.commit().await?;
+        Ok(out)
+    }
+}
+
+async fn store_cycles_on(
+    conn: &mut sqlx::SqliteConnection,
+    motor_id: i64,
+    cycles: &[NewCycle],
+) -> Result<Vec<Option<Value>>, StoreError> {
+    {
+        let mut out = Vec::with_capacity(cycles.len());
+        for (index, c) in cycles.iter().enumerate() {
+            let s = &c.samples;
+            let r = sqlx::query(
+                "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) \
+                 values (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9) on conflict (motor_id, cycle) do nothing",
+            )
+            .bind(motor_id)
+            .bind(i64::from(s.cycle))
+            .bind(s.dt)
+            .bind(s.samples() as i64)
+            .bind(&s.voltage)
+            .bind(&s.current)
+            .bind(&s.speed)
+            .bind(c.performance)
+            .bind(json_text(&c.estimate))
+            .execute(&mut *conn)
+            .await?;
+            if r.rows_affected() == 1 {
+                out.push(None);
+                continue;
+            }
+            let row = sqlx::query(
+                "select c.dt, c.voltage, c.current, c.speed, c.estimate from cycle c \
+                 where c.motor_id = ?1 and c.cycle = ?2",
+            )
+            .bind(motor_id)
+            .bind(i64::from(s.cycle))
+            .fetch_one(&mut *conn)
+            .await?;
+            let same = row.try_get::<f64, _>("dt")?.to_bits() == s.dt.to_bits()
+                && row.try_get::<Vec<u8>, _>("voltage")? == s.voltage
+                && row.try_get::<Vec<u8>, _>("current")? == s.current
+                && row.try_get::<Vec<u8>, _>("speed")? == s.speed;
+            if !same {
+                // The caller rolls the batch back: nothing of it is written.
+                return Err(StoreError::CycleConflict {
+                    index,
+                    cycle: s.cycle,
+                });
+            }
+            out.push(Some(parse_json(
+                "cycle.estimate",
+                &row.try_get::<String, _>("estimate")?,
+            )?));
+        }
+        Ok(out)
+    }
+}
+
+impl Store {
     /// Inserts cycles and their estimates in one transaction: all or nothing.
     ///
     /// # Errors
@@ -614,28 +718,25 @@ impl Store {
         motor_id: i64,
         cycles: &[NewCycle],
     ) -> Result<(), StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         for c in cycles {
             let s = &c.samples;
-            sqlx::query("insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed) values (?1, ?2, ?3, ?4, ?5, ?6, ?7)")
-                .bind(motor_id)
-                .bind(i64::from(s.cycle))
-                .bind(s.dt)
-                .bind(s.samples() as i64)
-                .bind(&s.voltage)
-                .bind(&s.current)
-                .bind(&s.speed)
-                .execute(&mut *tx)
-                .await
-                .map_err(unique_to_duplicate("cycle"))?;
-            sqlx::query("insert into estimate (motor_id, cycle, performance, estimate) values (?1, ?2, ?3, ?4)")
-                .bind(motor_id)
-                .bind(i64::from(s.cycle))
-                .bind(c.performance)
-                .bind(json_text(&c.estimate))
-                .execute(&mut *tx)
-                .await
-                .map_err(unique_to_duplicate("estimate"))?;
+            sqlx::query(
+                "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) \
+                 values (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+            )
+            .bind(motor_id)
+            .bind(i64::from(s.cycle))
+            .bind(s.dt)
+            .bind(s.samples() as i64)
+            .bind(&s.voltage)
+            .bind(&s.current)
+            .bind(&s.speed)
+            .bind(c.performance)
+            .bind(json_text(&c.estimate))
+            .execute(&mut *tx)
+            .await
+            .map_err(unique_to_duplicate("cycle"))?;
         }
         tx.commit().await?;
         Ok(())
@@ -651,7 +752,7 @@ impl Store {
         after: Option<u32>,
         limit: u32,
     ) -> Result<Vec<StoredEstimate>, StoreError> {
-        let rows = sqlx::query("select cycle, estimate from estimate where motor_id = ?1 and cycle > ?2 order by cycle limit ?3")
+        let rows = sqlx::query("select cycle, estimate from cycle where motor_id = ?1 and cycle > ?2 order by cycle limit ?3")
             .bind(motor_id)
             .bind(after.map_or(-1, i64::from))
             .bind(i64::from(limit))
@@ -661,10 +762,7 @@ impl Store {
             .map(|r| {
                 Ok(StoredEstimate {
                     cycle: cycle_u32(r.try_get("cycle")?)?,
-                    estimate: parse_json(
-                        "estimate.estimate",
-                        &r.try_get::<String, _>("estimate")?,
-                    )?,
+                    estimate: parse_json("cycle.estimate", &r.try_get::<String, _>("estimate")?)?,
                 })
             })
             .collect()
@@ -696,7 +794,7 @@ impl Store {
     ) -> Result<Job, StoreError> {
         // The count and the insert share one write transaction (BEGIN IMMEDIATE semantics are
         // not needed: SQLite serialises writers and the insert re-checks under the lock).
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         let row = sqlx::query(
             "insert into job (motor_id, kind, params) select ?1, 'prognosis', ?2 \
              where (select count(*) from job where status = 'queued') < ?3 returning job_id",
@@ -760,7 +858,7 @@ impl Store {
              returning job_id, motor_id, status, progress, params, result, error, attempts, cancel_requested, \
              created_at, started_at, finished_at",
         )
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.writer)
         .await?;
         row.map(|r| job_from_row(&r)).transpose()
     }
@@ -773,7 +871,7 @@ impl Store {
         sqlx::query("update job set progress = ?2 where job_id = ?1 and status = 'running'")
             .bind(job_id)
             .bind(progress.clamp(0.0, 1.0))
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(())
     }
@@ -791,7 +889,7 @@ impl Store {
         current_cycle: u32,
         rul_lower: f64,
     ) -> Result<bool, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         let r = sqlx::query(
             "update job set status = 'succeeded', progress = 1, result = ?2, error = null, \
              finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') where job_id = ?1 and status = 'running'",
@@ -839,7 +937,7 @@ impl Store {
         .bind(job_id)
         .bind(status.as_str())
         .bind(error)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(())
     }
@@ -851,7 +949,7 @@ impl Store {
     pub async fn requeue_job(&self, job_id: i64) -> Result<(), StoreError> {
         sqlx::query("update job set status = 'queued', progress = 0 where job_id = ?1 and status = 'running'")
             .bind(job_id)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(())
     }
@@ -863,7 +961,7 @@ impl Store {
     /// # Errors
     /// Database errors.
     pub async fn recover_jobs(&self) -> Result<u64, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         sqlx::query(
             "update job set status = 'cancelled', error = 'cancelled by request', \
              finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') where status = 'running' and cancel_requested = 1",
@@ -885,7 +983,7 @@ impl Store {
     /// # Errors
     /// Database errors.
     pub async fn cancel_job(&self, job_id: i64) -> Result<Option<Job>, StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         sqlx::query(
             "update job set status = 'cancelled', error = 'cancelled by request', \
              finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') where job_id = ?1 and status = 'queued'",
@@ -957,7 +1055,7 @@ impl Store {
         state: &Value,
         rul: Option<(&Value, f64)>,
     ) -> Result<(), StoreError> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.writer.begin().await?;
         sqlx::query(
             "insert into live_filter (motor_id, last_cycle, state) values (?1, ?2, ?3) on conflict (motor_id) do update \
              set last_cycle = excluded.last_cycle, state = excluded.state, updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')",

@@ -167,8 +167,7 @@ pub fn assert_error(status: u16, body: &Value, want_status: u16, kind: &str, fie
             .is_some_and(|m| !m.is_empty()),
         "{body}"
     );
-    match field {
-        Some(f) => assert_eq!(body["error"]["field"], f, "{body}"),
-        None => {}
+    if let Some(f) = field {
+        assert_eq!(body["error"]["field"], f, "{body}");
     }
 }
