@@ -3,7 +3,7 @@
 //!
 //! Run: `cargo bench --bench ekf`.
 
-use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use motor_phm::core::estimate::motor::{FilterState, MotorFilter, run_cycle};
 use motor_phm::core::estimate::{CycleData, estimate_cycle, run_settings};
 use motor_phm::core::physics::simulate::{NoiseStd, health_at, paper_case, simulate_noisy_cycle};
@@ -45,26 +45,23 @@ fn bench(c: &mut Criterion) {
         });
         group.throughput(Throughput::Elements(1));
         group.bench_function("single_step", |b| {
-            b.iter_batched(
-                || FilterState {
-                    x: [7.0, 0.06, 1.22, 0.07],
-                    p: settings.p0,
-                },
-                |mut s| {
-                    filter
-                        .step(
-                            &mut s,
-                            Some(10.0),
-                            black_box([7.1, 0.055]),
-                            &settings.q,
-                            &settings.r,
-                            1,
-                        )
-                        .unwrap();
-                    s
-                },
-                BatchSize::SmallInput,
-            )
+            // One persistent filter: each iteration is one predict + update, as in a cycle.
+            let mut s = FilterState {
+                x: [7.0, 0.06, 1.22, 0.07],
+                p: settings.p0,
+            };
+            b.iter(|| {
+                filter
+                    .step(
+                        &mut s,
+                        Some(10.0),
+                        black_box([7.1, 0.055]),
+                        &settings.q,
+                        &settings.r,
+                        1,
+                    )
+                    .unwrap()
+            })
         });
         group.finish();
     }

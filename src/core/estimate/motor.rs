@@ -289,7 +289,8 @@ impl<const N: usize> MotorFilter<N> {
             }
         }
         s.p = out;
-        if !(s.x.iter().sum::<f64>() + s.p.iter().flatten().sum::<f64>()).is_finite() {
+        // Independent comparisons (no serial chain of additions through every entry).
+        if !(s.x.iter().all(|v| v.is_finite()) && s.p.iter().flatten().all(|v| v.is_finite())) {
             return Err(FilterError::NonFinite { step });
         }
         Ok(StepInfo {
@@ -339,14 +340,9 @@ pub fn run_cycle<const N: usize>(
     for k in 0..=last {
         let z = [speed[k], current[k]];
         let v_prev = if k == 0 { None } else { Some(voltage[k - 1]) };
-        let p_prior_block = if settings.adaptive.is_some() {
-            s.p
-        } else {
-            [[0.0; N]; N]
-        };
         let info = filter.step(&mut s, v_prev, z, &q, &r, k)?;
         if let Some(alpha) = settings.adaptive {
-            adapt(&mut q, &mut r, &s, &info, alpha, z, &p_prior_block);
+            adapt(&mut q, &mut r, &s, &info, alpha, z);
         }
     }
     Ok(s)
@@ -371,7 +367,6 @@ fn adapt<const N: usize>(
     info: &StepInfo<N>,
     alpha: f64,
     z: [f64; 2],
-    _prior: &Mat<N>,
 ) {
     let e = [z[0] - s.x[0], z[1] - s.x[1]];
     for a in 0..2 {
