@@ -39,43 +39,7 @@ impl From<EstimateError> for AppError {
 /// # Errors
 /// [`AppError::InvalidInput`] naming the field (`speed[3]`, `dt`, …).
 pub fn validate_cycle(data: &CycleData) -> Result<(), AppError> {
-    if !data.dt.is_finite() || data.dt <= 0.0 {
-        return Err(AppError::invalid(
-            "dt",
-            format!("must be a finite number > 0, got {}", data.dt),
-        ));
-    }
-    let n = data.voltage.len();
-    if n == 0 {
-        return Err(AppError::invalid(
-            "voltage",
-            "must hold at least one sample",
-        ));
-    }
-    for (name, v) in [("current", &data.current), ("speed", &data.speed)] {
-        if v.len() != n {
-            return Err(AppError::invalid(
-                name,
-                format!(
-                    "has {} samples but voltage has {n}: all channels must have the same length",
-                    v.len()
-                ),
-            ));
-        }
-    }
-    for (name, v) in [
-        ("voltage", &data.voltage),
-        ("current", &data.current),
-        ("speed", &data.speed),
-    ] {
-        if let Some(k) = v.iter().position(|x| !x.is_finite()) {
-            return Err(AppError::invalid(
-                format!("{name}[{k}]"),
-                format!("must be a finite number, got {}", v[k]),
-            ));
-        }
-    }
-    Ok(())
+    data.validate().map_err(AppError::from)
 }
 
 /// Runs the motor's online estimator over one cycle.

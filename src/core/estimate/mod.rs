@@ -40,8 +40,9 @@ impl CycleData {
     /// Checks lengths, finiteness and dt.
     ///
     /// # Errors
-    /// [`EstimateError::InvalidInput`] naming the field (`dt`, `voltage`, `current`, `speed`)
-    /// and, for a bad sample, its index.
+    /// [`EstimateError::InvalidInput`] naming the field: `dt`, a channel (`voltage`,
+    /// `current`, `speed`) whose length differs from the voltage's, or the first non-finite
+    /// sample (`speed[7]`).
     pub fn validate(&self) -> Result<(), EstimateError> {
         if !self.dt.is_finite() || self.dt <= 0.0 {
             return Err(EstimateError::invalid(
@@ -49,19 +50,19 @@ impl CycleData {
                 format!("must be a finite number > 0, got {}", self.dt),
             ));
         }
-        if self.speed.is_empty() {
+        let n = self.voltage.len();
+        if n == 0 {
             return Err(EstimateError::invalid(
-                "speed",
-                "a cycle needs at least one sample",
+                "voltage",
+                "must hold at least one sample",
             ));
         }
-        let n = self.speed.len();
-        for (name, v) in [("voltage", &self.voltage), ("current", &self.current)] {
+        for (name, v) in [("current", &self.current), ("speed", &self.speed)] {
             if v.len() != n {
                 return Err(EstimateError::invalid(
                     name,
                     format!(
-                        "has {} samples but speed has {n}; all three arrays must have the same length",
+                        "has {} samples but voltage has {n}: all channels must have the same length",
                         v.len()
                     ),
                 ));
@@ -73,10 +74,10 @@ impl CycleData {
             ("speed", &self.speed),
         ] {
             if let Some(k) = v.iter().position(|x| !x.is_finite()) {
-                return Err(EstimateError::invalid(
-                    name,
-                    format!("sample {k} is not a finite number ({})", v[k]),
-                ));
+                return Err(EstimateError::InvalidInput {
+                    field: format!("{name}[{k}]"),
+                    reason: format!("must be a finite number, got {}", v[k]),
+                });
             }
         }
         Ok(())
