@@ -275,6 +275,19 @@ impl VoltageProfile {
         }
     }
 
+    /// A sampler at period `dt` with the step's switching sample precomputed, for hot loops
+    /// (no division or enum dispatch on the profile per sample).
+    pub fn sampler(&self, dt: f64) -> VoltageSampler<'_> {
+        match self {
+            Self::Step { level, on_until } => VoltageSampler::Step {
+                level: *level,
+                switch: on_until / dt - 1e-9,
+            },
+            Self::Constant { level } => VoltageSampler::Constant(*level),
+            Self::Sampled { values } => VoltageSampler::Sampled(values),
+        }
+    }
+
     /// The largest voltage of the profile (V).
     pub fn max_level(&self) -> f64 {
         match self {
@@ -288,6 +301,40 @@ impl VoltageProfile {
         match self {
             Self::Step { on_until, .. } => Some(*on_until),
             _ => None,
+        }
+    }
+}
+
+/// [`VoltageProfile::at`] with the per-profile work done once; see [`VoltageProfile::sampler`].
+#[derive(Clone, Copy, Debug)]
+pub enum VoltageSampler<'a> {
+    /// `level` while k < `switch`.
+    Step {
+        /// Voltage while on (V).
+        level: f64,
+        /// Switching point in sample units.
+        switch: f64,
+    },
+    /// Constant voltage (V).
+    Constant(f64),
+    /// Per-sample values (V), 0 after the end.
+    Sampled(&'a [f64]),
+}
+
+impl VoltageSampler<'_> {
+    /// Voltage applied from sample `k` to `k+1`; equal to [`VoltageProfile::at`].
+    #[inline(always)]
+    pub fn at(&self, k: usize) -> f64 {
+        match *self {
+            Self::Step { level, switch } => {
+                if (k as f64) < switch {
+                    level
+                } else {
+                    0.0
+                }
+            }
+            Self::Constant(level) => level,
+            Self::Sampled(values) => values.get(k).copied().unwrap_or(0.0),
         }
     }
 }

@@ -169,6 +169,7 @@ impl Performance {
         let mut best_k = 0;
         let mut best_prev = x;
         let mut prev = x;
+        let volts = self.cycle.voltage.sampler(dt);
         for s in 0..n {
             let torque = k * x[1] - tl;
             if torque > best {
@@ -177,7 +178,7 @@ impl Performance {
                 best_prev = prev;
             }
             prev = x;
-            x = d.step(x, self.cycle.voltage.at(s, dt));
+            x = d.step(x, volts.at(s));
         }
         if peak == PeakMode::Continuous && self.integrator == Integrator::Exact && n > 1 {
             // The continuous peak lies within one sample of the sampled one: search
@@ -222,8 +223,9 @@ impl Performance {
             params.torque_constant * x[1] - params.load_torque - params.friction * x[0]
         };
         let mut x = [0.0, 0.0];
+        let volts = self.cycle.voltage.sampler(dt);
         for s in 0..self.cycle.samples() {
-            let next = d.step(x, self.cycle.voltage.at(s, dt));
+            let next = d.step(x, volts.at(s));
             if x[0] <= target && next[0] >= target && next[0] > x[0] {
                 let f = (target - x[0]) / (next[0] - x[0]);
                 return torque(x) + f * (torque(next) - torque(x));
