@@ -228,10 +228,10 @@ const LIVE_MIN_OBSERVATIONS: usize = 4;
 pub fn live_step(
     spec: &MotorSpec,
     options: &super::AutoPrognosis,
-    state: Option<Value>,
+    state: Option<String>,
     history: &[(u32, CycleEstimate)],
     new: &[(u32, CycleEstimate)],
-) -> Result<Option<(Value, Option<Value>)>, AppError> {
+) -> Result<Option<(String, Option<Value>)>, AppError> {
     let method = Method::parse(&options.method).unwrap_or(Method::Pf);
     let kind = match method {
         Method::Rpf => PfKind::Regularized,
@@ -239,7 +239,9 @@ pub fn live_step(
         _ => PfKind::Sir,
     };
     let mut live = match state {
-        Some(v) => serde_json::from_value::<LiveState>(v)
+        // Straight from text to the typed state: the particle cloud is ~10⁴ numbers, and a
+        // `serde_json::Value` tree in between cost more than the filter step itself.
+        Some(text) => serde_json::from_str::<LiveState>(&text)
             .map_err(|e| AppError::internal(format!("live filter state: {e}")))?,
         None => {
             let po = ParticleOptions {
@@ -283,7 +285,7 @@ pub fn live_step(
     } else {
         None
     };
-    let state = serde_json::to_value(&live).map_err(AppError::internal)?;
+    let state = serde_json::to_string(&live).map_err(AppError::internal)?;
     Ok(Some((state, report)))
 }
 

@@ -1052,7 +1052,7 @@ impl Store {
         &self,
         motor_id: i64,
         last_cycle: u32,
-        state: &Value,
+        state: &str,
         rul: Option<(&Value, f64)>,
     ) -> Result<(), StoreError> {
         let mut tx = self.writer.begin().await?;
@@ -1062,7 +1062,7 @@ impl Store {
         )
         .bind(motor_id)
         .bind(i64::from(last_cycle))
-        .bind(json_text(state))
+        .bind(state)
         .execute(&mut *tx)
         .await?;
         if let Some((result, lower)) = rul {
@@ -1081,11 +1081,11 @@ impl Store {
         Ok(())
     }
 
-    /// The live-filter state of a motor: (last cycle, state).
+    /// The live-filter state of a motor: (last cycle, state as JSON text).
     ///
     /// # Errors
     /// Database errors.
-    pub async fn get_live(&self, motor_id: i64) -> Result<Option<(u32, Value)>, StoreError> {
+    pub async fn get_live(&self, motor_id: i64) -> Result<Option<(u32, String)>, StoreError> {
         let row = sqlx::query("select last_cycle, state from live_filter where motor_id = ?1")
             .bind(motor_id)
             .fetch_optional(&self.pool)
@@ -1093,7 +1093,7 @@ impl Store {
         row.map(|r| {
             Ok((
                 cycle_u32(r.try_get("last_cycle")?)?,
-                parse_json("live_filter.state", &r.try_get::<String, _>("state")?)?,
+                r.try_get::<String, _>("state")?,
             ))
         })
         .transpose()
