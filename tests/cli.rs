@@ -1,47 +1,21 @@
 //! The CLI contract, through the real binary: simulate → estimate on the paper's case 3.
 
+mod cli_common;
+
+use cli_common::{BIN, run, simulate_case3};
 use std::process::Command;
-
-const BIN: &str = env!("CARGO_BIN_EXE_motor-phm");
-
-fn scenario(dir: &std::path::Path, cycles: u32) -> std::path::PathBuf {
-    let motor = include_str!("data/case3_motor.json").trim_end();
-    let text = format!(
-        "{}, \"cycles\": {cycles}, \"seed\": 1, \"degradation\": {{\"torque_constant\": {{\"kind\": \"linear\", \"slope\": -5.7974e-4}}, \"load_torque\": {{\"kind\": \"exponential\", \"rate\": 3.9e-3}}}}}}",
-        motor.strip_suffix('}').unwrap()
-    );
-    let path = dir.join("scenario.json");
-    std::fs::write(&path, text).unwrap();
-    path
-}
 
 #[test]
 fn simulate_then_estimate_follows_the_contract() {
     let dir = tempfile::tempdir().unwrap();
-    let csv = dir.path().join("cycles.csv");
-    let st = Command::new(BIN)
-        .args(["simulate", "--scenario"])
-        .arg(scenario(dir.path(), 3))
-        .arg("--out")
-        .arg(&csv)
-        .status()
-        .unwrap();
-    assert!(st.success());
+    let (motor, csv) = simulate_case3(dir.path(), 3, 1);
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
     assert_eq!(lines.next(), Some("cycle,time,voltage,current,speed"));
     assert_eq!(text.lines().count(), 1 + 3 * 600);
     assert!(lines.next().unwrap().starts_with("0,0,10,"));
 
-    let motor = dir.path().join("motor.json");
-    std::fs::write(&motor, include_str!("data/case3_motor.json")).unwrap();
-    let out = Command::new(BIN)
-        .args(["estimate", "--motor"])
-        .arg(&motor)
-        .arg("--cycles")
-        .arg(&csv)
-        .output()
-        .unwrap();
+    let out = run("estimate", &motor, &csv, &[]);
     assert!(
         out.status.success(),
         "{}",
@@ -82,23 +56,11 @@ fn bad_inputs_are_clear_errors_naming_field_or_line() {
         "cycle,time,voltage,current,speed\n0,0,10,0,0\n0,0.005,10,x,0\n",
     )
     .unwrap();
-    let out = Command::new(BIN)
-        .args(["estimate", "--motor"])
-        .arg(&motor)
-        .arg("--cycles")
-        .arg(&csv)
-        .output()
-        .unwrap();
+    let out = run("estimate", &motor, &csv, &[]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("model.inertia"));
     std::fs::write(&motor, include_str!("data/case3_motor.json")).unwrap();
-    let out = Command::new(BIN)
-        .args(["estimate", "--motor"])
-        .arg(&motor)
-        .arg("--cycles")
-        .arg(&csv)
-        .output()
-        .unwrap();
+    let out = run("estimate", &motor, &csv, &[]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("line 3") && err.contains("current"), "{err}");

@@ -1,43 +1,24 @@
 //! `motor-phm prognose` through the real binary: simulate case 3 (cycles 0..=109), then prognose.
 
-use std::process::Command;
+mod cli_common;
 
-const BIN: &str = env!("CARGO_BIN_EXE_motor-phm");
+use cli_common::{run, simulate_case3};
 
+/// Case 3 simulated with seed 7.
 fn simulate(dir: &std::path::Path, cycles: u32) -> (std::path::PathBuf, std::path::PathBuf) {
-    let motor_text = include_str!("data/case3_motor.json").trim_end();
-    let scenario = format!(
-        "{}, \"cycles\": {cycles}, \"seed\": 7, \"degradation\": {{\"torque_constant\": {{\"kind\": \"linear\", \"slope\": -5.7974e-4}}, \"load_torque\": {{\"kind\": \"exponential\", \"rate\": 3.9e-3}}}}}}",
-        motor_text.strip_suffix('}').unwrap()
-    );
-    let scenario_path = dir.join("scenario.json");
-    std::fs::write(&scenario_path, scenario).unwrap();
-    let csv = dir.join("cycles.csv");
-    let st = Command::new(BIN)
-        .args(["simulate", "--scenario"])
-        .arg(&scenario_path)
-        .arg("--out")
-        .arg(&csv)
-        .status()
-        .unwrap();
-    assert!(st.success());
-    let motor = dir.join("motor.json");
-    std::fs::write(&motor, motor_text).unwrap();
-    (motor, csv)
+    simulate_case3(dir, cycles, 7)
 }
 
 #[test]
 fn prognose_prints_the_contract_document() {
     let dir = tempfile::tempdir().unwrap();
     let (motor, csv) = simulate(dir.path(), 110);
-    let out = Command::new(BIN)
-        .args(["prognose", "--motor"])
-        .arg(&motor)
-        .arg("--cycles")
-        .arg(&csv)
-        .args(["--samples", "3000", "--seed", "3", "--interval", "0.9"])
-        .output()
-        .unwrap();
+    let out = run(
+        "prognose",
+        &motor,
+        &csv,
+        &["--samples", "3000", "--seed", "3", "--interval", "0.9"],
+    );
     assert!(
         out.status.success(),
         "{}",
@@ -69,21 +50,19 @@ fn prognose_prints_the_contract_document() {
     assert!(w["replace"].is_array() && w["mode"].is_string() && w["system_eol"]["median"].is_u64());
 
     // --current-cycle inside the file ignores the later cycles.
-    let out = Command::new(BIN)
-        .args(["prognose", "--motor"])
-        .arg(&motor)
-        .arg("--cycles")
-        .arg(&csv)
-        .args([
+    let out = run(
+        "prognose",
+        &motor,
+        &csv,
+        &[
             "--current-cycle",
             "60",
             "--samples",
             "500",
             "--method",
             "rpf",
-        ])
-        .output()
-        .unwrap();
+        ],
+    );
     assert!(
         out.status.success(),
         "{}",
@@ -99,38 +78,18 @@ fn prognose_prints_the_contract_document() {
 fn prognose_reports_bad_input_on_stderr() {
     let dir = tempfile::tempdir().unwrap();
     let (motor, csv) = simulate(dir.path(), 5);
-    let out = Command::new(BIN)
-        .args(["prognose", "--motor"])
-        .arg(&motor)
-        .arg("--cycles")
-        .arg(&csv)
-        .args(["--method", "kalman"])
-        .output()
-        .unwrap();
+    let out = run("prognose", &motor, &csv, &["--method", "kalman"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown method"));
     let broken = dir.path().join("broken.csv");
     let mut text = std::fs::read_to_string(&csv).unwrap();
     text = text.replacen("\n0,0.005,", "\n0,0.005,abc,", 1);
     std::fs::write(&broken, text).unwrap();
-    let out = Command::new(BIN)
-        .args(["prognose", "--motor"])
-        .arg(&motor)
-        .arg("--cycles")
-        .arg(&broken)
-        .output()
-        .unwrap();
+    let out = run("prognose", &motor, &broken, &[]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("line 3"), "{err}");
-    let out = Command::new(BIN)
-        .args(["prognose", "--motor"])
-        .arg(&motor)
-        .arg("--cycles")
-        .arg(&csv)
-        .args(["--interval", "1.5"])
-        .output()
-        .unwrap();
+    let out = run("prognose", &motor, &csv, &["--interval", "1.5"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("interval"));
 }
