@@ -380,21 +380,6 @@ async fn every_error_kind_over_rest() {
     h.server.shutdown().await.unwrap();
 }
 
-fn upload_msg(
-    motor_id: i64,
-    cycle: u32,
-    d: &motor_phm::core::estimate::CycleData,
-) -> pb::UploadCyclesRequest {
-    pb::UploadCyclesRequest {
-        motor_id,
-        cycle,
-        dt: d.dt,
-        voltage: d.voltage.clone(),
-        current: d.current.clone(),
-        speed: d.speed.clone(),
-    }
-}
-
 fn bad_request_field(status: &tonic::Status) -> String {
     let br = status
         .get_details_bad_request()

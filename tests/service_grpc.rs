@@ -9,21 +9,6 @@ use serde_json::{Value, json};
 use service_common::*;
 use tokio_stream::StreamExt;
 
-fn msg(
-    motor_id: i64,
-    cycle: u32,
-    d: &motor_phm::core::estimate::CycleData,
-) -> pb::UploadCyclesRequest {
-    pb::UploadCyclesRequest {
-        motor_id,
-        cycle,
-        dt: d.dt,
-        voltage: d.voltage.clone(),
-        current: d.current.clone(),
-        speed: d.speed.clone(),
-    }
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
     let dir = tempfile::tempdir().unwrap();
@@ -66,7 +51,7 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
     let stream = tokio_stream::iter(
         cycles
             .iter()
-            .map(|(k, d)| msg(m, *k, d))
+            .map(|(k, d)| upload_msg(m, *k, d))
             .collect::<Vec<_>>(),
     );
     let up = c.upload_cycles(stream).await.unwrap().into_inner();
@@ -81,7 +66,7 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
     );
     // The same stream again is a no-op with the stored estimates.
     let again = c
-        .upload_cycles(tokio_stream::iter(vec![msg(m, 0, &cycles[0].1)]))
+        .upload_cycles(tokio_stream::iter(vec![upload_msg(m, 0, &cycles[0].1)]))
         .await
         .unwrap()
         .into_inner();

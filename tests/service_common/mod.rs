@@ -50,6 +50,18 @@ pub fn cycle_json(cycle: u32, d: &CycleData) -> Value {
     json!({"cycle": cycle, "dt": d.dt, "voltage": d.voltage, "current": d.current, "speed": d.speed})
 }
 
+/// The gRPC message of one streamed cycle upload.
+pub fn upload_msg(motor_id: i64, cycle: u32, d: &CycleData) -> pb::UploadCyclesRequest {
+    pb::UploadCyclesRequest {
+        motor_id,
+        cycle,
+        dt: d.dt,
+        voltage: d.voltage.clone(),
+        current: d.current.clone(),
+        speed: d.speed.clone(),
+    }
+}
+
 /// Server options for a test database file.
 pub fn args_for(db: &Path) -> ServeArgs {
     let mut a = ServeArgs::ephemeral(format!("sqlite://{}", db.display()));
