@@ -362,8 +362,15 @@ mod tests {
         )
     }
 
+    // Provenance of the golden numbers below: `tests/data/golden.py` recomputes them in pure
+    // Python with no code shared with the crate (forward Euler; RK4 with 40 sub-steps per sample
+    // for the zero-order-hold response instead of the matrix exponential). The paper prints no
+    // S0 and rounds the thresholds to 0.884 and 0.3897 (read off its figures).
+
     #[test]
     fn paper_sect3_initial_performance() {
+        // golden.py: Euler 0.997410, exact (RK4 ZOH) 0.942315. The continuous peak 0.94392 lies
+        // between samples and is checked against the sampled one: it must be larger.
         let p = MotorParams::PAPER_SIMULATION;
         let s0 = sect3(Integrator::Euler, PeakMode::Sampled).evaluate(&p);
         assert!((s0 - 0.99741).abs() < 1e-5, "S0 = {s0}");
@@ -371,12 +378,15 @@ mod tests {
         assert!((s0 - 0.94231).abs() < 1e-5, "S0 exact sampled = {s0}");
         let s0 = sect3(Integrator::Exact, PeakMode::Continuous).evaluate(&p);
         assert!((s0 - 0.94392).abs() < 1e-5, "S0 exact continuous = {s0}");
+        assert!(s0 > 0.94231, "the continuous peak is at least the sampled one");
     }
 
     #[test]
     fn paper_sect3_component_thresholds() {
         let perf = sect3(Integrator::Euler, PeakMode::Sampled);
         let p = MotorParams::PAPER_SIMULATION;
+        // golden.py bisects S(k_T) = 0.7 S0 and S(T_L) = 0.7 S0 on its own Euler loop:
+        // k_T 0.884645, T_L 0.389167.
         let (_, thr) = perf.initial_and_threshold(&p, &FailureCriterion::FractionOfInitial(0.7));
         let kt = perf
             .component_threshold(&p, HealthParameter::TorqueConstant, thr)
@@ -392,6 +402,8 @@ mod tests {
 
     #[test]
     fn reaction_wheel_torque_at_speed_and_friction_threshold() {
+        // golden.py (`reaction_wheel`, its own Euler loop at 1 ms): 14.0046 mN·m at ω*, and
+        // bisection of torque(b) = 5 mN·m gives b = 3.87440e-5. The paper prints neither.
         let p = MotorParams::PAPER_REACTION_WHEEL;
         let cycle = CycleConfig {
             dt: 0.001,
@@ -439,20 +451,37 @@ mod tests {
             torque_constant: 1e-3,
             load_torque: 0.0,
         };
+        let (c, v) = (4.7202e-8, 2.7);
         let perf = Performance::new(
             PerformanceModel::MaxThrust {
-                thrust_coefficient: 4.7202e-8,
-                max_voltage: 2.7,
+                thrust_coefficient: c,
+                max_voltage: v,
             },
             CycleConfig::paper_simulation(),
             Integrator::Euler,
         );
-        let w = p.steady_state(2.7)[0];
-        assert!((perf.evaluate(&p) - 4.7202e-8 * w * w).abs() < 1e-15);
+        // Steady state of eq 10 with T_L = 0: ω = k V / (R b + k²).
+        let omega = |b: f64| p.torque_constant * v / (p.resistance * b + p.torque_constant.powi(2));
+        let w = p.steady_state(v)[0];
+        assert!((w - omega(p.friction)).abs() < 1e-9 * w, "ω = {w}");
+        let s0 = perf.evaluate(&p);
+        assert!((s0 - c * w * w).abs() < 1e-15, "S0 = {s0}");
+        // A threshold below the healthy thrust (0.0185 N), so the search has to run: 70 % of S0.
+        // Analytic friction threshold: c ω*² = thr ⇒ ω* = √(thr / c), b* = (k V / ω* − k²) / R.
+        let thr = 0.7 * s0;
+        let w_star = (thr / c).sqrt();
+        let b_star =
+            (p.torque_constant * v / w_star - p.torque_constant.powi(2)) / p.resistance;
         let b = perf
-            .component_threshold(&p, HealthParameter::Friction, 0.2133)
+            .component_threshold(&p, HealthParameter::Friction, thr)
             .unwrap();
-        assert!(perf.evaluate(&p.with(HealthParameter::Friction, b)) - 0.2133 < 1e-9);
+        assert!(b > p.friction, "the friction threshold {b} must exceed b0");
+        assert!(
+            (b - b_star).abs() < 1e-9 * b_star,
+            "friction threshold {b} vs analytic {b_star}"
+        );
+        let s_b = perf.evaluate(&p.with(HealthParameter::Friction, b));
+        assert!((s_b - thr).abs() < 1e-9, "S(b) = {s_b} vs threshold {thr}");
     }
 
     #[test]

@@ -233,6 +233,9 @@ mod tests {
             .unwrap()
     }
 
+    // The true EOLs: the first cycle whose noise-free S falls below 0.7 S0. `tests/data/golden.py`
+    // recomputes all of them with no code shared with the crate (its "exact" is RK4 under a
+    // zero-order hold). The paper reads 683 and 617 for cases 1 and 2 off its figures.
     #[test]
     fn paper_sect3_true_eols_euler() {
         assert_eq!(true_eol(1, Integrator::Euler, PeakMode::Sampled), 682);
@@ -250,45 +253,99 @@ mod tests {
         assert_eq!(true_eol(3, Integrator::Exact, PeakMode::Continuous), 370);
     }
 
+    /// Residuals (measured − noise-free) of speed and current of one simulated cycle.
+    fn residuals(c: &SimulatedCycle, cycle: &CycleConfig) -> (Vec<f64>, Vec<f64>) {
+        let clean = simulate_cycle(&c.truth, cycle, Integrator::Euler);
+        let d = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(a, b)| a - b).collect::<Vec<_>>();
+        (
+            d(&c.data.speed, &clean.speed),
+            d(&c.data.current, &clean.current),
+        )
+    }
+
+    fn rms(v: &[f64]) -> f64 {
+        (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+    }
+
+    fn correlation(a: &[f64], b: &[f64]) -> f64 {
+        let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(p, q)| p * q).sum::<f64>();
+        dot(a, b) / (dot(a, a) * dot(b, b)).sqrt()
+    }
+
     #[test]
     fn noise_is_seeded_per_cycle_and_has_the_stated_std() {
         let model = MotorParams::PAPER_SIMULATION;
         let cycle = CycleConfig::paper_simulation();
-        let a = simulate_cycles(
-            &model,
-            &paper_case(3),
-            &cycle,
-            Integrator::Euler,
-            NoiseStd::default(),
-            7,
-            3,
-        );
-        let b = simulate_cycles(
-            &model,
-            &paper_case(3),
-            &cycle,
-            Integrator::Euler,
-            NoiseStd::default(),
-            7,
-            5,
-        );
+        let sim = |noise, cycles| {
+            simulate_cycles(
+                &model,
+                &paper_case(3),
+                &cycle,
+                Integrator::Euler,
+                noise,
+                7,
+                cycles,
+            )
+        };
+        // Stream t of the seed: cycle 2 is the same whether 3 or 5 cycles are simulated.
+        let a = sim(NoiseStd::default(), 3);
+        let b = sim(NoiseStd::default(), 5);
         assert_eq!(a[2], b[2]);
-        assert_ne!(a[1].data.speed, a[2].data.speed);
-        let clean = simulate_cycle(&a[0].truth, &cycle, Integrator::Euler);
-        let n = clean.len() as f64;
-        let var: f64 = a[0]
-            .data
-            .speed
-            .iter()
-            .zip(&clean.speed)
-            .map(|(x, y)| (x - y).powi(2))
-            .sum::<f64>()
-            / n;
-        assert!(
-            (var.sqrt() - 0.1).abs() < 0.01,
-            "speed noise std {}",
-            var.sqrt()
-        );
+        // Without noise the data are the noise-free simulation exactly.
+        for c in &sim(
+            NoiseStd {
+                speed: 0.0,
+                current: 0.0,
+            },
+            2,
+        ) {
+            let (w, i) = residuals(c, &cycle);
+            assert!(w.iter().chain(&i).all(|e| *e == 0.0), "cycle {}", c.cycle);
+        }
+        // Bounds from the statistics of n i.i.d. N(0, σ²) residuals: the RMS has relative
+        // standard error 1/√(2n), a sample correlation of independent series has standard error
+        // 1/√n. Every bound is 4 standard errors (a false failure has probability < 1e-4 each).
+        // A std that is not the paper's default (0.1, 0.01) checks the scaling, not a constant.
+        for noise in [
+            NoiseStd::default(),
+            NoiseStd {
+                speed: 0.3,
+                current: 0.002,
+            },
+        ] {
+            let cycles = b.len();
+            let data = sim(noise, cycles as u32);
+            let res: Vec<_> = data.iter().map(|c| residuals(c, &cycle)).collect();
+            let n = res[0].0.len() as f64;
+            let per_cycle = 4.0 / (2.0 * n).sqrt();
+            let pooled = 4.0 / (2.0 * n * cycles as f64).sqrt();
+            let (mut all_w, mut all_i) = (vec![], vec![]);
+            for (t, (w, i)) in res.iter().enumerate() {
+                let (sw, si) = (rms(w), rms(i));
+                assert!(
+                    (sw / noise.speed - 1.0).abs() < per_cycle,
+                    "cycle {t}: speed noise std {sw} vs {}",
+                    noise.speed
+                );
+                assert!(
+                    (si / noise.current - 1.0).abs() < per_cycle,
+                    "cycle {t}: current noise std {si} vs {}",
+                    noise.current
+                );
+                // Speed and current noise are independent of each other...
+                let r = correlation(w, i);
+                assert!(r.abs() < 4.0 / n.sqrt(), "cycle {t}: corr(ω, i) = {r}");
+                all_w.extend_from_slice(w);
+                all_i.extend_from_slice(i);
+            }
+            // ... and of the next cycle's (each cycle has its own stream).
+            for t in 1..cycles {
+                let r = correlation(&res[t - 1].0, &res[t].0);
+                assert!(r.abs() < 4.0 / n.sqrt(), "corr(ω_{}, ω_{t}) = {r}", t - 1);
+            }
+            assert!((rms(&all_w) / noise.speed - 1.0).abs() < pooled);
+            assert!((rms(&all_i) / noise.current - 1.0).abs() < pooled);
+        }
     }
 
     #[test]
