@@ -194,18 +194,28 @@ mod tests {
 
     #[test]
     fn round_trip() {
+        // Values without a short decimal form (0.1 + 0.2, 1/3, a subnormal, −0.0, large
+        // magnitudes) check that the writer's shortest representation parses back bit for bit.
         let d = CycleData {
             dt: 0.005,
-            voltage: vec![10.0, 10.0, 0.0],
-            current: vec![0.0, 0.41, 0.63],
-            speed: vec![0.0, -0.01, 0.3],
+            voltage: vec![10.0, 10.0, 0.0, -24.0],
+            current: vec![0.0, 0.1 + 0.2, 1.0 / 3.0, -0.0],
+            speed: vec![0.0, -0.01, 5e-324, 1.234_567_890_123_456_7e300],
         };
-        let text = write_cycles_csv([(0, &d), (1, &d)]);
+        let e = CycleData {
+            dt: 1.0 / 3.0,
+            voltage: vec![24.0, 24.0, 24.0],
+            current: vec![0.7, 0.69, 0.68],
+            speed: vec![3.0, 30.0, 300.0],
+        };
+        let text = write_cycles_csv([(0, &d), (7, &e)]);
         let back = parse_cycles_csv(&text).unwrap();
-        assert_eq!(back.len(), 2);
-        assert_eq!(back[1].0, 1);
-        assert_eq!(back[1].1.speed, d.speed);
-        assert!((back[0].1.dt - 0.005).abs() < 1e-15);
+        assert_eq!(back, vec![(0, d.clone()), (7, e)]);
+        // Every channel bit for bit (assert_eq! on f64 treats 0.0 and −0.0 as equal).
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&back[0].1.current), bits(&d.current));
+        assert_eq!(bits(&back[0].1.speed), bits(&d.speed));
+        assert_eq!(back[0].1.dt.to_bits(), d.dt.to_bits());
     }
 
     #[test]

@@ -147,4 +147,61 @@ mod tests {
         assert_eq!(s.quantile(1.0), Some(f64::INFINITY));
         assert_eq!(s.quantile(0.0), Some(1.0));
     }
+
+    mod cycle_interval {
+        use crate::core::prognosis::CycleInterval;
+
+        fn ci(values: &[Option<u32>], level: f64) -> (Option<u32>, Option<u32>, Option<u32>) {
+            let c = CycleInterval::from_samples(values, level);
+            (c.lower, c.median, c.upper)
+        }
+
+        #[test]
+        fn type1_quantiles_on_a_hand_worked_example() {
+            // Type 1: the p quantile of n sorted values is the k-th, k = ⌈p n⌉ clamped to
+            // [1, n]. Ten values, unsorted on input:
+            let v: Vec<Option<u32>> = [9, 3, 7, 1, 5, 10, 2, 8, 4, 6].map(Some).to_vec();
+            // level 0.8: p = 0.1 → k = 1 → 1; p = 0.5 → k = 5 → 5; p = 0.9 → k = 9 → 9.
+            assert_eq!(ci(&v, 0.8), (Some(1), Some(5), Some(9)));
+            // level 0.5: p = 0.25 → k = ⌈2.5⌉ = 3 → 3; p = 0.75 → k = ⌈7.5⌉ = 8 → 8.
+            assert_eq!(ci(&v, 0.5), (Some(3), Some(5), Some(8)));
+            // level 0.95: p = 0.025 → k = ⌈0.25⌉ = 1; p = 0.975 → k = ⌈9.75⌉ = 10.
+            assert_eq!(ci(&v, 0.95), (Some(1), Some(5), Some(10)));
+            // Boundaries: level 0 → all three are the median; level 1 → p = 0 clamps to
+            // k = 1 (the minimum), p = 1 → k = n (the maximum).
+            assert_eq!(ci(&v, 0.0), (Some(5), Some(5), Some(5)));
+            assert_eq!(ci(&v, 1.0), (Some(1), Some(5), Some(10)));
+            // p n an exact integer: ⌈0.2 · 10⌉ = 2 → the 2nd value, no interpolation.
+            assert_eq!(ci(&v, 0.6), (Some(2), Some(5), Some(8)));
+        }
+
+        #[test]
+        fn ties_single_samples_beyond_the_horizon_and_containment() {
+            // Ties: sorted [4, 4, 4, 6, 6]; median k = ⌈2.5⌉ = 3 → 4, upper (level 0.5,
+            // p = 0.75) k = ⌈3.75⌉ = 4 → 6, lower p = 0.25 → k = ⌈1.25⌉ = 2 → 4.
+            let v = [Some(6), Some(4), Some(4), Some(6), Some(4)];
+            assert_eq!(ci(&v, 0.5), (Some(4), Some(4), Some(6)));
+            // One sample: every quantile is it. No sample: nothing.
+            assert_eq!(ci(&[Some(42)], 0.95), (Some(42), Some(42), Some(42)));
+            assert_eq!(ci(&[], 0.95), (None, None, None));
+            // `None` (beyond the horizon) sorts after every cycle: with 2 of 4 samples never
+            // failing, the median (k = 2) is still finite, the 95 % upper bound (k = 4) is open.
+            let v = [None, Some(300), None, Some(200)];
+            assert_eq!(ci(&v, 0.95), (Some(200), Some(300), None));
+            // ... and with 3 of 4 the median is open too.
+            assert_eq!(ci(&[None, None, Some(1), None], 0.5), (Some(1), None, None));
+            // u32::MAX itself is a cycle, not "beyond the horizon".
+            assert_eq!(ci(&[Some(u32::MAX)], 0.5).1, Some(u32::MAX));
+            // contains: inclusive on both ends, an open upper bound is +∞, an open lower
+            // bound contains nothing.
+            let c = CycleInterval::from_samples(&[Some(10), Some(20), Some(30)], 0.9);
+            assert_eq!((c.lower, c.upper), (Some(10), Some(30)));
+            assert!(c.contains(10) && c.contains(30) && c.contains(20));
+            assert!(!c.contains(9) && !c.contains(31));
+            let open = CycleInterval::from_samples(&[Some(10), None], 0.9);
+            assert_eq!(open.upper, None);
+            assert!(open.contains(10) && open.contains(u32::MAX) && !open.contains(9));
+            assert!(!CycleInterval::from_samples(&[None], 0.9).contains(0));
+        }
+    }
 }
