@@ -390,124 +390,362 @@ mod tests {
     use super::*;
     use nalgebra::{SMatrix, SVector};
 
-    struct Generic<'a>(&'a MotorFilter<4>);
+    /// The motor written as the generic EKF's model with its own code, sharing nothing with
+    /// [`MotorFilter::transition`]: Euler steps the ODE of eq 10 (ẋ = f(x)) with a Jacobian
+    /// differentiated by hand from f; `exact` takes nalgebra's matrix exponential of the
+    /// augmented matrix [[A, b_V, b_L], [0, 0, 0], [0, 0, 0]] · dt (instead of the crate's
+    /// Taylor scaling and squaring), with central differences for the k_T and b columns.
+    struct Generic<const N: usize> {
+        p: MotorParams,
+        health: Vec<HealthParameter>,
+        dt: f64,
+        integrator: Integrator,
+    }
 
-    impl Model<4, 2> for Generic<'_> {
+    impl<const N: usize> Generic<N> {
+        fn of(f: &MotorFilter<N>) -> Self {
+            Self {
+                p: f.params,
+                health: f.health.clone(),
+                dt: f.dt,
+                integrator: f.integrator,
+            }
+        }
+
+        /// (k_T, T_L, b) with the estimated ones taken from the state.
+        fn parameters(&self, x: &SVector<f64, N>) -> (f64, f64, f64) {
+            let mut q = self.p;
+            for (j, h) in self.health.iter().enumerate() {
+                q.set(*h, x[2 + j]);
+            }
+            (q.torque_constant, q.load_torque, q.friction)
+        }
+
+        /// Φ, γ_V, γ_L of the exact ZOH step for (k_T, b).
+        fn zoh(&self, k: f64, b: f64) -> (SMatrix<f64, 2, 2>, [f64; 2], [f64; 2]) {
+            let (r, l, j) = (self.p.resistance, self.p.inductance, self.p.inertia);
+            #[rustfmt::skip]
+            let m = SMatrix::<f64, 4, 4>::new(
+                -b / j, k / j,  0.0,     -1.0 / j,
+                -k / l, -r / l, 1.0 / l, 0.0,
+                0.0,    0.0,    0.0,     0.0,
+                0.0,    0.0,    0.0,     0.0,
+            ) * self.dt;
+            let e = m.exp();
+            (
+                SMatrix::from_fn(|a, c| e[(a, c)]),
+                [e[(0, 2)], e[(1, 2)]],
+                [e[(0, 3)], e[(1, 3)]],
+            )
+        }
+
+        fn step(&self, x: &SVector<f64, N>, v: f64, k: f64, tl: f64, b: f64) -> [f64; 2] {
+            let (w, i) = (x[0], x[1]);
+            let (r, l, j) = (self.p.resistance, self.p.inductance, self.p.inertia);
+            match self.integrator {
+                Integrator::Euler => {
+                    let dw = (k * i - tl - b * w) / j;
+                    let di = (v - r * i - k * w) / l;
+                    [w + self.dt * dw, i + self.dt * di]
+                }
+                Integrator::Exact => {
+                    let (phi, gv, gl) = self.zoh(k, b);
+                    let y = phi * nalgebra::Vector2::new(w, i);
+                    [y[0] + gv[0] * v + gl[0] * tl, y[1] + gv[1] * v + gl[1] * tl]
+                }
+            }
+        }
+    }
+
+    impl<const N: usize> Model<N, 2> for Generic<N> {
         type Input = f64;
-        fn transition(&self, x: &SVector<f64, 4>, u: f64) -> SVector<f64, 4> {
-            SVector::from(self.0.transition(&(*x).into(), u).0)
+        fn transition(&self, x: &SVector<f64, N>, u: f64) -> SVector<f64, N> {
+            let (k, tl, b) = self.parameters(x);
+            let mut out = *x;
+            let y = self.step(x, u, k, tl, b);
+            out[0] = y[0];
+            out[1] = y[1];
+            out
         }
-        fn transition_jacobian(&self, x: &SVector<f64, 4>, u: f64) -> SMatrix<f64, 4, 4> {
-            let f = self.0.transition(&(*x).into(), u).1;
-            SMatrix::from_fn(|r, c| f[r][c])
+        fn transition_jacobian(&self, x: &SVector<f64, N>, u: f64) -> SMatrix<f64, N, N> {
+            let (k, tl, b) = self.parameters(x);
+            let (r, l, j) = (self.p.resistance, self.p.inductance, self.p.inertia);
+            let (w, i) = (x[0], x[1]);
+            let mut f = SMatrix::<f64, N, N>::identity();
+            match self.integrator {
+                Integrator::Euler => {
+                    let dt = self.dt;
+                    // ∂/∂(ω, i) of x + dt f(x), then ∂/∂(k_T, T_L, b).
+                    f[(0, 0)] = 1.0 - dt * b / j;
+                    f[(0, 1)] = dt * k / j;
+                    f[(1, 0)] = -dt * k / l;
+                    f[(1, 1)] = 1.0 - dt * r / l;
+                    for (s, h) in self.health.iter().enumerate() {
+                        let (d0, d1) = match h {
+                            HealthParameter::TorqueConstant => (dt * i / j, -dt * w / l),
+                            HealthParameter::LoadTorque => (-dt / j, 0.0),
+                            HealthParameter::Friction => (-dt * w / j, 0.0),
+                        };
+                        f[(0, 2 + s)] = d0;
+                        f[(1, 2 + s)] = d1;
+                    }
+                }
+                Integrator::Exact => {
+                    let (phi, _, gl) = self.zoh(k, b);
+                    for a in 0..2 {
+                        for c in 0..2 {
+                            f[(a, c)] = phi[(a, c)];
+                        }
+                    }
+                    for (s, h) in self.health.iter().enumerate() {
+                        let col = match h {
+                            HealthParameter::LoadTorque => gl,
+                            HealthParameter::TorqueConstant | HealthParameter::Friction => {
+                                let central = |dk: f64, db: f64| {
+                                    let p = self.step(x, u, k + dk, tl, b + db);
+                                    let m = self.step(x, u, k - dk, tl, b - db);
+                                    let h = 2.0 * (dk + db);
+                                    [(p[0] - m[0]) / h, (p[1] - m[1]) / h]
+                                };
+                                if *h == HealthParameter::TorqueConstant {
+                                    central(1e-6 * k.abs().max(1e-3), 0.0)
+                                } else {
+                                    central(0.0, 1e-6 * b.abs().max(1e-6))
+                                }
+                            }
+                        };
+                        f[(0, 2 + s)] = col[0];
+                        f[(1, 2 + s)] = col[1];
+                    }
+                }
+            }
+            f
         }
-        fn measurement(&self, x: &SVector<f64, 4>) -> SVector<f64, 2> {
+        fn measurement(&self, x: &SVector<f64, N>) -> SVector<f64, 2> {
             SVector::from([x[0], x[1]])
         }
-        fn measurement_jacobian(&self, _x: &SVector<f64, 4>) -> SMatrix<f64, 2, 4> {
+        fn measurement_jacobian(&self, _x: &SVector<f64, N>) -> SMatrix<f64, 2, N> {
             SMatrix::from_fn(|r, c| if r == c { 1.0 } else { 0.0 })
         }
     }
 
-    fn filter(integrator: Integrator) -> MotorFilter<4> {
-        MotorFilter::new(
-            MotorParams::PAPER_SIMULATION,
-            &[HealthParameter::TorqueConstant, HealthParameter::LoadTorque],
-            0.005,
-            integrator,
-        )
+    /// Central differences of `transition` against its returned Jacobian, every column.
+    fn check_jacobian<const N: usize>(f: &MotorFilter<N>, x: [f64; N], v: f64) {
+        let (_, jac) = f.transition(&x, v);
+        for c in 0..N {
+            let h = 1e-6 * (1.0 + x[c].abs());
+            let mut xp = x;
+            xp[c] += h;
+            let mut xm = x;
+            xm[c] -= h;
+            let (fp, _) = f.transition(&xp, v);
+            let (fm, _) = f.transition(&xm, v);
+            for r in 0..N {
+                let fd = (fp[r] - fm[r]) / (2.0 * h);
+                assert!(
+                    (jac[r][c] - fd).abs() < 1e-6 * (1.0 + fd.abs()),
+                    "{:?} {:?}: F[{r}][{c}] = {} vs {fd}",
+                    f.integrator,
+                    f.health,
+                    jac[r][c]
+                );
+            }
+        }
     }
 
     #[test]
     fn analytic_jacobian_matches_finite_differences() {
+        use HealthParameter::{Friction, LoadTorque, TorqueConstant};
+        let p = MotorParams::PAPER_SIMULATION;
         for integrator in [Integrator::Euler, Integrator::Exact] {
             let three = MotorFilter::<5>::new(
-                MotorParams::PAPER_SIMULATION,
-                &[
-                    HealthParameter::TorqueConstant,
-                    HealthParameter::LoadTorque,
-                    HealthParameter::Friction,
-                ],
+                p,
+                &[TorqueConstant, LoadTorque, Friction],
                 0.005,
                 integrator,
             );
-            let x = [5.0, 0.3, 1.2, 0.07, 0.004];
-            let (_, f) = three.transition(&x, 10.0);
-            for c in 0..5 {
-                let h = 1e-6 * (1.0 + x[c].abs());
-                let mut xp = x;
-                xp[c] += h;
-                let mut xm = x;
-                xm[c] -= h;
-                let (fp, _) = three.transition(&xp, 10.0);
-                let (fm, _) = three.transition(&xm, 10.0);
-                for r in 0..5 {
-                    let fd = (fp[r] - fm[r]) / (2.0 * h);
-                    assert!(
-                        (f[r][c] - fd).abs() < 1e-6 * (1.0 + fd.abs()),
-                        "{integrator:?} F[{r}][{c}] = {} vs {fd}",
-                        f[r][c]
-                    );
-                }
+            check_jacobian(&three, [5.0, 0.3, 1.2, 0.07, 0.004], 10.0);
+            // T_L alone: with `exact` Φ does not depend on the state and the precomputed maps
+            // (`fixed_zoh`) are used; every other configuration goes through the dual numbers.
+            let tl = MotorFilter::<3>::new(p, &[LoadTorque], 0.005, integrator);
+            assert_eq!(tl.fixed_zoh.is_some(), integrator == Integrator::Exact);
+            check_jacobian(&tl, [5.0, 0.3, 0.07], 10.0);
+            let b = MotorFilter::<3>::new(p, &[Friction], 0.005, integrator);
+            assert!(b.fixed_zoh.is_none());
+            check_jacobian(&b, [5.0, 0.3, 0.004], 10.0);
+        }
+    }
+
+    /// Runs the specialised and the generic filter side by side on 50 samples and returns the
+    /// largest relative difference of the means and of the covariances.
+    fn specialised_vs_generic<const N: usize>(f: &MotorFilter<N>, x0: [f64; N]) -> (f64, f64) {
+        // A 100 % prior on each health parameter (as `prior_std` defaults to), small
+        // correlations everywhere so no block of the specialised update is trivially zero.
+        let p0 = SMatrix::<f64, N, N>::from_fn(|r, c| match (r == c, r) {
+            (true, 0) => 0.01,
+            (true, 1) => 1e-4,
+            (true, _) => x0[r] * x0[r],
+            _ => 1e-9,
+        });
+        let mut s = FilterState {
+            x: x0,
+            p: std::array::from_fn(|r| std::array::from_fn(|c| p0[(r, c)])),
+        };
+        let q: Mat<N> = std::array::from_fn(|r| {
+            std::array::from_fn(|c| match (r == c, r < 2) {
+                (true, true) => 1e-9,
+                (true, false) => 1e-12,
+                _ => 0.0,
+            })
+        });
+        let r = [[0.01, 0.0], [0.0, 1e-4]];
+        let mut g = GaussianState {
+            mean: SVector::from(s.x),
+            covariance: p0,
+        };
+        let gm = Generic::of(f);
+        for k in 0..50 {
+            let z = [2.0 + 0.1 * f64::from(k), 0.3 - 0.001 * f64::from(k)];
+            f.step(&mut s, Some(10.0), z, &q, &r, k as usize).unwrap();
+            let prior = ekf::predict(&gm, &g, 10.0, &SMatrix::from_fn(|a, b| q[a][b]));
+            g = ekf::update(
+                &gm,
+                &prior,
+                &SVector::from(z),
+                &SMatrix::from_fn(|a, b| r[a][b]),
+                k as usize,
+            )
+            .unwrap()
+            .0;
+        }
+        let (mut dx, mut dp) = (0.0f64, 0.0f64);
+        for a in 0..N {
+            dx = dx.max((s.x[a] - g.mean[a]).abs() / (1e-12 + g.mean[a].abs()));
+            for b in 0..N {
+                let scale = (g.covariance[(a, a)] * g.covariance[(b, b)]).sqrt();
+                dp = dp.max((s.p[a][b] - g.covariance[(a, b)]).abs() / scale);
             }
         }
+        (dx, dp)
     }
 
     #[test]
     fn specialised_step_equals_generic_joseph_ekf() {
-        for integrator in [Integrator::Euler, Integrator::Exact] {
-            let f = filter(integrator);
-            let mut s = FilterState {
-                x: [1.0, 0.2, 1.25, 0.06],
-                p: [[0.0; 4]; 4],
-            };
-            let p0 = SMatrix::<f64, 4, 4>::from_fn(|r, c| {
-                if r == c {
-                    [0.01, 1e-4, 1.6, 0.0025][r]
-                } else {
-                    1e-5
-                }
-            });
-            for r in 0..4 {
-                for c in 0..4 {
-                    s.p[r][c] = p0[(r, c)];
-                }
-            }
-            let q = [
-                [1e-9, 0.0, 0.0, 0.0],
-                [0.0, 1e-9, 0.0, 0.0],
-                [0.0, 0.0, 1e-12, 0.0],
-                [0.0, 0.0, 0.0, 1e-12],
-            ];
-            let r = [[0.01, 0.0], [0.0, 1e-4]];
-            let mut g = GaussianState {
-                mean: SVector::from(s.x),
-                covariance: p0,
-            };
-            let gm = Generic(&f);
-            for k in 0..50 {
-                let z = [2.0 + 0.1 * f64::from(k), 0.3 - 0.001 * f64::from(k)];
-                f.step(&mut s, Some(10.0), z, &q, &r, k as usize).unwrap();
-                let prior = ekf::predict(&gm, &g, 10.0, &SMatrix::from_fn(|a, b| q[a][b]));
-                g = ekf::update(
-                    &gm,
-                    &prior,
-                    &SVector::from(z),
-                    &SMatrix::from_fn(|a, b| r[a][b]),
-                    k as usize,
-                )
-                .unwrap()
-                .0;
-            }
-            for a in 0..4 {
-                assert!((s.x[a] - g.mean[a]).abs() < 1e-9 * (1.0 + g.mean[a].abs()));
-                for b in 0..4 {
-                    assert!(
-                        (s.p[a][b] - g.covariance[(a, b)]).abs()
-                            < 1e-9 * (1e-9 + g.covariance[(a, b)].abs()) + 1e-15
-                    );
-                }
-            }
+        use HealthParameter::{Friction, LoadTorque, TorqueConstant};
+        let p = MotorParams::PAPER_SIMULATION;
+        // Euler: the generic model's Jacobian is exact, so the two agree to rounding. Exact:
+        // central differences in the generic model leave ~1e-9 relative error in its k_T and b
+        // columns, hence the looser bound.
+        for (integrator, tol) in [(Integrator::Euler, 1e-9), (Integrator::Exact, 1e-6)] {
+            let f = MotorFilter::<4>::new(p, &[TorqueConstant, LoadTorque], 0.005, integrator);
+            let (dx, dp) = specialised_vs_generic(&f, [1.0, 0.2, 1.25, 0.06]);
+            assert!(
+                dx < tol && dp < tol,
+                "{integrator:?} k_T, T_L: {dx:e} {dp:e}"
+            );
+            let f = MotorFilter::<5>::new(
+                p,
+                &[Friction, TorqueConstant, LoadTorque],
+                0.005,
+                integrator,
+            );
+            let (dx, dp) = specialised_vs_generic(&f, [1.0, 0.2, 0.003, 1.25, 0.06]);
+            assert!(
+                dx < tol && dp < tol,
+                "{integrator:?} b, k_T, T_L: {dx:e} {dp:e}"
+            );
+            let f = MotorFilter::<3>::new(p, &[LoadTorque], 0.005, integrator);
+            let (dx, dp) = specialised_vs_generic(&f, [1.0, 0.2, 0.06]);
+            assert!(dx < tol && dp < tol, "{integrator:?} T_L: {dx:e} {dp:e}");
         }
+    }
+
+    /// A linear model for the generic filter: constant velocity, x = [position, velocity],
+    /// F = [[1, 1], [0, 1]], H = [1, 0].
+    struct ConstantVelocity;
+
+    impl Model<2, 1> for ConstantVelocity {
+        type Input = ();
+        fn transition(&self, x: &SVector<f64, 2>, _: ()) -> SVector<f64, 2> {
+            SVector::from([x[0] + x[1], x[1]])
+        }
+        fn transition_jacobian(&self, _: &SVector<f64, 2>, _: ()) -> SMatrix<f64, 2, 2> {
+            SMatrix::<f64, 2, 2>::new(1.0, 1.0, 0.0, 1.0)
+        }
+        fn measurement(&self, x: &SVector<f64, 2>) -> SVector<f64, 1> {
+            SVector::from([x[0]])
+        }
+        fn measurement_jacobian(&self, _: &SVector<f64, 2>) -> SMatrix<f64, 1, 2> {
+            SMatrix::<f64, 1, 2>::new(1.0, 0.0)
+        }
+    }
+
+    #[test]
+    fn generic_kalman_filter_on_a_hand_computed_linear_example() {
+        // x0 = [0, 1], P0 = I, Q = 0, R = 1, z = 4. By hand:
+        //   x⁻ = F x0 = [1, 1],  P⁻ = F Fᵀ = [[2, 1], [1, 1]],
+        //   S = 2 + 1 = 3,  K = P⁻ Hᵀ / S = [2/3, 1/3],  d = 4 − 1 = 3,
+        //   x = x⁻ + K d = [3, 2],  P = P⁻ − K S Kᵀ = [[2/3, 1/3], [1/3, 2/3]]
+        // (Joseph form gives the same P for the optimal gain).
+        let m = ConstantVelocity;
+        let x0 = GaussianState {
+            mean: SVector::from([0.0, 1.0]),
+            covariance: SMatrix::identity(),
+        };
+        let prior = ekf::predict(&m, &x0, (), &SMatrix::zeros());
+        assert_eq!(prior.mean, SVector::from([1.0, 1.0]));
+        assert_eq!(
+            prior.covariance,
+            SMatrix::<f64, 2, 2>::new(2.0, 1.0, 1.0, 1.0)
+        );
+        let r = SMatrix::<f64, 1, 1>::new(1.0);
+        let (post, info) = ekf::update(&m, &prior, &SVector::from([4.0]), &r, 0).unwrap();
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-14;
+        assert!(close(info.innovation[0], 3.0) && close(info.innovation_covariance[(0, 0)], 3.0));
+        assert!(close(info.gain[0], 2.0 / 3.0) && close(info.gain[1], 1.0 / 3.0));
+        assert!(
+            close(post.mean[0], 3.0) && close(post.mean[1], 2.0),
+            "{}",
+            post.mean
+        );
+        for (a, b, want) in [
+            (0, 0, 2.0 / 3.0),
+            (0, 1, 1.0 / 3.0),
+            (1, 0, 1.0 / 3.0),
+            (1, 1, 2.0 / 3.0),
+        ] {
+            assert!(
+                close(post.covariance[(a, b)], want),
+                "P = {}",
+                post.covariance
+            );
+        }
+        // Second step with Q = diag(0, 1/3), z = 5, by hand:
+        //   x⁻ = [5, 2],  P⁻ = F P Fᵀ + Q = [[2, 1], [1, 1]],  S = 3,  K = [2/3, 1/3],
+        //   d = 0, so x = [5, 2] and P is again [[2/3, 1/3], [1/3, 2/3]].
+        let q = SMatrix::<f64, 2, 2>::new(0.0, 0.0, 0.0, 1.0 / 3.0);
+        let prior = ekf::predict(&m, &post, (), &q);
+        assert!(close(prior.covariance[(0, 0)], 2.0) && close(prior.covariance[(1, 1)], 1.0));
+        let (post, _) = ekf::update(&m, &prior, &SVector::from([5.0]), &r, 1).unwrap();
+        assert!(
+            close(post.mean[0], 5.0) && close(post.mean[1], 2.0),
+            "{}",
+            post.mean
+        );
+        assert!(
+            close(post.covariance[(0, 0)], 2.0 / 3.0) && close(post.covariance[(1, 1)], 2.0 / 3.0)
+        );
+        // A negative R that makes S = P⁻₀₀ + R ≤ 0 is refused, not divided through.
+        assert_eq!(
+            ekf::update(
+                &m,
+                &prior,
+                &SVector::from([5.0]),
+                &SMatrix::<f64, 1, 1>::new(-2.0),
+                7
+            )
+            .unwrap_err(),
+            FilterError::CovarianceNotPositiveDefinite { step: 7 }
+        );
     }
 }
