@@ -9,13 +9,14 @@
 //! # Layout
 //! - [`core`]: pure numerics (physics, estimation, degradation, prognosis, metrics). No I/O,
 //!   no async, no storage, no transport: a test fails if it reaches for tokio, sqlx, axum or tonic.
+//! - [`codec`]: text formats shared by the CLI and the service (the cycles CSV).
 //! - [`store`]: SQLite persistence (sqlx); returns plain domain records.
 //! - [`app`]: the use cases shared by both transports, the durable job runner, `AppError`.
 //! - [`http`]: the axum REST adapter (`/v1`, OpenAPI, Swagger UI, `/healthz`).
 //! - [`grpc`]: the tonic adapter (`motor_phm.v1.MotorPhm`, health, reflection).
 //! - [`server`]: configuration, startup of both listeners, graceful shutdown.
 //!
-//! Dependencies point one way: `http`/`grpc` → `app` → (`store`, `core`).
+//! Dependencies point one way: `http`/`grpc`/`cli` → `app` → (`store`, `codec`, `core`).
 //!
 //! # Notation
 //! | symbol | name in the API | meaning |
@@ -33,6 +34,7 @@
 
 pub mod app;
 pub mod cli;
+pub mod codec;
 pub mod core;
 pub mod grpc;
 pub mod http;

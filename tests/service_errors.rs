@@ -134,7 +134,7 @@ async fn upload_bad_input_classes_name_the_field_and_store_nothing() {
     assert_error(s, &b, 400, "invalid_input", Some("line 3"));
 
     // Nothing partially written: a CSV whose last cycle is bad stores none of the good ones.
-    let mut csv = motor_phm::cli::csv::write_cycles_csv(cycles[..2].iter().map(|(c, d)| (*c, d)));
+    let mut csv = motor_phm::codec::csv::write_cycles_csv(cycles[..2].iter().map(|(c, d)| (*c, d)));
     csv.push_str("2,0,10,0,0\n2,0.005,10,oops,0\n");
     let bad_line = csv.lines().count();
     let (s, b) = h.post_raw(&path, "text/csv", csv).await;

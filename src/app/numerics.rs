@@ -110,7 +110,7 @@ impl ReportSummary {
 /// # Errors
 /// [`AppError::InvalidInput`] with field `line N` (1-based, the header is line 1).
 pub fn parse_cycles_csv(text: &str) -> Result<Vec<(u32, CycleData)>, AppError> {
-    crate::cli::csv::parse_cycles_csv(text)
+    crate::codec::csv::parse_cycles_csv(text)
         .map_err(|e| AppError::invalid(format!("line {}", e.line), e.reason))
 }
 

@@ -8,10 +8,10 @@
 //! - `prognose --motor MOTOR.json --cycles FILE.csv [--current-cycle N] [--method M] [--samples N]
 //!   [--seed S] [--interval L]` (one JSON document, see [`prognose`])
 
-pub mod csv;
 pub mod demo;
 pub mod prognose;
 
+use crate::codec::csv;
 use crate::core::estimate::{CycleData, estimate_cycle};
 use crate::core::physics::simulate::simulate_cycles;
 use crate::core::spec::{MotorSpec, ScenarioSpec};

@@ -146,7 +146,7 @@ impl Harness {
 
     /// Uploads cycles as one CSV batch.
     pub async fn upload_csv(&self, motor_id: i64, cycles: &[(u32, CycleData)]) -> (u16, Value) {
-        let csv = motor_phm::cli::csv::write_cycles_csv(cycles.iter().map(|(c, d)| (*c, d)));
+        let csv = motor_phm::codec::csv::write_cycles_csv(cycles.iter().map(|(c, d)| (*c, d)));
         self.post_raw(&format!("/v1/motors/{motor_id}/cycles"), "text/csv", csv)
             .await
     }
