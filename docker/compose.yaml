@@ -1,8 +1,17 @@
-# Integration-test stack: the server built from this repository, plus a one-shot client that
-# waits for it and exercises REST (health, create motor, OpenAPI) and gRPC (health, reflection)
-# from another container.
+# Smoke stack for a machine with a registry: the server built from this repository
+# (docker/Dockerfile), then one-shot clients in other containers: REST (curl image) and gRPC
+# (grpcurl image, which has no shell: one call per service).
 #
-#   docker compose -f docker/compose.yaml up --build --abort-on-container-exit --exit-code-from smoke
+#   docker compose -f docker/compose.yaml build
+#   docker compose -f docker/compose.yaml run --rm smoke      # exits 0 when every check passed
+#   docker compose -f docker/compose.yaml down --volumes
+#
+# `run smoke` first starts the server (until its HEALTHCHECK, `motor-phm healthcheck`, reports
+# healthy), then smoke-rest and smoke-grpc-health (each must exit 0), then smoke itself.
+# Ports are published on 127.0.0.1 only.
+#
+# The test suite does not use this file: tests/docker.rs builds docker/Dockerfile.scratch from
+# a prebuilt static binary and needs no registry.
 name: motor-phm
 
 services:
@@ -20,36 +29,57 @@ services:
       GRPC_MAX_MESSAGE_BYTES: "16777216"
       SHUTDOWN_GRACE_SECS: "10"
     ports:
-      - "8080:8080"
-      - "50051:50051"
+      - "127.0.0.1:8080:8080"
+      - "127.0.0.1:50051:50051"
     volumes:
       - phm-data:/data
-    # SIGTERM → graceful drain (in-flight uploads finish, running jobs are re-queued).
+    # SIGTERM → graceful drain (in-flight requests finish, running fits are re-queued).
     stop_signal: SIGTERM
     stop_grace_period: 20s
     healthcheck:
-      # distroless has no shell or curl: the smoke service checks health from outside.
-      disable: true
+      # No shell or curl in the image: the binary asks its own /healthz.
+      test: ["CMD", "/usr/local/bin/motor-phm", "healthcheck", "--timeout-ms", "4000"]
+      interval: 5s
+      timeout: 5s
+      start_period: 10s
+      retries: 5
 
-  smoke:
-    image: fullstorydev/grpcurl:v1.9.1-alpine
+  # REST: health, OpenAPI, create the paper's Sect. 3 motor, list motors. The curl image runs as
+  # a non-root user and needs nothing installed.
+  smoke-rest:
+    image: curlimages/curl:8.11.1
     depends_on:
-      - server
+      server:
+        condition: service_healthy
     volumes:
       - ../tests/data:/fixtures:ro
     entrypoint: ["/bin/sh", "-c"]
     command:
       - |
         set -eu
-        apk add --no-cache curl >/dev/null
-        for i in $$(seq 1 60); do curl -fsS http://server:8080/healthz && break; sleep 1; done
+        curl -fsS http://server:8080/healthz
         curl -fsS http://server:8080/v1/openapi.json >/dev/null
         curl -fsS -X POST -H 'content-type: application/json' --data @/fixtures/case3_motor.json http://server:8080/v1/motors
         curl -fsS http://server:8080/v1/motors
-        grpcurl -plaintext server:50051 list
-        grpcurl -plaintext -d '{"service": "motor_phm.v1.MotorPhm"}' server:50051 grpc.health.v1.Health/Check
-        grpcurl -plaintext -d '{"motor_id": 1}' server:50051 motor_phm.v1.MotorPhm/GetMotor
-        echo smoke ok
+        echo rest smoke ok
+
+  # gRPC health service (the grpcurl image is FROM scratch: its entrypoint is grpcurl).
+  smoke-grpc-health:
+    image: fullstorydev/grpcurl:v1.9.1
+    depends_on:
+      server:
+        condition: service_healthy
+    command: ["-plaintext", "-d", '{"service": "motor_phm.v1.MotorPhm"}', "server:50051", "grpc.health.v1.Health/Check"]
+
+  # gRPC through server reflection (no proto file): the motor smoke-rest created.
+  smoke:
+    image: fullstorydev/grpcurl:v1.9.1
+    depends_on:
+      smoke-rest:
+        condition: service_completed_successfully
+      smoke-grpc-health:
+        condition: service_completed_successfully
+    command: ["-plaintext", "-d", '{"motor_id": 1}', "server:50051", "motor_phm.v1.MotorPhm/GetMotor"]
 
 volumes:
   phm-data:

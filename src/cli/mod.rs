@@ -5,11 +5,14 @@
 //! - `estimate --motor MOTOR.json --cycles FILE.csv` (one JSON object per cycle per line, with
 //!   the integrator that produced it)
 //! - `serve [flags]`: the REST and gRPC server (see [`crate::server::ServeArgs`])
+//! - `healthcheck [--http-addr A] [--timeout-ms T]`: exit 0 when a server's `/healthz` answers
+//!   `serving` (see [`healthcheck`])
 //! - `prognose --motor MOTOR.json --cycles FILE.csv [--current-cycle N] [--method M] [--samples N]
 //!   [--seed S] [--interval L]` (one JSON document, see [`prognose`])
 
 pub mod csv;
 pub mod demo;
+pub mod healthcheck;
 pub mod prognose;
 
 use crate::core::estimate::{CycleData, estimate_cycle};
@@ -59,6 +62,9 @@ pub enum Command {
     Demo(demo::DemoArgs),
     /// Serve the REST (axum) and gRPC (tonic) APIs over a SQLite database.
     Serve(crate::server::ServeArgs),
+    /// Ask a running server's `GET /healthz`; exit 0 when it answers `serving`, 1 otherwise
+    /// (the container image's HEALTHCHECK: no shell or curl needed).
+    Healthcheck(healthcheck::HealthcheckArgs),
 }
 
 /// Entry point of the binary: parses the arguments, runs, and maps errors to exit code 1
@@ -85,6 +91,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Prognose(args) => prognose::run(&args),
         Command::Demo(args) => demo::run(&args),
         Command::Serve(args) => serve(args),
+        Command::Healthcheck(args) => healthcheck::run(&args),
     }
 }
 

@@ -1,0 +1,257 @@
+//! The `FROM scratch` image (docker/Dockerfile.scratch) in a real Docker engine: build it from
+//! the prebuilt static binary (`MOTOR_PHM_STATIC_BIN`), run it on the host network (REST and
+//! gRPC on 127.0.0.1 only) with a named volume, wait for its HEALTHCHECK (`motor-phm
+//! healthcheck`), run the paper's Sect. 3 round trip over REST and gRPC from the host, restart
+//! the container and find everything still there, then stop it with SIGTERM mid-job and check
+//! the graceful drain: exit code 0, the drain in the log, the interrupted fit re-run once at
+//! the next start. Skipped (with the reason printed) without an engine or the binary, unless
+//! `MOTOR_PHM_REQUIRE_DOCKER=1` (see tests/docker_common).
+
+mod docker_common;
+mod service_common;
+
+use docker_common::*;
+use motor_phm::grpc::pb;
+use serde_json::{Value, json};
+use service_common::{MOTOR_JSON, case3_cycles, upload_msg};
+use std::time::{Duration, Instant};
+use tokio_stream::StreamExt;
+
+async fn send(req: reqwest::RequestBuilder) -> (u16, Value) {
+    let resp = req.send().await.expect("request sent");
+    let status = resp.status().as_u16();
+    let text = resp.text().await.unwrap();
+    let body = serde_json::from_str(&text)
+        .unwrap_or_else(|_| panic!("status {status}: body is not JSON: {text:?}"));
+    (status, body)
+}
+
+async fn wait_job(http: &reqwest::Client, s: &Server, job_id: i64, timeout: Duration) -> Value {
+    let start = Instant::now();
+    loop {
+        let (status, job) = send(http.get(s.http(&format!("/v1/jobs/{job_id}")))).await;
+        assert_eq!(status, 200, "{job}");
+        if ["succeeded", "failed", "cancelled"].contains(&job["status"].as_str().unwrap()) {
+            return job;
+        }
+        assert!(start.elapsed() < timeout, "job {job_id} not done: {job}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+async fn grpc(s: &Server) -> pb::motor_phm_client::MotorPhmClient<tonic::transport::Channel> {
+    pb::motor_phm_client::MotorPhmClient::connect(s.grpc_url())
+        .await
+        .expect("gRPC connects")
+        .max_decoding_message_size(64 << 20)
+        .max_encoding_message_size(64 << 20)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn scratch_image_round_trip_survives_restart_and_drains_on_sigterm() {
+    let Some(bin) = gate("docker::scratch_image_round_trip") else {
+        return;
+    };
+    let (scope, image) = Scope::with_image(&bin, "motor-phm-it");
+    let volume = scope.volume("motor-phm-it-data");
+    let s = Server::run(
+        &scope,
+        &image,
+        "motor-phm-it",
+        Some(&volume),
+        &["MAX_CONCURRENT_JOBS=1", "SHUTDOWN_GRACE_SECS=20"],
+    );
+    s.wait_healthy(Duration::from_secs(60));
+    let logs = s.logs();
+    assert!(
+        logs.contains(&format!("127.0.0.1:{}", s.http_port)) && logs.contains("motor-phm serving"),
+        "{logs}"
+    );
+
+    let http = reqwest::Client::new();
+    let cycles = case3_cycles(110);
+
+    // Sect. 3 round trip. The motor document over REST...
+    let (st, created) = send(
+        http.post(s.http("/v1/motors"))
+            .header("content-type", "application/json")
+            .body(MOTOR_JSON),
+    )
+    .await;
+    assert_eq!(st, 201, "{created}");
+    let m = created["motor_id"].as_i64().unwrap();
+    // ...cycles 0..54 as one REST CSV batch, 55..109 as one gRPC client stream.
+    let csv = motor_phm::cli::csv::write_cycles_csv(cycles[..55].iter().map(|(c, d)| (*c, d)));
+    let (st, batch) = send(
+        http.post(s.http(&format!("/v1/motors/{m}/cycles")))
+            .header("content-type", "text/csv")
+            .body(csv),
+    )
+    .await;
+    assert_eq!((st, batch["created"].as_u64()), (201, Some(55)), "{batch}");
+    let mut c = grpc(&s).await;
+    let msgs: Vec<_> = cycles[55..]
+        .iter()
+        .map(|(k, d)| upload_msg(m, *k, d))
+        .collect();
+    let up = c
+        .upload_cycles(tokio_stream::iter(msgs))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!((up.created, up.unchanged), (55, 0));
+    let motor = c
+        .get_motor(pb::GetMotorRequest { motor_id: m })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(motor.name, "sim-case3");
+
+    // Prognosis job started over REST, watched to the end over gRPC.
+    let (st, started) = send(
+        http.post(s.http(&format!("/v1/motors/{m}/prognoses")))
+            .json(&json!({"samples": 2000, "seed": 1})),
+    )
+    .await;
+    assert_eq!(st, 202, "{started}");
+    let job_id = started["job_id"].as_i64().unwrap();
+    let mut watch = c
+        .watch_job(pb::WatchJobRequest { job_id })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut last = None;
+    while let Some(u) = watch.next().await {
+        last = Some(u.unwrap());
+    }
+    let last = last.expect("WatchJob sent updates");
+    assert_eq!(last.status(), pb::JobStatus::Succeeded, "{last:?}");
+    let eol = last.system_eol.unwrap();
+    assert!((eol.median - 364.0).abs() <= 6.0, "system EOL {eol:?}");
+
+    // RUL over both transports: the job's result, age 0.
+    let (st, rul) = send(http.get(s.http(&format!("/v1/motors/{m}/rul")))).await;
+    assert_eq!(st, 200, "{rul}");
+    assert_eq!(
+        (
+            rul["source"].as_str(),
+            rul["job_id"].as_i64(),
+            rul["age_cycles"].as_u64()
+        ),
+        (Some("job"), Some(job_id), Some(0)),
+        "{rul}"
+    );
+    let grpc_rul = c
+        .get_motor_rul(pb::GetMotorRulRequest { motor_id: m })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(grpc_rul.job_id, Some(job_id));
+    assert_eq!(
+        rul["system_eol"]["median"].as_f64(),
+        Some(grpc_rul.system_eol.unwrap().median)
+    );
+    assert_eq!(
+        rul["system_rul"]["lower"].as_f64(),
+        Some(grpc_rul.system_rul.unwrap().lower)
+    );
+    let (_, job_before) = send(http.get(s.http(&format!("/v1/jobs/{job_id}")))).await;
+    drop(c);
+
+    // Restart the container: the volume keeps the database.
+    docker_ok(&["restart", "--time", "30", &s.name]);
+    s.wait_healthy(Duration::from_secs(60));
+    let (st, page) = send(http.get(s.http(&format!("/v1/motors/{m}/estimates?limit=1000")))).await;
+    assert_eq!(st, 200, "{page}");
+    let items = page["items"].as_array().unwrap();
+    assert_eq!(items.len(), 110);
+    assert!(
+        items
+            .iter()
+            .enumerate()
+            .all(|(i, e)| e["cycle"].as_u64() == Some(i as u64))
+    );
+    let (_, job_after) = send(http.get(s.http(&format!("/v1/jobs/{job_id}")))).await;
+    assert_eq!(job_after, job_before, "the job and its result survived");
+    let (_, rul_after) = send(http.get(s.http(&format!("/v1/motors/{m}/rul")))).await;
+    assert_eq!(rul_after, rul, "the RUL survived");
+    let mut c = grpc(&s).await;
+    let again = c
+        .get_motor(pb::GetMotorRequest { motor_id: m })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(again, motor);
+
+    // Graceful drain: SIGTERM while a long fit runs (one worker; a second fit waits queued).
+    let mut jobs = Vec::new();
+    for seed in [2, 3] {
+        let (st, b) = send(
+            http.post(s.http(&format!("/v1/motors/{m}/prognoses")))
+                .json(&json!({"samples": 100000, "seed": seed})),
+        )
+        .await;
+        assert_eq!(st, 202, "{b}");
+        jobs.push(b["job_id"].as_i64().unwrap());
+    }
+    let start = Instant::now();
+    loop {
+        let (_, job) = send(http.get(s.http(&format!("/v1/jobs/{}", jobs[0])))).await;
+        if job["status"] == "running" && job["progress"].as_f64().unwrap() > 0.0 {
+            break;
+        }
+        assert_ne!(
+            job["status"], "succeeded",
+            "the fit finished before SIGTERM; the test proves nothing"
+        );
+        assert!(start.elapsed() < Duration::from_secs(120), "{job}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    drop(c);
+    let stopping = Instant::now();
+    // `docker stop` sends the image's STOPSIGNAL (SIGTERM) and would SIGKILL after 30 s.
+    docker_ok(&["stop", "--time", "30", &s.name]);
+    let took = stopping.elapsed();
+    assert_eq!(
+        s.wait_exit(),
+        0,
+        "exit code after SIGTERM; logs:\n{}",
+        s.logs()
+    );
+    assert_eq!(s.state("OOMKilled"), "false");
+    assert!(took < Duration::from_secs(25), "drain took {took:?}");
+    let logs = s.logs();
+    assert!(
+        logs.contains("shutdown signal received; draining") && logs.contains("server stopped"),
+        "{logs}"
+    );
+
+    // The next start re-runs the interrupted fit once; the queued one runs once.
+    docker_ok(&["start", &s.name]);
+    s.wait_healthy(Duration::from_secs(60));
+    let a = wait_job(&http, &s, jobs[0], Duration::from_secs(600)).await;
+    let b = wait_job(&http, &s, jobs[1], Duration::from_secs(600)).await;
+    assert_eq!(
+        (a["status"].as_str(), a["attempts"].as_i64()),
+        (Some("succeeded"), Some(2)),
+        "{a}"
+    );
+    assert_eq!(
+        (b["status"].as_str(), b["attempts"].as_i64()),
+        (Some("succeeded"), Some(1)),
+        "{b}"
+    );
+    for j in [&a, &b] {
+        let eol = j["result"]["system"]["eol"]["median"].as_f64().unwrap();
+        assert!((eol - 364.0).abs() <= 6.0, "system EOL {eol}");
+    }
+    docker_ok(&["stop", "--time", "30", &s.name]);
+    assert_eq!(s.wait_exit(), 0);
+    drop(scope);
+    assert!(
+        !docker_ok(&["volume", "ls", "--quiet"])
+            .lines()
+            .any(|v| v == volume),
+        "the volume was removed"
+    );
+}
