@@ -30,6 +30,10 @@ impl From<EstimateError> for AppError {
             EstimateError::Filter(f) => {
                 AppError::infeasible(format!("the health estimator diverged on this cycle: {f}"))
             }
+            // Valid numbers the model cannot explain: rejected before anything is stored.
+            e @ EstimateError::NonFinite(_) => {
+                AppError::infeasible(format!("{e}; nothing was stored"))
+            }
         }
     }
 }
@@ -45,11 +49,32 @@ pub fn validate_cycle(data: &CycleData) -> Result<(), AppError> {
 /// Runs the motor's online estimator over one cycle.
 ///
 /// # Errors
-/// [`AppError::InvalidInput`] for bad samples, [`AppError::Infeasible`] when the filter
-/// diverges.
+/// [`AppError::InvalidInput`] for bad samples or a cycle that does not fit the motor (its
+/// dt, its length against the estimate time), [`AppError::Infeasible`] when the filter
+/// diverges or its estimate is not finite.
 pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimate, AppError> {
     validate_cycle(data)?;
     Ok(crate::core::estimate::estimate_cycle(spec, data)?)
+}
+
+/// Reads a stored estimate document. A row that does not parse or holds a non-finite value
+/// (an older version stored NaN as `null`; a damaged file) is `None` and logged: one bad row
+/// must never fail a page, a prognosis or a re-upload.
+pub fn read_stored_estimate(motor_id: i64, cycle: u32, v: Value) -> Option<CycleEstimate> {
+    let problem = match serde_json::from_value::<CycleEstimate>(v) {
+        Ok(e) => match e.non_finite() {
+            None => return Some(e),
+            Some(what) => what,
+        },
+        Err(e) => e.to_string(),
+    };
+    tracing::warn!(
+        motor_id,
+        cycle,
+        problem = %problem,
+        "skipping an unreadable stored estimate"
+    );
+    None
 }
 
 /// What the service indexes from a prognosis document.

@@ -2,7 +2,7 @@
 
 use super::numerics::{self, CycleData, CycleEstimate};
 use super::{App, AppError, motors::check_limit};
-use crate::store::{CycleSamples, NewCycle, StoreError, StoredEstimate, encode_f64s};
+use crate::store::{CycleSamples, NewCycle, StoreError, encode_f64s};
 use serde::Serialize;
 use serde_json::Value;
 use std::collections::BTreeSet;
@@ -35,6 +35,15 @@ pub struct UploadOutcome {
     pub cycles: Vec<CycleResult>,
     /// Fresh live prognosis, when the motor has `auto_prognosis` and the filter advanced.
     pub rul: Option<Value>,
+}
+
+/// A page of a motor's health history.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EstimatesPage {
+    /// (cycle, estimate), ascending by cycle. Unreadable stored rows are left out (and logged).
+    pub items: Vec<(u32, CycleEstimate)>,
+    /// Cursor of the next page (`after`), when the page is full; it moves past left-out rows.
+    pub next_after: Option<u32>,
 }
 
 /// Where a batch error points: a single JSON cycle uses plain field names (`speed[3]`), a
@@ -196,8 +205,10 @@ impl App {
                     });
                 }
                 Some(v) => {
-                    let estimate: CycleEstimate = serde_json::from_value(v)
-                        .map_err(|e| AppError::internal(format!("stored estimate: {e}")))?;
+                    // Same samples, so the fresh estimate is what the stored one should be;
+                    // it answers when the stored row is unreadable (logged by the reader).
+                    let estimate =
+                        numerics::read_stored_estimate(motor_id, c.cycle, v).unwrap_or(est);
                     results.push(CycleResult {
                         cycle: c.cycle,
                         estimate,
@@ -227,16 +238,27 @@ impl App {
         motor_id: i64,
         after: Option<u32>,
         limit: u32,
-    ) -> Result<Vec<StoredEstimate>, AppError> {
+    ) -> Result<EstimatesPage, AppError> {
         check_limit(limit)?;
         self.motor_entry(motor_id).await?;
-        Ok(self.store().list_estimates(motor_id, after, limit).await?)
+        let rows = self.store().list_estimates(motor_id, after, limit).await?;
+        let next_after = (rows.len() == limit as usize)
+            .then(|| rows.last().map(|e| e.cycle))
+            .flatten();
+        let items = rows
+            .into_iter()
+            .filter_map(|e| {
+                numerics::read_stored_estimate(motor_id, e.cycle, e.estimate).map(|x| (e.cycle, x))
+            })
+            .collect();
+        Ok(EstimatesPage { items, next_after })
     }
 
-    /// Every estimate of a motor up to `until` (inclusive), ascending.
+    /// Every estimate of a motor up to `until` (inclusive), ascending; unreadable stored rows
+    /// are left out (and logged).
     ///
     /// # Errors
-    /// Database errors or a corrupt stored estimate.
+    /// Database errors.
     pub async fn all_estimates(
         &self,
         motor_id: i64,
@@ -252,9 +274,9 @@ impl App {
                 if until.is_some_and(|u| e.cycle > u) {
                     return Ok(out);
                 }
-                let est: CycleEstimate = serde_json::from_value(e.estimate)
-                    .map_err(|err| AppError::internal(format!("stored estimate: {err}")))?;
-                out.push((e.cycle, est));
+                if let Some(est) = numerics::read_stored_estimate(motor_id, e.cycle, e.estimate) {
+                    out.push((e.cycle, est));
+                }
             }
         }
         Ok(out)

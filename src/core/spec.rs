@@ -252,14 +252,18 @@ impl MotorSpec {
     /// The sample index whose filter state is the cycle's estimate (see
     /// [`EstimatorSettings::estimate_at`]), for a cycle of `samples` samples at `dt`.
     pub fn estimate_index(&self, samples: usize, dt: f64) -> usize {
-        let t = self
-            .estimator
-            .estimate_at
-            .or_else(|| self.cycle.voltage.on_phase_end());
-        match t {
+        match self.estimate_time() {
             Some(t) => ((t / dt).round() as usize).min(samples.saturating_sub(1)),
             None => samples.saturating_sub(1),
         }
+    }
+
+    /// The time within a cycle (s) of the estimate: `estimator.estimate_at`, else the end of
+    /// the voltage-on phase; `None` means the last sample.
+    pub fn estimate_time(&self) -> Option<f64> {
+        self.estimator
+            .estimate_at
+            .or_else(|| self.cycle.voltage.on_phase_end())
     }
 
     /// Prior std of health parameter `p` (see [`EstimatorSettings::prior_std`]).

@@ -400,20 +400,14 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
             .list_estimates(id("motor_id", r.motor_id)?, r.after, limit)
             .await
             .map_err(status_of)?;
-        let mut estimates = Vec::with_capacity(page.len());
-        for e in &page {
-            let est: crate::app::numerics::CycleEstimate =
-                serde_json::from_value(e.estimate.clone()).map_err(|err| {
-                    status_of(AppError::internal(format!("stored estimate: {err}")))
-                })?;
-            estimates.push(estimate_pb(e.cycle, &est, false));
-        }
-        let next_after = (page.len() == limit as usize)
-            .then(|| page.last().map(|e| e.cycle))
-            .flatten();
+        let estimates = page
+            .items
+            .iter()
+            .map(|(cycle, est)| estimate_pb(*cycle, est, false))
+            .collect();
         Ok(Response::new(pb::ListEstimatesResponse {
             estimates,
-            next_after,
+            next_after: page.next_after,
         }))
     }
 

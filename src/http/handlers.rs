@@ -315,16 +315,15 @@ pub async fn list_estimates(
         .list_estimates(motor_id, q.parse_opt("after")?, limit)
         .await?;
     let components = components_of(&app, motor_id).await;
-    let mut items = Vec::with_capacity(page.len());
-    for e in &page {
-        let est: numerics::CycleEstimate = serde_json::from_value(e.estimate.clone())
-            .map_err(|err| AppError::internal(format!("stored estimate: {err}")))?;
-        items.push(EstimateView::new(e.cycle, &est, components.as_ref()));
-    }
-    let next_after = (page.len() == limit as usize)
-        .then(|| page.last().map(|e| e.cycle))
-        .flatten();
-    Ok(Json(EstimatePage { items, next_after }))
+    let items = page
+        .items
+        .iter()
+        .map(|(cycle, est)| EstimateView::new(*cycle, est, components.as_ref()))
+        .collect();
+    Ok(Json(EstimatePage {
+        items,
+        next_after: page.next_after,
+    }))
 }
 
 // ------------------------------------------------------------------ jobs

@@ -119,6 +119,31 @@ impl CycleEstimate {
     pub fn mean(&self, p: HealthParameter) -> Option<f64> {
         self.health.get(&p).map(|m| m.mean)
     }
+
+    /// The first value that is not a finite number (`performance = NaN`,
+    /// `health.torque_constant.std = inf`, `covariance[0][1] = NaN`), if any. Nothing
+    /// non-finite is stored or served: such an estimate is rejected, and a stored row that
+    /// holds one is skipped by the readers.
+    pub fn non_finite(&self) -> Option<String> {
+        if !self.performance.is_finite() {
+            return Some(format!("performance = {}", self.performance));
+        }
+        for (p, m) in &self.health {
+            for (what, v) in [("mean", m.mean), ("std", m.std)] {
+                if !v.is_finite() {
+                    return Some(format!("health.{p}.{what} = {v}"));
+                }
+            }
+        }
+        for (a, row) in self.covariance.iter().enumerate() {
+            for (b, v) in row.iter().enumerate() {
+                if !v.is_finite() {
+                    return Some(format!("covariance[{a}][{b}] = {v}"));
+                }
+            }
+        }
+        None
+    }
 }
 
 /// Why a cycle could not be estimated.
@@ -135,6 +160,11 @@ pub enum EstimateError {
     /// The filter diverged numerically.
     #[error(transparent)]
     Filter(#[from] FilterError),
+    /// The filter finished but its estimate (or the S computed from it) is not finite: the
+    /// data are valid numbers the motor model cannot explain (10 V with zero current and
+    /// speed, say).
+    #[error("the estimate is not finite ({0}): the motor model cannot explain these samples")]
+    NonFinite(String),
 }
 
 impl EstimateError {
@@ -146,6 +176,61 @@ impl EstimateError {
     }
 }
 
+/// Checks a (validated) cycle against its motor: the sample period is within
+/// [[`CycleConfig::MIN_DT`], [`CycleConfig::MAX_DT`]], equals the motor's `cycle.dt` (relative
+/// [`CycleConfig::DT_RTOL`]) unless the motor sets `cycle.accept_other_rates`, and the cycle is
+/// long enough to reach the estimate time ([`MotorSpec::estimate_index`] would otherwise
+/// silently take an earlier sample, down to the prior at sample 0).
+///
+/// # Errors
+/// [`EstimateError::InvalidInput`] on `dt` (naming both periods) or `voltage` (naming the
+/// cycle's end and the estimate time).
+///
+/// [`CycleConfig::MIN_DT`]: crate::core::physics::CycleConfig::MIN_DT
+/// [`CycleConfig::MAX_DT`]: crate::core::physics::CycleConfig::MAX_DT
+/// [`CycleConfig::DT_RTOL`]: crate::core::physics::CycleConfig::DT_RTOL
+pub fn check_cycle_fits(spec: &MotorSpec, data: &CycleData) -> Result<(), EstimateError> {
+    use crate::core::physics::CycleConfig;
+    let dt = data.dt;
+    if !(CycleConfig::MIN_DT..=CycleConfig::MAX_DT).contains(&dt) {
+        return Err(EstimateError::invalid(
+            "dt",
+            format!(
+                "must be a sample period in [{:e}, {}] s, got {dt}",
+                CycleConfig::MIN_DT,
+                CycleConfig::MAX_DT
+            ),
+        ));
+    }
+    if !spec.cycle.accept_other_rates && !spec.cycle.same_rate(dt) {
+        return Err(EstimateError::invalid(
+            "dt",
+            format!(
+                "the cycle's sample period {dt} s differs from the motor's {} s (cycle.dt); \
+                 a motor that takes other rates declares \"cycle.accept_other_rates\": true",
+                spec.cycle.dt
+            ),
+        ));
+    }
+    let n = data.voltage.len();
+    if let Some(t) = spec.estimate_time() {
+        // n samples span [0, n·dt): voltage[k] is held from t_k to t_{k+1}. A motor whose
+        // estimate_at is its duration takes the last sample, so the bound is k ≤ n.
+        let k = (t / dt).round();
+        if k > n as f64 {
+            return Err(EstimateError::invalid(
+                "voltage",
+                format!(
+                    "a cycle too short to reach the estimate time: {n} samples at dt {dt} s span \
+                     {} s, the estimate is taken at t = {t} s (needs at least {k} samples)",
+                    n as f64 * dt,
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Runs the motor's estimator on one cycle and returns its health estimate.
 ///
 /// The filter starts each cycle from the motor's nominal health with the wide prior of
@@ -154,10 +239,12 @@ impl EstimateError {
 /// the returned posterior.
 ///
 /// # Errors
-/// [`EstimateError::InvalidInput`] for malformed data, [`EstimateError::Filter`] if the filter
-/// diverges.
+/// [`EstimateError::InvalidInput`] for malformed data or a cycle that does not fit the motor
+/// ([`check_cycle_fits`]), [`EstimateError::Filter`] if the filter diverges,
+/// [`EstimateError::NonFinite`] if the estimate or its S is not finite.
 pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimate, EstimateError> {
     data.validate()?;
+    check_cycle_fits(spec, data)?;
     let (mean, cov) = match spec.health_parameters.len() {
         1 => run::<3>(spec, data)?,
         2 => run::<4>(spec, data)?,
@@ -182,11 +269,15 @@ pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimat
         params.set(*p, mean[j]);
     }
     let performance = spec.performance_model().evaluate(&params);
-    Ok(CycleEstimate {
+    let estimate = CycleEstimate {
         health,
         performance,
         covariance: cov,
-    })
+    };
+    match estimate.non_finite() {
+        Some(what) => Err(EstimateError::NonFinite(what)),
+        None => Ok(estimate),
+    }
 }
 
 /// Builds the filter settings for state size N from the motor document.

@@ -349,9 +349,28 @@ pub struct CycleConfig {
     pub duration: f64,
     /// Input voltage.
     pub voltage: VoltageProfile,
+    /// Whether uploaded cycles may use a sample period other than `dt` (default false). When
+    /// false, a cycle's dt must equal `dt` to a relative 1e-9; when true, the estimator runs at
+    /// the cycle's own dt (the performance model always uses `dt`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub accept_other_rates: bool,
 }
 
 impl CycleConfig {
+    /// Shortest sample period a motor or an uploaded cycle may use (s): 0.1 µs, far below any
+    /// motor logger, far above the underflow of `t / dt` arithmetic.
+    pub const MIN_DT: f64 = 1e-7;
+    /// Longest sample period (s). A DC motor's electrical and mechanical time constants are
+    /// milliseconds to seconds: a sample every 100 s observes nothing of them.
+    pub const MAX_DT: f64 = 100.0;
+    /// Relative tolerance of "the same sample period" (a cycle's dt against the motor's).
+    pub const DT_RTOL: f64 = 1e-9;
+
+    /// Whether `dt` is the motor's sample period within [`Self::DT_RTOL`].
+    pub fn same_rate(&self, dt: f64) -> bool {
+        (dt - self.dt).abs() <= Self::DT_RTOL * self.dt.abs()
+    }
+
     /// The paper's Sect. 3 cycle: dt = 5 ms, 3 s, 10 V for the first 1.5 s.
     pub fn paper_simulation() -> Self {
         Self {
@@ -361,6 +380,7 @@ impl CycleConfig {
                 level: 10.0,
                 on_until: 1.5,
             },
+            accept_other_rates: false,
         }
     }
 
@@ -381,10 +401,15 @@ impl CycleConfig {
     /// # Errors
     /// The name of the offending field and the problem.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        if !self.dt.is_finite() || self.dt <= 0.0 {
+        if !(Self::MIN_DT..=Self::MAX_DT).contains(&self.dt) {
             return Err((
                 "dt",
-                format!("must be a finite number > 0, got {}", self.dt),
+                format!(
+                    "must be a sample period in [{:e}, {}] s, got {}",
+                    Self::MIN_DT,
+                    Self::MAX_DT,
+                    self.dt
+                ),
             ));
         }
         if !self.duration.is_finite() || self.duration < self.dt {
@@ -552,6 +577,7 @@ mod tests {
             dt: 1e-5,
             duration: 0.5,
             voltage: VoltageProfile::Constant { level: 10.0 },
+            accept_other_rates: false,
         };
         let a = simulate_cycle(&p, &cycle, Integrator::Euler);
         let b = simulate_cycle(&p, &cycle, Integrator::Exact);

@@ -397,6 +397,7 @@ mod tests {
             dt: 0.001,
             duration: 30.0,
             voltage: VoltageProfile::Constant { level: 24.0 },
+            accept_other_rates: false,
         };
         for integrator in [Integrator::Euler, Integrator::Exact] {
             let perf = Performance::new(
@@ -420,6 +421,7 @@ mod tests {
             dt: 0.5,
             duration: 60.0,
             voltage: VoltageProfile::Constant { level: 24.0 },
+            accept_other_rates: false,
         };
         let perf = Performance::new(
             PerformanceModel::TorqueAtSpeed { speed: 314.16 },
