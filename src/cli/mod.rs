@@ -41,6 +41,10 @@ pub enum Command {
         /// Output CSV (`cycle,time,voltage,current,speed`).
         #[arg(long)]
         out: PathBuf,
+        /// Write the scenario's true EOL (system and per component) to this JSON file; without
+        /// it the truth goes to stderr as one JSON line.
+        #[arg(long)]
+        truth: Option<PathBuf>,
     },
     /// Run the motor's health estimator on every cycle of a CSV; one JSON line per cycle.
     Estimate {
@@ -80,7 +84,11 @@ pub fn main() -> ExitCode {
 /// Any I/O, parse, validation or numerical error, with context naming the file.
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Simulate { scenario, out } => simulate(&scenario, &out),
+        Command::Simulate {
+            scenario,
+            out,
+            truth,
+        } => simulate(&scenario, &out, truth.as_deref()),
         Command::Estimate { motor, cycles } => estimate(&motor, &cycles),
         Command::Prognose(args) => prognose::run(&args),
         Command::Demo(args) => demo::run(&args),
@@ -123,7 +131,11 @@ fn serve(args: crate::server::ServeArgs) -> Result<()> {
     runtime.block_on(crate::server::serve(args))
 }
 
-fn simulate(scenario: &std::path::Path, out: &std::path::Path) -> Result<()> {
+fn simulate(
+    scenario: &std::path::Path,
+    out: &std::path::Path,
+    truth: Option<&std::path::Path>,
+) -> Result<()> {
     let text = std::fs::read_to_string(scenario)
         .with_context(|| format!("reading {}", scenario.display()))?;
     let s = ScenarioSpec::from_json(&text)
@@ -144,7 +156,25 @@ fn simulate(scenario: &std::path::Path, out: &std::path::Path) -> Result<()> {
         .collect();
     let csv = csv::write_cycles_csv(data.iter().map(|(c, d)| (*c, d)));
     std::fs::write(out, csv).with_context(|| format!("writing {}", out.display()))?;
-    Ok(())
+    // The truth is searched well past the simulated cycles: the point is an EOL to compare a
+    // prognosis at the last cycle with.
+    let horizon = s.cycles.saturating_mul(20).max(10_000);
+    let t = crate::core::truth::motor_truth(m, &s.degradation, horizon);
+    let text = serde_json::to_string_pretty(&serde_json::json!({"kind": "motor", "motor": t}))?;
+    write_truth(truth, &text)
+}
+
+/// Writes the truth document to `path`, or to stderr as one line.
+fn write_truth(path: Option<&std::path::Path>, text: &str) -> Result<()> {
+    match path {
+        Some(p) => std::fs::write(p, format!("{text}\n"))
+            .with_context(|| format!("writing {}", p.display())),
+        None => {
+            let v: serde_json::Value = serde_json::from_str(text)?;
+            eprintln!("truth: {v}");
+            Ok(())
+        }
+    }
 }
 
 fn estimate(motor: &std::path::Path, cycles: &std::path::Path) -> Result<()> {

@@ -9,4 +9,5 @@ pub mod metrics;
 pub mod physics;
 pub mod prognosis;
 pub mod spec;
+pub mod truth;
 pub mod uncertain;

@@ -65,6 +65,13 @@ pub struct EstimatorSettings {
     pub health_process_noise: f64,
     /// Forgetting factor α of the adaptive EKF (default 0.8, as the paper).
     pub forgetting_factor: f64,
+    /// The filter's (initial) measurement-noise standard deviations, i.e. its R: speed (rad/s)
+    /// and current (A). Default: the document's `measurement_noise_std`. Sect. 4.4 starts the
+    /// adaptive EKF from R = diag(2, 0.1), whatever the data's noise is.
+    pub measurement_noise_std: Option<NoiseStd>,
+    /// Where each health parameter's state starts every cycle (x0 on h). Default: its nominal
+    /// `model` value. Sect. 4.4 starts b at 1e-5 for a nominal 1.01e-5.
+    pub initial_health: BTreeMap<HealthParameter, f64>,
 }
 
 impl Default for EstimatorSettings {
@@ -76,6 +83,8 @@ impl Default for EstimatorSettings {
             process_noise_std: None,
             health_process_noise: 0.0,
             forgetting_factor: 0.8,
+            measurement_noise_std: None,
+            initial_health: BTreeMap::new(),
         }
     }
 }
@@ -129,19 +138,34 @@ impl MotorSpec {
     /// # Errors
     /// [`SpecError`] naming the field path and the problem.
     pub fn from_value(value: serde_json::Value) -> Result<Self, SpecError> {
-        let spec: Self = serde_path_to_error::deserialize(value).map_err(|e| {
-            let path = e.path().to_string();
-            SpecError::new(path, e.into_inner().to_string())
-        })?;
+        let spec = Self::decode_value(value)?;
         spec.validate()?;
         Ok(spec)
     }
 
-    /// Checks every value.
+    fn decode_value(value: serde_json::Value) -> Result<Self, SpecError> {
+        serde_path_to_error::deserialize(value).map_err(|e| {
+            let path = e.path().to_string();
+            SpecError::new(path, e.into_inner().to_string())
+        })
+    }
+
+    /// Checks every value: the document ([`Self::validate_document`]) and the estimator
+    /// ([`Self::validate_estimator`]).
     ///
     /// # Errors
     /// [`SpecError`] naming the field path and the problem.
     pub fn validate(&self) -> Result<(), SpecError> {
+        self.validate_document()?;
+        self.validate_estimator()
+    }
+
+    /// Checks the motor, performance, failure, integrator, cycle and noise, but not the
+    /// estimator: what a simulation needs (a noise-free scenario is valid).
+    ///
+    /// # Errors
+    /// [`SpecError`] naming the field path and the problem.
+    pub fn validate_document(&self) -> Result<(), SpecError> {
         if self.name.trim().is_empty() {
             return Err(SpecError::new("name", "must not be empty"));
         }
@@ -171,18 +195,86 @@ impl MotorSpec {
         self.cycle
             .validate()
             .map_err(|(f, r)| SpecError::new(format!("cycle.{f}"), r))?;
+        self.validate_integrator_stability()?;
         for (name, v) in [
             ("speed", self.measurement_noise_std.speed),
             ("current", self.measurement_noise_std.current),
         ] {
-            if !v.is_finite() || v <= 0.0 {
+            // 0 is a noise-free simulation (the ground truth); the EKF's R must be > 0, which
+            // `validate_estimator` checks where the filter runs.
+            if !v.is_finite() || v < 0.0 {
                 return Err(SpecError::new(
                     format!("measurement_noise_std.{name}"),
-                    format!("must be a finite number > 0, got {v}"),
+                    format!("must be a finite number ≥ 0, got {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Forward Euler must be stable at the cycle's dt: the spectral radius of its transition
+    /// matrix I + A·dt below 1 ([`crate::core::physics::stability`]).
+    fn validate_integrator_stability(&self) -> Result<(), SpecError> {
+        use crate::core::physics::stability::{euler_max_stable_dt, euler_spectral_radius};
+        if self.integrator != Integrator::Euler {
+            return Ok(());
+        }
+        let dt = self.cycle.dt;
+        let rho = euler_spectral_radius(&self.model, dt);
+        if rho < 1.0 {
+            return Ok(());
+        }
+        Err(SpecError::new(
+            "integrator",
+            format!(
+                "forward Euler is unstable at cycle.dt = {dt} s for this motor: the spectral radius \
+                 of its transition matrix I + A·dt is {rho:.3} ≥ 1 (R·dt/L = {:.1}); use \
+                 `\"integrator\": \"exact\"` (zero-order hold, stable at any dt) or a dt below {:.3e} s",
+                self.model.resistance * dt / self.model.inductance,
+                euler_max_stable_dt(&self.model)
+            ),
+        ))
+    }
+
+    /// The estimator's settings, and that its measurement noise R is positive (what the EKF
+    /// needs; a simulation may be noise-free).
+    ///
+    /// # Errors
+    /// [`SpecError`] naming the field path and the problem.
+    pub fn validate_estimator(&self) -> Result<(), SpecError> {
+        let r = self.filter_noise_std();
+        let field = if self.estimator.measurement_noise_std.is_some() {
+            "estimator.measurement_noise_std"
+        } else {
+            "measurement_noise_std"
+        };
+        for (name, v) in [("speed", r.speed), ("current", r.current)] {
+            if !v.is_finite() || v <= 0.0 {
+                return Err(SpecError::new(
+                    format!("{field}.{name}"),
+                    format!(
+                        "must be a finite number > 0 for the EKF, got {v} (a noise-free scenario \
+                         can be simulated, but the estimator needs its noise: set \
+                         estimator.measurement_noise_std)"
+                    ),
                 ));
             }
         }
         let e = &self.estimator;
+        for (p, v) in &e.initial_health {
+            if !self.health_parameters.contains(p) {
+                return Err(SpecError::new(
+                    format!("estimator.initial_health.{p}"),
+                    "is not one of this motor's health_parameters",
+                ));
+            }
+            if !v.is_finite() {
+                return Err(SpecError::new(
+                    format!("estimator.initial_health.{p}"),
+                    format!("must be a finite number, got {v}"),
+                ));
+            }
+        }
         if let Some(t) = e.estimate_at
             && (!t.is_finite() || t < 0.0 || t > self.cycle.duration)
         {
@@ -262,6 +354,24 @@ impl MotorSpec {
         }
     }
 
+    /// The estimator's measurement-noise stds (its R): `estimator.measurement_noise_std`, else
+    /// the document's `measurement_noise_std`.
+    pub fn filter_noise_std(&self) -> NoiseStd {
+        self.estimator
+            .measurement_noise_std
+            .unwrap_or(self.measurement_noise_std)
+    }
+
+    /// Where health parameter `p`'s state starts each cycle (see
+    /// [`EstimatorSettings::initial_health`]).
+    pub fn initial_health(&self, p: HealthParameter) -> f64 {
+        self.estimator
+            .initial_health
+            .get(&p)
+            .copied()
+            .unwrap_or_else(|| self.model.get(p))
+    }
+
     /// Prior std of health parameter `p` (see [`EstimatorSettings::prior_std`]).
     pub fn prior_std(&self, p: HealthParameter) -> f64 {
         self.estimator
@@ -327,7 +437,10 @@ impl ScenarioSpec {
             s.validate()
                 .map_err(|r| SpecError::new(format!("degradation.{p}"), r))?;
         }
-        let motor = MotorSpec::from_value(value)?;
+        // A scenario is simulated, not estimated: its noise may be 0 (the ground truth), so the
+        // estimator's checks (R > 0) are left to where the EKF runs.
+        let motor = MotorSpec::decode_value(value)?;
+        motor.validate_document()?;
         Ok(Self {
             motor,
             cycles,

@@ -158,6 +158,10 @@ impl EstimateError {
 /// diverges.
 pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimate, EstimateError> {
     data.validate()?;
+    // The EKF needs a positive R and valid estimator settings (a scenario document may be
+    // noise-free; it is checked here, where the filter runs).
+    spec.validate_estimator()
+        .map_err(|e| EstimateError::invalid(&e.field, e.reason))?;
     let (mean, cov) = match spec.health_parameters.len() {
         1 => run::<3>(spec, data)?,
         2 => run::<4>(spec, data)?,
@@ -191,7 +195,7 @@ pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimat
 
 /// Builds the filter settings for state size N from the motor document.
 pub fn run_settings<const N: usize>(spec: &MotorSpec, samples: usize, dt: f64) -> RunSettings<N> {
-    let noise = spec.measurement_noise_std;
+    let noise = spec.filter_noise_std();
     let e = &spec.estimator;
     let q_state = e.process_noise_std.unwrap_or(1e-9f64.sqrt()).powi(2);
     let mut x0 = [0.0; N];
@@ -204,7 +208,7 @@ pub fn run_settings<const N: usize>(spec: &MotorSpec, samples: usize, dt: f64) -
     q[1][1] = q_state;
     for (j, p) in spec.health_parameters.iter().enumerate() {
         let h0 = spec.model.get(*p);
-        x0[2 + j] = h0;
+        x0[2 + j] = spec.initial_health(*p);
         p0[2 + j][2 + j] = spec.prior_std(*p).powi(2);
         q[2 + j][2 + j] = (e.health_process_noise * h0.abs()).powi(2);
     }

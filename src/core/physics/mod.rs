@@ -27,6 +27,7 @@
 pub mod performance;
 pub mod quadcopter;
 pub mod simulate;
+pub mod stability;
 mod zoh;
 
 use serde::{Deserialize, Serialize};

@@ -21,7 +21,12 @@
 //! scenarios on `what_if_samples` samples (evenly spaced through the posterior), so the
 //! whole report stays well under a second for 10⁴ samples.
 
+mod change;
 mod engine;
+
+pub use change::{
+    ResidualCheck, TrendChange, difference_noise_scale, locate_change, residual_check,
+};
 
 use crate::core::degradation::fpt::{NaiveBayesOptions, first_prediction_time};
 use crate::core::degradation::mcmc::{McmcDiagnostics, McmcError, McmcOptions, fit_mcmc};
@@ -135,6 +140,22 @@ pub struct PrognosisOptions {
     /// Particle-filter priors per health parameter, in the model's local coordinates
     /// (default: [`ComponentPrior::default_for`]). A double exponential (eq 23) needs one.
     pub priors: BTreeMap<HealthParameter, ComponentPrior>,
+    /// What to do when the fit does not explain the recent cycles (a trend change, see
+    /// [`change`]): refit from the located change (default), only warn, or skip the check.
+    pub trend_change: TrendChangePolicy,
+}
+
+/// What a prognosis does when its residual check finds a trend change ([`change`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrendChangePolicy {
+    /// Locate the change, refit from it, check again; warn in `fit.warnings` (default).
+    #[default]
+    Refit,
+    /// Keep the fit, warn in `fit.warnings`.
+    Warn,
+    /// No check.
+    Off,
 }
 
 impl Default for PrognosisOptions {
@@ -156,6 +177,7 @@ impl Default for PrognosisOptions {
             mcmc_burn_in: 2000,
             particle: ParticleOptions::default(),
             priors: BTreeMap::new(),
+            trend_change: TrendChangePolicy::Refit,
         }
     }
 }
@@ -345,7 +367,12 @@ pub struct FitSummary {
     /// collapsed (SIR) and the intervals are too narrow.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub distinct_particles: Option<usize>,
-    /// Human-readable warnings about the fit (non-convergence, a collapsed cloud, …).
+    /// The trend-change check of the fit ([`change`]): the residuals of the recent cycles, the
+    /// located change and the refit's check. `None` if it was not run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trend_change: Option<TrendChange>,
+    /// Human-readable warnings about the fit (non-convergence, a collapsed cloud, a trend
+    /// change, a zero-width interval, …).
     #[serde(default)]
     pub warnings: Vec<String>,
 }
@@ -372,6 +399,7 @@ impl FitSummary {
             anomalies: skpf.then(|| pf.anomalies.clone()),
             decision: skpf.then(|| pf.decision.clone()),
             distinct_particles: Some(pf.distinct_particles()),
+            trend_change: None,
             warnings: Vec::new(),
         };
         s.add_warnings();
@@ -633,7 +661,88 @@ pub fn prognose_observations(
         });
     }
     let fit_progress = |f: f64| progress(0.6 * f);
-    let (mut posterior, fit) = match opts.method {
+    let (mut posterior, mut fit) = fit_history(spec, &components, &data, opts, &fit_progress)?;
+    if opts.trend_change != TrendChangePolicy::Off
+        && let Some(check) = residual_check(&posterior, &data)
+    {
+        let mut tc = TrendChange {
+            initial_check: check.clone(),
+            change_cycle: None,
+            refit_check: None,
+        };
+        if check.misfit {
+            let j = components
+                .iter()
+                .position(|c| c.parameter == check.parameter)
+                .unwrap_or(0);
+            let tau = locate_change(&data, j, components[j].model);
+            let mut warning = format!(
+                "trend change: the fit on cycles {}..{current} does not explain the last {} \
+                 cycles of {} (mean residual {:+.1} noise std / √n, |z| > {}); ",
+                data[0].cycle,
+                check.window,
+                check.parameter,
+                check.z,
+                change::MISFIT_Z
+            );
+            match tau {
+                Some(tau) if opts.trend_change == TrendChangePolicy::Refit => {
+                    let recent: Vec<Observation> =
+                        data.iter().filter(|o| o.cycle >= tau).cloned().collect();
+                    let refit_progress = |f: f64| progress(0.6 * f);
+                    let (p2, f2) = fit_history(spec, &components, &recent, opts, &refit_progress)?;
+                    let second = residual_check(&p2, &recent);
+                    warning.push_str(&format!(
+                        "the trend changed at about cycle {tau}: refitted from there"
+                    ));
+                    tc.change_cycle = Some(tau);
+                    posterior = p2;
+                    let warnings = std::mem::take(&mut fit.warnings);
+                    fit = f2;
+                    fit.warnings.splice(0..0, warnings);
+                    fit.warnings.push(warning);
+                    if let Some(c2) = &second
+                        && c2.misfit
+                    {
+                        fit.warnings.push(format!(
+                            "the refit from cycle {tau} still does not explain the last {} cycles \
+                             of {} (z = {:+.1}): the degradation model may not suit this history; \
+                             treat the EOL interval as too narrow",
+                            c2.window, c2.parameter, c2.z
+                        ));
+                    }
+                    tc.refit_check = second;
+                }
+                Some(tau) => {
+                    warning.push_str(&format!(
+                        "the trend changed at about cycle {tau}; the EOL is likely wrong (fit from \
+                         there: trend_change \"refit\" or first_prediction_time)"
+                    ));
+                    tc.change_cycle = Some(tau);
+                    fit.warnings.push(warning);
+                }
+                None => {
+                    warning.push_str("the EOL is likely wrong");
+                    fit.warnings.push(warning);
+                }
+            }
+        }
+        fit.trend_change = Some(tc);
+    }
+    posterior.current_cycle = current;
+    let report = report_from_posterior(spec, &posterior, opts, fit, &|f| progress(0.6 + 0.4 * f))?;
+    Ok(Prognosis { report, posterior })
+}
+
+/// One fit of the degradation models to `data` with the chosen method.
+fn fit_history(
+    spec: &MotorSpec,
+    components: &[ComponentModel],
+    data: &[Observation],
+    opts: &PrognosisOptions,
+    fit_progress: &dyn Fn(f64) -> bool,
+) -> Result<(HealthPosterior, FitSummary), PrognosisError> {
+    let (posterior, mut fit) = match opts.method {
         Method::Mcmc => {
             let mo = McmcOptions {
                 samples: opts.samples,
@@ -642,7 +751,7 @@ pub fn prognose_observations(
                 thin: 1,
                 seed: opts.seed,
             };
-            let fit = fit_mcmc(&components, &data, &mo, &fit_progress)?;
+            let fit = fit_mcmc(components, data, &mo, fit_progress)?;
             let summary = FitSummary {
                 method: opts.method,
                 fit_start: data[0].cycle,
@@ -659,6 +768,7 @@ pub fn prognose_observations(
                 anomalies: None,
                 decision: None,
                 distinct_particles: None,
+                trend_change: None,
                 warnings: Vec::new(),
             };
             (fit.posterior, summary)
@@ -685,13 +795,10 @@ pub fn prognose_observations(
             (pf.posterior(opts.samples)?, summary)
         }
     };
-    posterior.current_cycle = current;
-    let mut fit = fit;
     if fit.mcmc.is_some() {
         fit.add_warnings();
     }
-    let report = report_from_posterior(spec, &posterior, opts, fit, &|f| progress(0.6 + 0.4 * f))?;
-    Ok(Prognosis { report, posterior })
+    Ok((posterior, fit))
 }
 
 /// The observation of one cycle from its EKF estimate: the means in `spec.health_parameters`
@@ -792,6 +899,19 @@ pub fn report_from_posterior(
         eol.push(e);
     }
     let eol_interval = CycleInterval::from_samples(&eol, level);
+    let mut fit = fit;
+    if let (Some(lo), Some(hi)) = (eol_interval.lower, eol_interval.upper)
+        && lo == hi
+        && !fit.warnings.iter().any(|w| w.starts_with("zero-width"))
+    {
+        fit.warnings.push(format!(
+            "zero-width interval: every posterior sample fails at cycle {lo}, so the {:.0} % EOL \
+             interval [{lo}, {hi}] has no width; the fit's uncertainty has collapsed (a particle \
+             cloud that lost its diversity, or too little noise in the estimates) and the true EOL \
+             can lie outside it",
+            100.0 * level
+        ));
+    }
     let eol_f: Vec<f64> = eol
         .iter()
         .map(|e| e.map_or(f64::INFINITY, f64::from))
