@@ -65,6 +65,7 @@ fn main() {
         let dir = tempfile::tempdir().unwrap();
         let mut args = ServeArgs::ephemeral(format!("sqlite://{}", dir.path().join("bench.db").display()));
         args.db_max_connections = 8;
+        args.insecure_no_auth = true; // measures the API, not the token check
         let server = spawn(args).await.unwrap();
         let base = format!("http://{}", server.http_addr);
         let http = reqwest::Client::builder().pool_max_idle_per_host(concurrency).build().unwrap();

@@ -7,9 +7,11 @@
 //! requests (uploads included) finish, stops running fits (they go back to the queue and
 //! rerun at the next start) and closes the database.
 
+use crate::app::auth::{self, AuthMode, Authenticator, RateLimit, Role};
 use crate::app::{App, AppConfig};
 use crate::grpc::{MotorPhmServer, MotorPhmService, pb};
-use crate::http::{HttpLimits, router};
+use crate::http::auth::BrowserPolicy;
+use crate::http::{HttpLimits, RestSecurity, router};
 use crate::store::Store;
 use anyhow::Context;
 use std::net::SocketAddr;
@@ -54,6 +56,26 @@ pub struct ServeArgs {
     /// How long shutdown waits for running jobs to stop (s).
     #[arg(long, env = "SHUTDOWN_GRACE_SECS", default_value_t = 10)]
     pub shutdown_grace_secs: u64,
+    /// Serve without authentication: every caller is the admin of the default tenant.
+    /// Refused unless both listeners are on loopback; prints a warning. For demos and tests.
+    #[arg(long, env = "INSECURE_NO_AUTH")]
+    pub insecure_no_auth: bool,
+    /// Sustained requests per second allowed to one token (0: no limit); over it: 429 with
+    /// Retry-After (gRPC RESOURCE_EXHAUSTED with RetryInfo).
+    #[arg(long, env = "RATE_LIMIT_PER_SECOND", default_value_t = 200)]
+    pub rate_limit_per_second: u32,
+    /// Requests one token may send at once after an idle spell (the bucket size).
+    #[arg(long, env = "RATE_LIMIT_BURST", default_value_t = 400)]
+    pub rate_limit_burst: u32,
+    /// Origin (`scheme://host:port`) whose browser pages may call the REST API; repeat or
+    /// separate with commas. Requests with any other foreign `Origin` are refused (403).
+    #[arg(long = "cors-origin", env = "CORS_ORIGINS", value_delimiter = ',')]
+    pub cors_origins: Vec<String>,
+    /// Host name accepted in the `Host` header (repeat or comma-separate). On a loopback
+    /// REST address the default is localhost, 127.0.0.1 and [::1], and any other Host is
+    /// refused (403: DNS rebinding); elsewhere the default is any Host.
+    #[arg(long = "allowed-host", env = "ALLOWED_HOSTS", value_delimiter = ',')]
+    pub allowed_hosts: Vec<String>,
 }
 
 impl ServeArgs {
@@ -71,6 +93,32 @@ impl ServeArgs {
             max_cycles_per_upload: 10_000,
             request_timeout_secs: 120,
             shutdown_grace_secs: 10,
+            insecure_no_auth: false,
+            rate_limit_per_second: 200,
+            rate_limit_burst: 400,
+            cors_origins: Vec::new(),
+            allowed_hosts: Vec::new(),
+        }
+    }
+
+    fn rate_limit(&self) -> Option<RateLimit> {
+        Some(RateLimit {
+            per_second: std::num::NonZeroU32::new(self.rate_limit_per_second)?,
+            burst: std::num::NonZeroU32::new(self.rate_limit_burst.max(1))?,
+        })
+    }
+
+    fn browser_policy(&self) -> BrowserPolicy {
+        let allowed_hosts = if !self.allowed_hosts.is_empty() {
+            self.allowed_hosts.clone()
+        } else if self.http_addr.ip().is_loopback() {
+            vec!["localhost".into(), "127.0.0.1".into(), "[::1]".into()]
+        } else {
+            Vec::new()
+        };
+        BrowserPolicy {
+            cors_origins: self.cors_origins.clone(),
+            allowed_hosts,
         }
     }
 }
@@ -81,6 +129,9 @@ pub struct RunningServer {
     pub http_addr: SocketAddr,
     /// Bound gRPC address.
     pub grpc_addr: SocketAddr,
+    /// The admin token created on a first start (no token in the database yet), also
+    /// printed once on stdout; `None` on later starts and with `--insecure-no-auth`.
+    pub first_admin_token: Option<String>,
     token: CancellationToken,
     task: JoinHandle<anyhow::Result<()>>,
 }
@@ -114,6 +165,15 @@ impl RunningServer {
 /// # Errors
 /// The database cannot be opened or migrated, or an address cannot be bound.
 pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
+    if args.insecure_no_auth
+        && !(args.http_addr.ip().is_loopback() && args.grpc_addr.ip().is_loopback())
+    {
+        anyhow::bail!(
+            "--insecure-no-auth is only allowed when both listeners are on loopback (REST {}, gRPC {})",
+            args.http_addr,
+            args.grpc_addr
+        );
+    }
     let store = Store::open(&args.database_url, args.db_max_connections)
         .await
         .with_context(|| format!("opening the database {}", args.database_url))?;
@@ -125,6 +185,41 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
     };
     let app = App::new(store.clone(), config);
     app.start().await.context("recovering jobs")?;
+
+    let mode = if args.insecure_no_auth {
+        eprintln!(
+            "WARNING: --insecure-no-auth: no authentication; every caller is the admin of tenant {:?}",
+            auth::DEFAULT_TENANT
+        );
+        tracing::warn!("serving without authentication (--insecure-no-auth)");
+        AuthMode::Disabled
+    } else {
+        AuthMode::Tokens
+    };
+    let authenticator = Authenticator::new(store.clone(), mode, args.rate_limit())
+        .await
+        .context("loading the token key")?;
+    let first_admin_token = if mode == AuthMode::Tokens
+        && store.count_tokens().await.context("counting tokens")? == 0
+    {
+        let t = auth::create_token(
+            &store,
+            auth::DEFAULT_TENANT,
+            Role::Admin,
+            Some("created on first start"),
+        )
+        .await
+        .context("creating the first admin token")?;
+        println!(
+            "First start: created admin token {} for tenant {:?} (shown only now; `motor-phm token create` makes more):\n{}",
+            t.row.token_id,
+            auth::DEFAULT_TENANT,
+            t.token
+        );
+        Some(t.token)
+    } else {
+        None
+    };
 
     let http_listener = TcpListener::bind(args.http_addr)
         .await
@@ -139,7 +234,14 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
         body_limit: args.body_limit,
         request_timeout: Duration::from_secs(args.request_timeout_secs),
     };
-    let rest = router(app.clone(), &limits);
+    let rest = router(
+        app.clone(),
+        &limits,
+        RestSecurity {
+            auth: authenticator.clone(),
+            browser: args.browser_policy(),
+        },
+    );
 
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
     health_reporter
@@ -150,9 +252,12 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()
         .context("building the reflection service")?;
-    let service = MotorPhmServer::new(MotorPhmService::new(app.clone()))
-        .max_decoding_message_size(args.grpc_max_message)
-        .max_encoding_message_size(args.grpc_max_message);
+    let service = crate::grpc::auth::Authenticated::new(
+        MotorPhmServer::new(MotorPhmService::new(app.clone()))
+            .max_decoding_message_size(args.grpc_max_message)
+            .max_encoding_message_size(args.grpc_max_message),
+        authenticator.clone(),
+    );
 
     let token = CancellationToken::new();
     let grace = Duration::from_secs(args.shutdown_grace_secs);
@@ -165,6 +270,20 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
             tokio::spawn(async move {
                 t.cancelled().await;
                 app.shutdown(grace).await;
+            })
+        };
+        // Rate-limit state of idle tokens is dropped once a minute.
+        let pruner = {
+            let t = t.clone();
+            let a = authenticator.clone();
+            tokio::spawn(async move {
+                let mut tick = tokio::time::interval(Duration::from_secs(60));
+                loop {
+                    tokio::select! {
+                        () = t.cancelled() => break,
+                        _ = tick.tick() => a.prune_rate_limits(),
+                    }
+                }
             })
         };
         let reporter = health_reporter.clone();
@@ -189,6 +308,7 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
         });
         t.cancel();
         let _ = jobs.await;
+        let _ = pruner.await;
         store.close().await;
         tracing::info!("server stopped");
         result.map(|_| ())
@@ -197,6 +317,7 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
     Ok(RunningServer {
         http_addr,
         grpc_addr,
+        first_admin_token,
         token,
         task,
     })

@@ -22,6 +22,9 @@ fn every_error_kind_has_one_http_status_and_one_grpc_code() {
         (ErrorKind::Infeasible, 422, Code::FailedPrecondition),
         (ErrorKind::Busy, 503, Code::Unavailable),
         (ErrorKind::TooLarge, 413, Code::ResourceExhausted),
+        (ErrorKind::Unauthenticated, 401, Code::Unauthenticated),
+        (ErrorKind::PermissionDenied, 403, Code::PermissionDenied),
+        (ErrorKind::RateLimited, 429, Code::ResourceExhausted),
         (ErrorKind::Internal, 500, Code::Internal),
     ];
     assert_eq!(table.len(), ErrorKind::ALL.len());

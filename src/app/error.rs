@@ -25,19 +25,28 @@ pub enum ErrorKind {
     Busy,
     /// The request is larger than the configured limit (body, message, batch).
     TooLarge,
+    /// No valid credentials: the bearer token is missing, malformed, unknown or revoked.
+    Unauthenticated,
+    /// The token is valid but its role does not allow the operation.
+    PermissionDenied,
+    /// The token's request rate is over its limit; retry after the given time.
+    RateLimited,
     /// A bug or an infrastructure failure; details are logged, not returned.
     Internal,
 }
 
 impl ErrorKind {
     /// Every kind, for tests that walk the mappings.
-    pub const ALL: [ErrorKind; 7] = [
+    pub const ALL: [ErrorKind; 10] = [
         Self::InvalidInput,
         Self::NotFound,
         Self::Conflict,
         Self::Infeasible,
         Self::Busy,
         Self::TooLarge,
+        Self::Unauthenticated,
+        Self::PermissionDenied,
+        Self::RateLimited,
         Self::Internal,
     ];
 
@@ -50,6 +59,9 @@ impl ErrorKind {
             Self::Infeasible => "infeasible",
             Self::Busy => "busy",
             Self::TooLarge => "too_large",
+            Self::Unauthenticated => "unauthenticated",
+            Self::PermissionDenied => "permission_denied",
+            Self::RateLimited => "rate_limited",
             Self::Internal => "internal",
         }
     }
@@ -105,6 +117,24 @@ pub enum AppError {
         /// The limit, with its unit.
         limit: String,
     },
+    /// No valid credentials.
+    #[error("{reason}")]
+    Unauthenticated {
+        /// What is wrong with the credentials (never which part of a token failed).
+        reason: String,
+    },
+    /// The caller's role does not allow the operation.
+    #[error("{reason}")]
+    PermissionDenied {
+        /// Which role the operation needs.
+        reason: String,
+    },
+    /// Over the caller's request rate.
+    #[error("request rate over the token's limit; retry after {retry_after_secs} s")]
+    RateLimited {
+        /// Wait before the next request is allowed (s).
+        retry_after_secs: u32,
+    },
     /// Internal failure. The text is for the log only.
     #[error("internal error: {0}")]
     Internal(String),
@@ -120,6 +150,9 @@ impl AppError {
             Self::Infeasible { .. } => ErrorKind::Infeasible,
             Self::Busy { .. } => ErrorKind::Busy,
             Self::TooLarge { .. } => ErrorKind::TooLarge,
+            Self::Unauthenticated { .. } => ErrorKind::Unauthenticated,
+            Self::PermissionDenied { .. } => ErrorKind::PermissionDenied,
+            Self::RateLimited { .. } => ErrorKind::RateLimited,
             Self::Internal(_) => ErrorKind::Internal,
         }
     }
@@ -152,6 +185,31 @@ impl AppError {
     pub fn infeasible(reason: impl Into<String>) -> Self {
         Self::Infeasible {
             reason: reason.into(),
+        }
+    }
+
+    /// Missing or bad credentials.
+    pub fn unauthenticated(reason: impl Into<String>) -> Self {
+        Self::Unauthenticated {
+            reason: reason.into(),
+        }
+    }
+
+    /// The caller may not do this.
+    pub fn permission_denied(reason: impl Into<String>) -> Self {
+        Self::PermissionDenied {
+            reason: reason.into(),
+        }
+    }
+
+    /// Seconds a client should wait before retrying, for the kinds that have one.
+    pub fn retry_after_secs(&self) -> Option<u32> {
+        match self {
+            Self::Busy {
+                retry_after_secs, ..
+            }
+            | Self::RateLimited { retry_after_secs } => Some(*retry_after_secs),
+            _ => None,
         }
     }
 

@@ -5,6 +5,7 @@
 //! CPU work (the EKF on upload, prognosis fits) runs off the async runtime on blocking
 //! threads; long fits are durable jobs (see [`jobs`]).
 
+pub mod auth;
 pub mod error;
 pub mod jobs;
 pub mod motors;

@@ -7,10 +7,12 @@
 //! - `serve [flags]`: the REST and gRPC server (see [`crate::server::ServeArgs`])
 //! - `prognose --motor MOTOR.json --cycles FILE.csv [--current-cycle N] [--method M] [--samples N]
 //!   [--seed S] [--interval L]` (one JSON document, see [`prognose`])
+//! - `token create --tenant T --role R | list | revoke ID [--database-url URL]` (see [`token`])
 
 pub mod csv;
 pub mod demo;
 pub mod prognose;
+pub mod token;
 
 use crate::core::estimate::{CycleData, estimate_cycle};
 use crate::core::physics::simulate::simulate_cycles;
@@ -59,6 +61,8 @@ pub enum Command {
     Demo(demo::DemoArgs),
     /// Serve the REST (axum) and gRPC (tonic) APIs over a SQLite database.
     Serve(crate::server::ServeArgs),
+    /// Create, list or revoke API tokens in the server's database.
+    Token(token::TokenArgs),
 }
 
 /// Entry point of the binary: parses the arguments, runs, and maps errors to exit code 1
@@ -85,6 +89,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Prognose(args) => prognose::run(&args),
         Command::Demo(args) => demo::run(&args),
         Command::Serve(args) => serve(args),
+        Command::Token(args) => token::run(args),
     }
 }
 

@@ -15,6 +15,9 @@ pub fn code_of(kind: ErrorKind) -> Code {
         ErrorKind::Infeasible => Code::FailedPrecondition,
         ErrorKind::Busy => Code::Unavailable,
         ErrorKind::TooLarge => Code::ResourceExhausted,
+        ErrorKind::Unauthenticated => Code::Unauthenticated,
+        ErrorKind::PermissionDenied => Code::PermissionDenied,
+        ErrorKind::RateLimited => Code::ResourceExhausted,
         ErrorKind::Internal => Code::Internal,
     }
 }
@@ -36,17 +39,13 @@ pub fn status_of(e: AppError) -> Status {
             message,
             ErrorDetails::with_bad_request_violation(field.clone(), reason.clone()),
         ),
-        (
-            AppError::Busy {
-                retry_after_secs, ..
-            },
-            _,
-        ) => Status::with_error_details(
+        (AppError::Busy { .. } | AppError::RateLimited { .. }, _) => Status::with_error_details(
             code,
             message,
-            ErrorDetails::with_retry_info(Some(std::time::Duration::from_secs(u64::from(
-                *retry_after_secs,
-            )))),
+            ErrorDetails::with_retry_info(
+                e.retry_after_secs()
+                    .map(|s| std::time::Duration::from_secs(u64::from(s))),
+            ),
         ),
         _ => Status::new(code, message),
     }

@@ -1,6 +1,7 @@
 //! The gRPC adapter (tonic): `motor_phm.v1.MotorPhm`, mirroring the REST API through the
 //! same `App` use cases, plus the standard health service and server reflection.
 
+pub mod auth;
 pub mod error;
 
 use crate::app::jobs::PrognosisRequest;

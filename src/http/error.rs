@@ -17,6 +17,9 @@ pub fn status_of(kind: ErrorKind) -> StatusCode {
         ErrorKind::Infeasible => StatusCode::UNPROCESSABLE_ENTITY,
         ErrorKind::Busy => StatusCode::SERVICE_UNAVAILABLE,
         ErrorKind::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
+        ErrorKind::Unauthenticated => StatusCode::UNAUTHORIZED,
+        ErrorKind::PermissionDenied => StatusCode::FORBIDDEN,
+        ErrorKind::RateLimited => StatusCode::TOO_MANY_REQUESTS,
         ErrorKind::Internal => StatusCode::INTERNAL_SERVER_ERROR,
     }
 }
@@ -31,7 +34,8 @@ pub struct ErrorBody {
 /// What went wrong.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct ErrorDetail {
-    /// `invalid_input`, `not_found`, `conflict`, `infeasible`, `busy`, `too_large`, `internal`.
+    /// `invalid_input`, `not_found`, `conflict`, `infeasible`, `busy`, `too_large`,
+    /// `unauthenticated`, `permission_denied`, `rate_limited`, `internal`.
     pub kind: &'static str,
     /// Human-readable explanation (generic for internal errors).
     pub message: String,
@@ -66,12 +70,15 @@ impl IntoResponse for HttpError {
             },
         };
         let mut resp = (status_of(kind), Json(body)).into_response();
-        if let AppError::Busy {
-            retry_after_secs, ..
-        } = e
-        {
+        if let Some(secs) = e.retry_after_secs() {
             resp.headers_mut()
-                .insert(header::RETRY_AFTER, HeaderValue::from(retry_after_secs));
+                .insert(header::RETRY_AFTER, HeaderValue::from(secs));
+        }
+        if kind == ErrorKind::Unauthenticated {
+            resp.headers_mut().insert(
+                header::WWW_AUTHENTICATE,
+                HeaderValue::from_static("Bearer realm=\"motor-phm\""),
+            );
         }
         resp
     }

@@ -4,12 +4,15 @@
 //! Handlers are thin: parse (errors in the service format, see [`extract`]), call one `App`
 //! method, render. Errors map to statuses through the `ErrorKind` only ([`error`]).
 
+pub mod auth;
 pub mod error;
 pub mod extract;
 pub mod handlers;
 pub mod views;
 
+use crate::app::auth::Authenticator;
 use crate::app::{App, AppError};
+use auth::BrowserPolicy;
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
 use axum::http::StatusCode;
@@ -82,8 +85,33 @@ async fn not_found() -> error::HttpError {
     error::HttpError(AppError::not_found("route", "for this method and path"))
 }
 
+/// Who may call the REST listener: the authenticator and the browser-safety policy.
+#[derive(Clone)]
+pub struct RestSecurity {
+    /// Tokens, roles, rate limits.
+    pub auth: Authenticator,
+    /// CORS origins and allowed `Host` names.
+    pub browser: BrowserPolicy,
+}
+
+fn cors_layer(origins: &[String]) -> Option<tower_http::cors::CorsLayer> {
+    use axum::http::{HeaderValue, Method, header};
+    use tower_http::cors::{AllowOrigin, CorsLayer};
+    let list: Vec<HeaderValue> = origins
+        .iter()
+        .filter_map(|o| HeaderValue::from_str(o).ok())
+        .collect();
+    (!list.is_empty()).then(|| {
+        CorsLayer::new()
+            .allow_origin(AllowOrigin::list(list))
+            .allow_methods([Method::GET, Method::POST, Method::PUT])
+            .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE])
+            .expose_headers([header::RETRY_AFTER, header::LOCATION])
+    })
+}
+
 /// The REST router over `app`.
-pub fn router(app: App, limits: &HttpLimits) -> Router {
+pub fn router(app: App, limits: &HttpLimits, security: RestSecurity) -> Router {
     use handlers as h;
     let api = Router::new()
         .route("/healthz", get(h::healthz))
@@ -108,6 +136,10 @@ pub fn router(app: App, limits: &HttpLimits) -> Router {
         .route("/v1/motors/{motor_id}/rul", get(h::get_rul))
         .route("/v1/rul", get(h::list_rul))
         .route("/v1/motors/{motor_id}/what-if", post(h::what_if))
+        .route_layer(axum::middleware::from_fn_with_state(
+            security.auth.clone(),
+            auth::require_auth,
+        ))
         .method_not_allowed_fallback(|| async {
             error::HttpError(AppError::invalid(
                 "method",
@@ -117,12 +149,21 @@ pub fn router(app: App, limits: &HttpLimits) -> Router {
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(limits.body_limit))
         .with_state(app);
-    Router::new()
+    let mut r = Router::new()
         .merge(SwaggerUi::new("/swagger-ui").url("/v1/openapi.json", ApiDoc::openapi()))
         .merge(api)
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
             limits.request_timeout,
-        ))
-        .layer(TraceLayer::new_for_http())
+        ));
+    // Outside the timeout: CORS answers preflights for the allowed origins; the guard refuses
+    // foreign Hosts and Origins and non-API content types before any route runs.
+    if let Some(cors) = cors_layer(&security.browser.cors_origins) {
+        r = r.layer(cors);
+    }
+    r.layer(axum::middleware::from_fn_with_state(
+        std::sync::Arc::new(security.browser),
+        auth::browser_guard,
+    ))
+    .layer(TraceLayer::new_for_http())
 }

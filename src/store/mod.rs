@@ -7,6 +7,9 @@
 //! the safety net.
 
 mod blob;
+mod tokens;
+
+pub use tokens::TokenRow;
 
 pub use blob::{decode_f64s, encode_f64s};
 

@@ -66,6 +66,8 @@ pub fn upload_msg(motor_id: i64, cycle: u32, d: &CycleData) -> pb::UploadCyclesR
 pub fn args_for(db: &Path) -> ServeArgs {
     let mut a = ServeArgs::ephemeral(format!("sqlite://{}", db.display()));
     a.shutdown_grace_secs = 20;
+    // These tests are about the API, not its access control (tests/auth.rs is).
+    a.insecure_no_auth = true;
     a
 }
 
