@@ -22,6 +22,9 @@ type HmacSha256 = hmac::Hmac<sha2::Sha256>;
 /// The tenant of rows created before tenants existed, and of `--insecure-no-auth` requests.
 pub const DEFAULT_TENANT: &str = "default";
 
+/// The REST header and gRPC metadata key with which an admin token picks a tenant.
+pub const TENANT_HEADER: &str = "x-tenant";
+
 /// A token's role. `admin` grants everything, `plan` grants `read`; `ingest` and `read` grant
 /// only themselves.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -395,16 +398,20 @@ impl Authenticator {
         })
     }
 
-    /// Authenticates, rate-limits (per token) and authorizes one call of `op`.
+    /// Authenticates, rate-limits (per token) and authorizes one call of `op`. `tenant` is the
+    /// tenant the caller asks to act in (REST header / gRPC metadata `x-tenant`): an admin
+    /// token may choose any tenant, other tokens only their own.
     ///
     /// # Errors
-    /// [`AppError::Unauthenticated`], [`AppError::RateLimited`], [`AppError::PermissionDenied`].
+    /// [`AppError::Unauthenticated`], [`AppError::RateLimited`], [`AppError::PermissionDenied`],
+    /// [`AppError::InvalidInput`] for a malformed tenant name.
     pub async fn check(
         &self,
         op: Operation,
         authorization: Option<&str>,
+        tenant: Option<&str>,
     ) -> Result<Principal, AppError> {
-        let principal = self.authenticate(authorization).await?;
+        let mut principal = self.authenticate(authorization).await?;
         if let (Some(limiter), Some(id)) = (&self.inner.limiter, principal.token_id)
             && let Err(not_until) = limiter.check_key(&id)
         {
@@ -426,6 +433,17 @@ impl Authenticator {
                     needed.as_str()
                 ),
             });
+        }
+        if let Some(t) = tenant
+            && t != principal.tenant
+        {
+            if principal.role != Role::Admin {
+                return Err(AppError::permission_denied(
+                    "only an admin token may choose a tenant (x-tenant)",
+                ));
+            }
+            validate_tenant(TENANT_HEADER, t)?;
+            principal.tenant = t.to_owned();
         }
         Ok(principal)
     }

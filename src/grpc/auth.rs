@@ -5,7 +5,7 @@
 //! the method through the request's extensions.
 
 use super::error::status_of;
-use crate::app::auth::{Authenticator, Operation, Principal};
+use crate::app::auth::{Authenticator, Operation, Principal, TENANT_HEADER};
 use axum::http::{Request, Response, header};
 use std::convert::Infallible;
 use std::future::Future;
@@ -90,7 +90,11 @@ where
                     .headers()
                     .get(header::AUTHORIZATION)
                     .map(|v| v.to_str().unwrap_or("\u{0}"));
-                match auth.check(op, value).await {
+                let tenant = req
+                    .headers()
+                    .get(TENANT_HEADER)
+                    .map(|v| v.to_str().unwrap_or("\u{0}"));
+                match auth.check(op, value, tenant).await {
                     Ok(p) => {
                         req.extensions_mut().insert::<Principal>(p);
                     }

@@ -11,7 +11,7 @@
 
 use super::error::HttpError;
 use crate::app::AppError;
-use crate::app::auth::{Authenticator, Operation, Principal};
+use crate::app::auth::{Authenticator, Operation, Principal, TENANT_HEADER};
 use axum::extract::{MatchedPath, Request, State};
 use axum::http::{Method, header};
 use axum::middleware::Next;
@@ -89,7 +89,11 @@ pub async fn require_auth(
                 .headers()
                 .get(header::AUTHORIZATION)
                 .map(|v| v.to_str().unwrap_or("\u{0}"));
-            match auth.check(op, value).await {
+            let tenant = req
+                .headers()
+                .get(TENANT_HEADER)
+                .map(|v| v.to_str().unwrap_or("\u{0}"));
+            match auth.check(op, value, tenant).await {
                 Ok(p) => Some(p),
                 Err(e) => return HttpError(e).into_response(),
             }
