@@ -5,15 +5,18 @@
 //! - `estimate --motor MOTOR.json --cycles FILE.csv` (one JSON object per cycle per line, with
 //!   the integrator that produced it)
 //! - `serve [flags]`: the REST and gRPC server (see [`crate::server::ServeArgs`])
+//! - `healthcheck [--http-addr A] [--timeout-ms T]`: exit 0 when a server's `/healthz` answers
+//!   `serving` (see [`healthcheck`])
 //! - `prognose --motor MOTOR.json --cycles FILE.csv [--current-cycle N] [--method M] [--samples N]
 //!   [--seed S] [--interval L]` (one JSON document, see [`prognose`])
 //! - `token create --tenant T --role R | list | revoke ID [--database-url URL]` (see [`token`])
 
-pub mod csv;
 pub mod demo;
+pub mod healthcheck;
 pub mod prognose;
 pub mod token;
 
+use crate::codec::csv;
 use crate::core::estimate::{CycleData, estimate_cycle};
 use crate::core::physics::simulate::simulate_cycles;
 use crate::core::spec::{MotorSpec, ScenarioSpec};
@@ -63,6 +66,9 @@ pub enum Command {
     Serve(crate::server::ServeArgs),
     /// Create, list or revoke API tokens in the server's database.
     Token(token::TokenArgs),
+    /// Ask a running server's `GET /healthz`; exit 0 when it answers `serving`, 1 otherwise
+    /// (the container image's HEALTHCHECK: no shell or curl needed).
+    Healthcheck(healthcheck::HealthcheckArgs),
 }
 
 /// Entry point of the binary: parses the arguments, runs, and maps errors to exit code 1
@@ -90,6 +96,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Demo(args) => demo::run(&args),
         Command::Serve(args) => serve(args),
         Command::Token(args) => token::run(args),
+        Command::Healthcheck(args) => healthcheck::run(&args),
     }
 }
 
