@@ -81,7 +81,7 @@ async fn scratch_image_round_trip_survives_restart_and_drains_on_sigterm() {
     assert_eq!(st, 201, "{created}");
     let m = created["motor_id"].as_i64().unwrap();
     // ...cycles 0..54 as one REST CSV batch, 55..109 as one gRPC client stream.
-    let csv = motor_phm::cli::csv::write_cycles_csv(cycles[..55].iter().map(|(c, d)| (*c, d)));
+    let csv = motor_phm::codec::csv::write_cycles_csv(cycles[..55].iter().map(|(c, d)| (*c, d)));
     let (st, batch) = send(
         http.post(s.http(&format!("/v1/motors/{m}/cycles")))
             .header("content-type", "text/csv")
