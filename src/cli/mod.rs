@@ -9,10 +9,12 @@
 //!   `serving` (see [`healthcheck`])
 //! - `prognose --motor MOTOR.json --cycles FILE.csv [--current-cycle N] [--method M] [--samples N]
 //!   [--seed S] [--interval L]` (one JSON document, see [`prognose`])
+//! - `token create --tenant T --role R | list | revoke ID [--database-url URL]` (see [`token`])
 
 pub mod demo;
 pub mod healthcheck;
 pub mod prognose;
+pub mod token;
 
 use crate::codec::csv;
 use crate::core::estimate::{CycleData, estimate_cycle};
@@ -66,6 +68,8 @@ pub enum Command {
     Demo(demo::DemoArgs),
     /// Serve the REST (axum) and gRPC (tonic) APIs over a SQLite database.
     Serve(crate::server::ServeArgs),
+    /// Create, list or revoke API tokens in the server's database.
+    Token(token::TokenArgs),
     /// Ask a running server's `GET /healthz`; exit 0 when it answers `serving`, 1 otherwise
     /// (the container image's HEALTHCHECK: no shell or curl needed).
     Healthcheck(healthcheck::HealthcheckArgs),
@@ -99,6 +103,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Prognose(args) => prognose::run(&args),
         Command::Demo(args) => demo::run(&args),
         Command::Serve(args) => serve(args),
+        Command::Token(args) => token::run(args),
         Command::Healthcheck(args) => healthcheck::run(&args),
     }
 }
