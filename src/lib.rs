@@ -13,6 +13,7 @@
 //! - [`app`]: the use cases shared by both transports, the durable job runner, `AppError`.
 //! - [`http`]: the axum REST adapter (`/v1`, OpenAPI, Swagger UI, `/healthz`).
 //! - [`grpc`]: the tonic adapter (`motor_phm.v1.MotorPhm`, health, reflection).
+//! - [`plots`]: the paper's figures as SVG charts (plotters), pure functions of core types.
 //! - [`server`]: configuration, startup of both listeners, graceful shutdown.
 //!
 //! Dependencies point one way: `http`/`grpc` → `app` → (`store`, `core`).
@@ -36,5 +37,6 @@ pub mod cli;
 pub mod core;
 pub mod grpc;
 pub mod http;
+pub mod plots;
 pub mod server;
 pub mod store;

@@ -13,7 +13,7 @@ pub mod motor;
 
 use crate::core::physics::HealthParameter;
 use crate::core::spec::{EstimatorKind, MotorSpec};
-use motor::{Mat, MotorFilter, RunSettings, run_cycle};
+use motor::{Mat, MotorFilter, RunSettings, run_cycle, run_cycle_trace};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -245,4 +245,86 @@ fn run<const N: usize>(
         .map(|a| (0..m).map(|b| s.p[2 + a][2 + b]).collect())
         .collect();
     Ok((mean, cov))
+}
+
+/// The EKF's posterior after every sample of one cycle (Fig. 6): what the filter believed at
+/// each time, not only at the estimate time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CycleTrace {
+    /// Sample period (s).
+    pub dt: f64,
+    /// The health parameters, in state order (`health_mean[j]` is `parameters[j]`).
+    pub parameters: Vec<HealthParameter>,
+    /// Index of the sample whose posterior is the cycle's estimate ([`estimate_cycle`]).
+    pub estimate_index: usize,
+    /// Measured speed (rad/s) and current (A) per sample.
+    pub measured_speed: Vec<f64>,
+    /// See `measured_speed`.
+    pub measured_current: Vec<f64>,
+    /// Filter mean and std of the speed (rad/s) after each sample.
+    pub speed: Vec<MeanStd>,
+    /// Filter mean and std of the current (A) after each sample.
+    pub current: Vec<MeanStd>,
+    /// Filter mean and std of each health parameter after each sample (`[j][k]`).
+    pub health: Vec<Vec<MeanStd>>,
+}
+
+impl CycleTrace {
+    /// Time of sample k (s).
+    pub fn time(&self, k: usize) -> f64 {
+        k as f64 * self.dt
+    }
+}
+
+/// Runs the motor's estimator over the whole cycle (past the estimate time) and returns its
+/// posterior after every sample. At [`CycleTrace::estimate_index`] the trace equals the
+/// [`estimate_cycle`] result (same filter, same steps).
+///
+/// # Errors
+/// As [`estimate_cycle`].
+pub fn estimate_cycle_trace(spec: &MotorSpec, data: &CycleData) -> Result<CycleTrace, EstimateError> {
+    data.validate()?;
+    match spec.health_parameters.len() {
+        1 => trace::<3>(spec, data),
+        2 => trace::<4>(spec, data),
+        3 => trace::<5>(spec, data),
+        n => Err(EstimateError::invalid(
+            "health_parameters",
+            format!("expected 1 to 3 parameters, got {n}"),
+        )),
+    }
+}
+
+fn trace<const N: usize>(spec: &MotorSpec, data: &CycleData) -> Result<CycleTrace, EstimateError> {
+    let filter = MotorFilter::<N>::new(
+        spec.model,
+        &spec.health_parameters,
+        data.dt,
+        spec.integrator,
+    );
+    let settings = run_settings::<N>(spec, data.speed.len(), data.dt);
+    let states = run_cycle_trace(
+        &filter,
+        &settings,
+        &data.voltage,
+        &data.speed,
+        &data.current,
+        usize::MAX,
+    )?;
+    let ms = |s: &motor::FilterState<N>, i: usize| MeanStd {
+        mean: s.x[i],
+        std: s.p[i][i].max(0.0).sqrt(),
+    };
+    Ok(CycleTrace {
+        dt: data.dt,
+        parameters: spec.health_parameters.clone(),
+        estimate_index: settings.stop_at,
+        measured_speed: data.speed.clone(),
+        measured_current: data.current.clone(),
+        speed: states.iter().map(|s| ms(s, 0)).collect(),
+        current: states.iter().map(|s| ms(s, 1)).collect(),
+        health: (0..N - 2)
+            .map(|j| states.iter().map(|s| ms(s, 2 + j)).collect())
+            .collect(),
+    })
 }

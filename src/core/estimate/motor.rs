@@ -348,6 +348,40 @@ pub fn run_cycle<const N: usize>(
     Ok(s)
 }
 
+/// Runs the filter over samples `0..=last` (clamped to the data) and returns the posterior after
+/// every sample: the per-sample trace of Fig. 6 (state and health with their covariances).
+/// The same steps as [`run_cycle`], which keeps only the final state.
+///
+/// # Errors
+/// [`FilterError`] from any step.
+pub fn run_cycle_trace<const N: usize>(
+    filter: &MotorFilter<N>,
+    settings: &RunSettings<N>,
+    voltage: &[f64],
+    speed: &[f64],
+    current: &[f64],
+    last: usize,
+) -> Result<Vec<FilterState<N>>, FilterError> {
+    let mut s = FilterState {
+        x: settings.x0,
+        p: settings.p0,
+    };
+    let mut q = settings.q;
+    let mut r = settings.r;
+    let last = last.min(speed.len().saturating_sub(1));
+    let mut trace = Vec::with_capacity(last + 1);
+    for k in 0..=last {
+        let z = [speed[k], current[k]];
+        let v_prev = if k == 0 { None } else { Some(voltage[k - 1]) };
+        let info = filter.step(&mut s, v_prev, z, &q, &r, k)?;
+        if let Some(alpha) = settings.adaptive {
+            adapt(&mut q, &mut r, &s, &info, alpha, z);
+        }
+        trace.push(s);
+    }
+    Ok(trace)
+}
+
 /// Akhlaghi et al. (2017) innovation/residual adaptation with forgetting factor α:
 /// R ← α R + (1 − α)(ε εᵀ + H P⁺ Hᵀ) with the post-update residual ε = z − H x⁺, and
 /// Q ← α Q + (1 − α) K d dᵀ Kᵀ with the innovation d.

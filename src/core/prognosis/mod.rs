@@ -1311,3 +1311,54 @@ pub fn what_if(
         opts.interval,
     ))
 }
+
+/// The fitted trajectory of one health parameter into the future, as quantiles over the
+/// posterior: for plotting the fit against the estimates (Fig. 7a/c/e, 10a/c).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HealthBand {
+    /// The parameter.
+    pub parameter: HealthParameter,
+    /// Median and central interval of the parameter's value at each cycle.
+    pub points: Vec<BandPoint>,
+}
+
+/// [`HealthBand`]s of every component of `posterior` at the given cycles, from at most
+/// `samples` posterior samples (evenly spaced through it), with central intervals of `level`.
+/// Pure model evaluation: no physics, so cheap (m × cycles × samples model values).
+pub fn health_bands(
+    posterior: &HealthPosterior,
+    cycles: &[u32],
+    samples: usize,
+    level: f64,
+) -> Vec<HealthBand> {
+    let idx = pick(posterior.len(), samples);
+    posterior
+        .components
+        .iter()
+        .enumerate()
+        .map(|(j, c)| {
+            let model = c.model.model();
+            let points = cycles
+                .iter()
+                .filter_map(|&t| {
+                    let vals: Vec<f64> = idx
+                        .iter()
+                        .filter(|&&s| s < posterior.len())
+                        .map(|&s| model.value(posterior.theta(s, j), f64::from(t)))
+                        .filter(|v| v.is_finite())
+                        .collect();
+                    Samples::new(vals).interval(level).map(|iv| BandPoint {
+                        cycle: t,
+                        median: iv.median,
+                        lower: iv.lower,
+                        upper: iv.upper,
+                    })
+                })
+                .collect();
+            HealthBand {
+                parameter: c.parameter,
+                points,
+            }
+        })
+        .collect()
+}
