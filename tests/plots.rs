@@ -256,8 +256,14 @@ fn rul_chart_has_system_components_and_what_if() {
             "95 % interval",
         ],
     );
-    let median = r.system.rul.median.unwrap().to_string();
-    assert!(svg.texts().contains(&median), "the system median is printed");
+    let rul = r.system.rul;
+    let median = format!(
+        "{} [{}, {}]",
+        rul.median.unwrap(),
+        rul.lower.unwrap(),
+        rul.upper.unwrap()
+    );
+    assert!(svg.texts().contains(&median), "the system RUL is printed");
 }
 
 #[test]

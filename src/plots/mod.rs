@@ -826,7 +826,8 @@ pub fn rul(
         .flatten()
         .max()
         .unwrap_or(1);
-    let x_end = f64::from(finite_max).max(1.0) * 1.12;
+    // Room on the right for the legend.
+    let x_end = f64::from(finite_max).max(1.0) * 1.5;
     let desc = format!(
         "Remaining useful life at cycle {} ({:.0} % intervals): {}.",
         report.current_cycle,
@@ -912,15 +913,18 @@ pub fn rul(
             }))?
             .label(format!("{:.0} % interval", 100.0 * report.interval))
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(2)));
-        chart.draw_series(bars.iter().enumerate().filter_map(|(k, b)| {
+        chart.draw_series(bars.iter().enumerate().map(|(k, b)| {
             let text = match b.rul.median {
-                Some(m) => format!("{m}"),
+                Some(m) => format!(
+                    "{m} [{}, {}]",
+                    cycle_text(b.rul.lower),
+                    cycle_text(b.rul.upper)
+                ),
                 None => "beyond the horizon".to_owned(),
             };
-            let at = cap(b.rul.median).min(x_end * 0.86);
-            Some(Text::new(text, (at, SegmentValue::CenterOf(k)), font(11)))
+            Text::new(text, (x_end * 0.01, SegmentValue::CenterOf(k)), font(11))
         }))?;
-        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         Ok(())
     })
 }
