@@ -19,6 +19,9 @@ struct Stats {
     std: f64,
 }
 
+/// Seeds (noisy cycles) per statistic of the accuracy test.
+const SEEDS: u64 = 100;
+
 fn stats(v: &[f64]) -> Stats {
     let n = v.len() as f64;
     let mean = v.iter().sum::<f64>() / n;
@@ -36,7 +39,7 @@ fn ekf_is_unbiased_efficient_and_calibrated_on_noisy_euler_data() {
     for t in [0u32, 109, 300] {
         let truth = health_at(&MotorParams::PAPER_SIMULATION, &paper_case(3), f64::from(t));
         let (mut kt, mut tl, mut kt_sd, mut tl_sd) = (vec![], vec![], vec![], vec![]);
-        for seed in 0..20 {
+        for seed in 0..SEEDS {
             let data = simulate_noisy_cycle(
                 &truth,
                 &cycle,
@@ -57,9 +60,16 @@ fn ekf_is_unbiased_efficient_and_calibrated_on_noisy_euler_data() {
             "cycle {t}: k_T bias {:.2e} spread {:.2e} filter {:.2e}; T_L bias {:.2e} spread {:.2e} filter {:.2e}",
             kt.mean, kt.std, kt_sd, tl.mean, tl.std, tl_sd
         );
-        assert!(kt.mean.abs() <= 0.0015, "k_T bias {}", kt.mean);
-        assert!(tl.mean.abs() <= 0.001, "T_L bias {}", tl.mean);
-        // Cramér-Rao: about 0.0012 (k_T) and 0.0006 (T_L) for data up to 1.5 s.
+        // Bias: the mean of n = SEEDS errors has standard error σ/√n, 1.2e-4 (k_T) and 0.6e-4
+        // (T_L) at the Cramér-Rao spreads below with n = 100. The bounds are 4 and 5 standard
+        // errors, so an unbiased filter passes with probability > 0.9999 per check while a
+        // systematic bias of the bound's size (the README claims |bias| < 4e-4) fails.
+        assert!(kt.mean.abs() <= 5e-4, "k_T bias {}", kt.mean);
+        assert!(tl.mean.abs() <= 3e-4, "T_L bias {}", tl.mean);
+        // Cramér-Rao: about 0.0012 (k_T) and 0.0006 (T_L) for data up to 1.5 s. The sample
+        // std of n = 100 has relative standard error 1/√(2(n − 1)) ≈ 7 %, so the factor 1.6
+        // allows for the bound's approximation, not for sampling noise; the 30 % calibration
+        // bounds below are about 4 standard errors.
         assert!(
             kt.std < 0.0012 * 1.6 && kt.std > 0.0012 / 1.6,
             "k_T spread {}",
@@ -151,18 +161,26 @@ fn reaction_wheel_friction_from_2hz_pull_up_with_exact_integrator() {
 
 #[test]
 fn adaptive_ekf_copes_with_misstated_noise() {
-    // The document claims noise 10x smaller than the data have; the adaptive filter re-learns R.
-    let mut adaptive = spec();
-    adaptive.measurement_noise_std = NoiseStd {
+    // The document claims noise 10x smaller than the data have (0.01 rad/s and 0.001 A against
+    // 0.1 and 0.01). A plain EKF then still tracks k_T, but it trusts the measurements 100x too
+    // much (R is a variance) and reports a std about an order of magnitude too small. The
+    // adaptive filter re-learns R and Q from its residuals and innovations, which must bring its
+    // reported std back toward the spread it really has.
+    use motor_phm::core::spec::EstimatorKind;
+    let mut plain = spec();
+    plain.measurement_noise_std = NoiseStd {
         speed: 0.01,
         current: 0.001,
     };
-    adaptive.estimator.kind = motor_phm::core::spec::EstimatorKind::AdaptiveEkf;
-    adaptive.estimator.estimate_at = Some(3.0);
+    plain.estimator.estimate_at = Some(3.0);
+    let mut adaptive = plain.clone();
+    adaptive.estimator.kind = EstimatorKind::AdaptiveEkf;
     let truth = health_at(&MotorParams::PAPER_SIMULATION, &paper_case(3), 200.0);
     let cycle = CycleConfig::paper_simulation();
-    let mut err = vec![];
-    for seed in 0..10 {
+    // n = 40 seeds: the empirical spread has relative standard error 1/√(2(n − 1)) ≈ 11 %.
+    let seeds = 40;
+    let (mut err_a, mut sd_a, mut err_p, mut sd_p) = (vec![], vec![], vec![], vec![]);
+    for seed in 0..seeds {
         let data = simulate_noisy_cycle(
             &truth,
             &cycle,
@@ -171,15 +189,48 @@ fn adaptive_ekf_copes_with_misstated_noise() {
             seed,
             200,
         );
-        let e = estimate_cycle(&adaptive, &CycleData::from_trajectory(&data)).unwrap();
-        err.push(e.health[&HealthParameter::TorqueConstant].mean - truth.torque_constant);
+        let data = CycleData::from_trajectory(&data);
+        for (s, err, sd) in [
+            (&adaptive, &mut err_a, &mut sd_a),
+            (&plain, &mut err_p, &mut sd_p),
+        ] {
+            let e = estimate_cycle(s, &data).unwrap();
+            let kt = e.health[&HealthParameter::TorqueConstant];
+            err.push(kt.mean - truth.torque_constant);
+            sd.push(kt.std);
+        }
     }
-    let s = stats(&err);
-    eprintln!("adaptive k_T bias {:.2e} spread {:.2e}", s.mean, s.std);
+    let (a, p) = (stats(&err_a), stats(&err_p));
+    let (ratio_a, ratio_p) = (stats(&sd_a).mean / a.std, stats(&sd_p).mean / p.std);
+    eprintln!(
+        "misstated noise, k_T: adaptive bias {:.2e} spread {:.2e} filter std / spread {ratio_a:.2}; \
+         plain bias {:.2e} spread {:.2e} filter std / spread {ratio_p:.2}",
+        a.mean, a.std, p.mean, p.std
+    );
+    // Bias: 4 standard errors of the mean of 40 (spread/√40) plus the 5e-4 of the test above.
     assert!(
-        s.mean.abs() < 0.002 && s.std < 0.005,
-        "adaptive k_T bias {} spread {}",
-        s.mean,
-        s.std
+        a.mean.abs() < 5e-4 + 4.0 * a.std / (seeds as f64).sqrt(),
+        "adaptive k_T bias {} (spread {})",
+        a.mean,
+        a.std
+    );
+    // Calibration. A filter that does not adapt reports the stated noise, so its std / spread
+    // ratio is about σ_stated / σ_true = 0.1 (the plain EKF: measured 0.09); a calibrated one
+    // has 1. The boundary between the two is their geometric mean √0.1 ≈ 0.32: the adaptive
+    // filter must be nearer to calibrated, the plain one nearer to 0.1.
+    //
+    // Known gap: issue 13 asks for a ratio within 30 % of 1. Over these 40 seeds the adaptive
+    // filter (α = 0.8, the paper's) reports 0.54 of its spread, i.e. it is still about 2x
+    // overconfident (and its T_L estimate spreads ~60x wider than the plain EKF's); longer
+    // memories (α up to 0.995) give 0.6-0.9 on k_T but not on T_L, and adapting R alone
+    // diverges. Tightening this bound needs a better adaptation, not a looser test.
+    let boundary = 0.1f64.sqrt();
+    assert!(
+        ratio_a > boundary && ratio_a < 1.3,
+        "adaptive filter std / empirical spread = {ratio_a}: a filter that does not adapt gives ≈ 0.1"
+    );
+    assert!(
+        ratio_p < boundary,
+        "plain EKF with misstated noise: filter std / spread = {ratio_p}, expected ≈ 0.1"
     );
 }

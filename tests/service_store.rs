@@ -1,5 +1,6 @@
 //! The SQLite store against a migrated temporary file: WAL and foreign keys on, atomic job
-//! claims under concurrency, crash recovery, all-or-nothing cycle batches.
+//! claims under concurrency, crash recovery, all-or-nothing cycle batches through the upload
+//! write path `store_cycles`.
 
 use motor_phm::store::{
     CycleSamples, JobStatus, NewCycle, NewMotor, Store, StoreError, encode_f64s,
@@ -103,24 +104,88 @@ async fn queue_capacity_recovery_and_finishing_once() {
     assert!(s.get_posterior(a.job_id).await.unwrap().is_some());
 }
 
+/// The cycles stored for the motor: cycle → (voltage bytes, estimate).
+async fn stored(s: &Store, m: i64) -> Vec<(u32, Vec<u8>, serde_json::Value)> {
+    let all: Vec<u32> = (0..20).collect();
+    s.existing_cycles(m, &all)
+        .await
+        .unwrap()
+        .into_iter()
+        .map(|(c, (samples, estimate))| (c, samples.voltage, estimate))
+        .collect()
+}
+
 #[tokio::test]
-async fn a_cycle_batch_is_all_or_nothing_and_foreign_keys_hold() {
+async fn store_cycles_stores_a_good_batch_whole_and_a_conflicting_batch_not_at_all() {
+    // `store_cycles` is the write path of every upload (REST JSON and CSV, gRPC stream).
     let (_d, s) = store().await;
     let m = motor(&s).await;
-    s.insert_cycles(m, &[cycle(1, 10.0)]).await.unwrap();
+    // A good batch: every row is new and stored, with its samples and estimate.
+    let out = s
+        .store_cycles(m, &[cycle(1, 10.0), cycle(2, 11.0), cycle(3, 12.0)])
+        .await
+        .unwrap();
+    assert_eq!(out, vec![None, None, None]);
+    let rows = stored(&s, m).await;
+    assert_eq!(
+        rows.iter().map(|r| (r.0, r.1.clone())).collect::<Vec<_>>(),
+        vec![
+            (1, encode_f64s(&[10.0, 10.0])),
+            (2, encode_f64s(&[11.0, 11.0])),
+            (3, encode_f64s(&[12.0, 12.0])),
+        ]
+    );
+    assert_eq!(rows[0].2, cycle(1, 10.0).estimate);
+
+    // Re-sending a stored cycle with identical samples is no conflict: the stored estimate
+    // comes back (`Some`), and the new cycle of the same batch is stored.
+    let mut again = cycle(2, 11.0);
+    again.estimate = json!({"recomputed": true});
+    let out = s.store_cycles(m, &[again, cycle(4, 13.0)]).await.unwrap();
+    assert_eq!(out, vec![Some(cycle(2, 11.0).estimate), None]);
+    assert_eq!(s.last_cycle(m).await.unwrap(), Some(4));
+    let before = stored(&s, m).await;
+
+    // One conflict (cycle 2 with other samples) in the middle of a batch: nothing of the
+    // batch is written, neither the new cycles before it nor those after it.
     let err = s
-        .insert_cycles(m, &[cycle(2, 10.0), cycle(1, 10.0)])
+        .store_cycles(
+            m,
+            &[cycle(5, 1.0), cycle(6, 1.0), cycle(2, 99.0), cycle(7, 1.0)],
+        )
         .await
         .unwrap_err();
-    assert!(matches!(err, StoreError::Duplicate("cycle")), "{err:?}");
-    assert_eq!(
-        s.last_cycle(m).await.unwrap(),
-        Some(1),
-        "cycle 2 was rolled back"
+    assert!(
+        matches!(err, StoreError::CycleConflict { index: 2, cycle: 2 }),
+        "{err:?}"
     );
-    let existing = s.existing_cycles(m, &[1, 2]).await.unwrap();
-    assert_eq!(existing.keys().copied().collect::<Vec<_>>(), vec![1]);
-    assert_eq!(existing[&1].0.voltage, encode_f64s(&[10.0, 10.0]));
-    // Unknown motor: the foreign key refuses the row.
-    assert!(s.insert_cycles(999, &[cycle(1, 1.0)]).await.is_err());
+    assert_eq!(
+        stored(&s, m).await,
+        before,
+        "the conflicting batch left no row"
+    );
+    // A conflict on the single-cycle path (autocommit) changes nothing either.
+    let err = s.store_cycles(m, &[cycle(3, 0.5)]).await.unwrap_err();
+    assert!(
+        matches!(err, StoreError::CycleConflict { index: 0, cycle: 3 }),
+        "{err:?}"
+    );
+    // A different dt is a different cycle too, even with the same sample values.
+    let mut other_dt = cycle(4, 13.0);
+    other_dt.samples.dt = 0.01;
+    assert!(matches!(
+        s.store_cycles(m, &[cycle(8, 1.0), other_dt]).await,
+        Err(StoreError::CycleConflict { index: 1, cycle: 4 })
+    ));
+    assert_eq!(stored(&s, m).await, before);
+    assert_eq!(s.last_cycle(m).await.unwrap(), Some(4));
+
+    // Unknown motor: the foreign key refuses the rows, on both paths.
+    assert!(s.store_cycles(999, &[cycle(1, 1.0)]).await.is_err());
+    assert!(
+        s.store_cycles(999, &[cycle(1, 1.0), cycle(2, 1.0)])
+            .await
+            .is_err()
+    );
+    assert!(stored(&s, 999).await.is_empty());
 }
