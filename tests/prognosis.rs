@@ -86,6 +86,50 @@ fn within(x: u32, target: u32, tol: u32) -> bool {
     x.abs_diff(target) <= tol
 }
 
+/// The true EOL of case 3 from `from` on, when the health follows `kt(t)` and `tl(t)`: the
+/// first cycle whose noise-free S (the motor's own performance model, Euler) falls below
+/// 0.7 S0. This is the simulator's truth, independent of any fit or sample.
+fn true_eol(from: u32, kt: impl Fn(f64) -> f64, tl: impl Fn(f64) -> f64) -> u32 {
+    let s = spec(3);
+    let perf = s.performance_model();
+    let (_, thr) = s.initial_performance_and_threshold();
+    (from..5000)
+        .find(|&t| {
+            let t = f64::from(t);
+            let p = s
+                .model
+                .with(HealthParameter::TorqueConstant, kt(t))
+                .with(HealthParameter::LoadTorque, tl(t));
+            perf.evaluate(&p) < thr
+        })
+        .expect("fails within the horizon")
+}
+
+/// Case 3's k_T (linear) and T_L (exponential) at cycle t, degrading from `onset` on.
+fn case3_kt(t: f64, onset: f64) -> f64 {
+    1.28 - 5.7974e-4 * (t - onset).max(0.0)
+}
+fn case3_tl(t: f64, onset: f64) -> f64 {
+    0.05 * (3.9e-3 * (t - onset).max(0.0)).exp()
+}
+
+#[test]
+fn what_if_truths_come_from_the_simulator() {
+    // The what-if numbers the tests compare against, recomputed here from the degradation
+    // laws of paper case 3 (and independently by `tests/data/golden.py`): replacing at cycle
+    // 109 in `frozen` mode keeps the part new, in `restart` mode it degrades again from 109.
+    let k = |t| case3_kt(t, 0.0);
+    let l = |t| case3_tl(t, 0.0);
+    assert_eq!(true_eol(0, k, l), 364);
+    assert_eq!(true_eol(109, |_| 1.28, l), 527, "k_T replaced, frozen");
+    assert_eq!(true_eol(109, k, |_| 0.05), 682, "T_L replaced, frozen");
+    assert_eq!(true_eol(109, |t| case3_kt(t, 109.0), l), 404, "k_T restart");
+    assert_eq!(true_eol(109, k, |t| case3_tl(t, 109.0)), 430, "T_L restart");
+    // T_L replaced at cycle 200 (restart): the original bearing until 200, a new one after.
+    let tl_200 = |t: f64| if t < 200.0 { l(t) } else { case3_tl(t, 200.0) };
+    assert_eq!(true_eol(109, k, tl_200), 481, "T_L restart at 200");
+}
+
 /// Every number of the issue's case-3 list, with the default options (10⁴ samples, MCMC).
 fn check_case3(r: &PrognosisReport) {
     use HealthParameter::{LoadTorque, TorqueConstant};
@@ -261,23 +305,59 @@ fn case3_95_percent_interval_covers_the_true_eol_over_50_seeds() {
         band_samples: 10,
         ..Default::default()
     };
-    let mut covered = 0;
-    let mut widths = Vec::new();
+    use motor_phm::core::prognosis::report_from_posterior;
+    let (mut covered, mut covered_50) = (0, 0);
+    let (mut widths, mut medians) = (Vec::new(), Vec::new());
     let seeds = 50;
     for seed in 0..seeds {
         let rho = [0.0, -0.3, 0.5][(seed % 3) as usize];
         let mut o = opts.clone();
         o.seed = 1000 + seed;
-        let r = run(3, &synthetic(3, 109, 100 + seed, rho), &o);
-        let e = r.system.eol;
+        let out =
+            prognose_observations(&spec(3), &synthetic(3, 109, 100 + seed, rho), &o, &|_| true)
+                .unwrap();
+        let e = out.report.system.eol;
         covered += usize::from(e.contains(364));
-        widths.push(e.upper.unwrap() - e.lower.unwrap());
+        widths.push(f64::from(e.upper.unwrap() - e.lower.unwrap()));
+        medians.push(f64::from(e.median.unwrap()));
+        let half = PrognosisOptions {
+            interval: 0.5,
+            ..o.clone()
+        };
+        let r50 = report_from_posterior(
+            &spec(3),
+            &out.posterior,
+            &half,
+            out.report.fit.clone(),
+            &|_| true,
+        )
+        .unwrap();
+        covered_50 += usize::from(r50.system.eol.contains(364));
     }
     let picp = covered as f64 / seeds as f64;
+    let picp_50 = covered_50 as f64 / seeds as f64;
+    let n = widths.len() as f64;
+    let mean_width = widths.iter().sum::<f64>() / n;
+    let m = medians.iter().sum::<f64>() / n;
+    let sd_medians = (medians.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
     println!(
-        "case 3 coverage of the 95 % EOL interval over {seeds} seeds: {covered}/{seeds} = {picp:.2}; widths {widths:?}"
+        "case 3 (synthetic) over {seeds} seeds: the 95 % EOL interval covers 364 in {covered}/{seeds} = {picp:.2}, \
+         the 50 % one in {covered_50}/{seeds} = {picp_50:.2}; mean 95 % width {mean_width:.1}, \
+         sd of the medians {sd_medians:.2}; widths {widths:?}"
     );
-    assert!(picp >= 0.9, "coverage {picp}");
+    assert!(picp >= 0.9, "95 % coverage {picp}");
+    // As in the real-EKF test: integer bounds are inclusive, so coverage runs above the level;
+    // a 50 % interval covering almost always (or rarely) means a mis-scaled posterior.
+    assert!((0.3..=0.9).contains(&picp_50), "50 % coverage {picp_50}");
+    // Width: for a calibrated posterior the spread of the point estimate over replications is
+    // the posterior std σ, so the 95 % interval is about 2 · 1.96 σ ≈ 3.9 · sd(medians) wide.
+    // Allow a factor 2 (the sd of 50 medians is itself uncertain by ~10 %; integer bounds add
+    // up to 2 cycles). An interval twice too wide or more fails, however well it covers.
+    assert!(
+        mean_width <= 2.0 * 3.92 * sd_medians + 2.0,
+        "mean 95 % width {mean_width} against 3.92 · sd(medians) = {}",
+        3.92 * sd_medians
+    );
 }
 
 #[test]
@@ -400,6 +480,23 @@ fn stored_posterior_redoes_what_if_and_rejects_bad_requests() {
     };
     let wl = what_if(&s, &stored, &later, &WhatIfOptions::default()).unwrap();
     assert!(wl.system_eol.median > w.system_eol.median);
+    // The truth (`what_if_truths_come_from_the_simulator`): 481. Tolerance: the what-if at 109
+    // is asserted within ±8 of its truth; at 200 the extrapolation runs 91 cycles further
+    // before the replacement, so ±12, and the 95 % interval must contain the truth.
+    let tl_200 = |t: f64| {
+        if t < 200.0 {
+            case3_tl(t, 0.0)
+        } else {
+            case3_tl(t, 200.0)
+        }
+    };
+    let truth = true_eol(109, |t| case3_kt(t, 0.0), tl_200);
+    let e = wl.system_eol;
+    assert!(
+        within(e.median.unwrap(), truth, 12) && e.contains(truth),
+        "restart of T_L at 200: {e:?} vs the true {truth}"
+    );
+    assert_eq!(wl.at_cycle, 200);
     let early = WhatIfRequest {
         at_cycle: Some(50),
         ..req.clone()

@@ -147,11 +147,42 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
         .unwrap()
         .into_inner();
     let wi: Value = serde_json::from_str(&wi.result_json).unwrap();
-    let wi_eol = wi["system_eol"]["median"].as_f64().unwrap();
-    assert!(
-        wi_eol > eol.median,
-        "replacing the magnet cannot shorten life: {wi}"
+    // Truth: with the magnet (k_T) new from cycle 109 on, the bearing alone fails the motor at
+    // cycle 527 (`tests/prognosis.rs::what_if_truths_come_from_the_simulator`,
+    // `tests/data/golden.py`). ±15, as the in-process what-if checks, and inside the interval.
+    let check = |wi: &Value, truth: f64, what: &str| {
+        let e = &wi["system_eol"];
+        let (med, lo, hi) = (
+            e["median"].as_f64().unwrap(),
+            e["lower"].as_f64().unwrap(),
+            e["upper"].as_f64().unwrap(),
+        );
+        assert!(
+            (med - truth).abs() <= 15.0 && lo <= truth && truth <= hi,
+            "{what}: truth {truth}, got {wi}"
+        );
+    };
+    check(&wi, 527.0, "k_T replaced at 109 (frozen)");
+    assert!(wi["system_eol"]["median"].as_f64().unwrap() > eol.median);
+    // Restart mode at a later cycle through the gRPC request fields: a new bearing at cycle
+    // 200 that degrades again; the truth is 481.
+    let wr = c
+        .what_if(pb::WhatIfRequest {
+            motor_id: m,
+            replace: vec!["load_torque".into()],
+            mode: Some("restart".into()),
+            at_cycle: Some(200),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let wr: Value = serde_json::from_str(&wr.result_json).unwrap();
+    assert_eq!(
+        (wr["mode"].as_str(), wr["at_cycle"].as_u64()),
+        (Some("restart"), Some(200)),
+        "{wr}"
     );
+    check(&wr, 481.0, "T_L replaced at 200 (restart)");
     let rul = c
         .get_motor_rul(pb::GetMotorRulRequest { motor_id: m })
         .await

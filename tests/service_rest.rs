@@ -139,6 +139,32 @@ async fn case3_over_rest_from_upload_to_maintenance_plan() {
         )
         .await;
     assert_eq!((s, &wi2), (200, &wi), "what-if is deterministic");
+    // Restart mode at a later cycle: a new bearing at cycle 200 that degrades again. The truth
+    // is 481 (`tests/prognosis.rs::what_if_truths_come_from_the_simulator`, and
+    // `tests/data/golden.py`); ±15 as for the other what-ifs of a 2000-sample posterior, and the
+    // 95 % interval must contain it.
+    let (s, wr) = h
+        .post(
+            &format!("/v1/motors/{m}/what-if"),
+            &json!({"replace": ["load_torque"], "mode": "restart", "at_cycle": 200}),
+        )
+        .await;
+    assert_eq!(s, 200, "{wr}");
+    assert_eq!(
+        (wr["mode"].as_str(), wr["at_cycle"].as_u64()),
+        (Some("restart"), Some(200)),
+        "{wr}"
+    );
+    let e = &wr["system_eol"];
+    let (med, lo, hi) = (
+        e["median"].as_f64().unwrap(),
+        e["lower"].as_f64().unwrap(),
+        e["upper"].as_f64().unwrap(),
+    );
+    assert!(
+        (med - 481.0).abs() <= 15.0 && lo <= 481.0 && 481.0 <= hi,
+        "restart of T_L at 200: {wr}"
+    );
 
     // A second motor of the fleet, prognosed from cycle 59: more life left, so it sorts after.
     let m2 = h
@@ -228,6 +254,20 @@ async fn case3_over_rest_from_upload_to_maintenance_plan() {
     h.server.shutdown().await.unwrap();
 }
 
+/// What the live filter's state shows through the API: the posterior medians of the health
+/// parameters and of S now, from the stored live prognosis (`GET /v1/motors/{id}/rul`).
+fn live_medians(rul: &Value) -> Vec<f64> {
+    let r = &rul["result"];
+    let mut v: Vec<f64> = r["components"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no components: {rul}"))
+        .iter()
+        .map(|c| c["current"].as_f64().unwrap())
+        .collect();
+    v.push(r["system"]["current"].as_f64().unwrap());
+    v
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn live_rul_advances_the_persisted_filter_on_every_upload() {
     let dir = tempfile::tempdir().unwrap();
@@ -236,9 +276,12 @@ async fn live_rul_advances_the_persisted_filter_on_every_upload() {
         .create_motor(json!({"auto_prognosis": {"method": "rpf", "samples": 1000, "seed": 3}}))
         .await;
     let cycles = case3_cycles(110);
+    // Cycles 0..=89 and 100..=109 in order: 90..=99 are left out, to be backfilled below.
+    let order: Vec<usize> = (0..90).chain(100..110).collect();
     let mut latencies = Vec::new();
-    let mut last: Option<Value> = None;
-    for (c, d) in &cycles {
+    let mut last: Option<Vec<f64>> = None;
+    for &k in &order {
+        let (c, d) = &cycles[k];
         let t = std::time::Instant::now();
         let (s, b) = h
             .post(&format!("/v1/motors/{m}/cycles"), &cycle_json(*c, d))
@@ -252,10 +295,20 @@ async fn live_rul_advances_the_persisted_filter_on_every_upload() {
                 Some(u64::from(*c)),
                 "{b}"
             );
+            let (_, stored) = h.get(&format!("/v1/motors/{m}/rul")).await;
+            assert_eq!(stored["system_eol"], rul["system_eol"], "{stored}");
+            // The filter stepped: every posterior median moved (a filter that is not stepped,
+            // only relabelled with the new cycle, keeps its particles and so its medians).
+            let now = live_medians(&stored);
             if let Some(prev) = &last {
-                assert_ne!(prev, rul, "the RUL is refreshed on every upload");
+                for (j, (a, b)) in prev.iter().zip(&now).enumerate() {
+                    assert!(
+                        a != b,
+                        "cycle {c}: posterior median {j} did not move ({a}): the live filter was not stepped"
+                    );
+                }
             }
-            last = Some(rul.clone());
+            last = Some(now);
         } else {
             assert!(b.get("rul").is_none(), "{b}");
         }
@@ -276,10 +329,43 @@ async fn live_rul_advances_the_persisted_filter_on_every_upload() {
         ),
         (Some("live"), Some(109), Some(0))
     );
+    // The physics: the truth is 364 (`tests/data/golden.py`); the live filter sees 100 of the
+    // 110 cycles and reports with 1000 particles, hence the wider ±40 than a job's ±6.
     let eol = rul["system_eol"]["median"].as_f64().unwrap();
     assert!((eol - 364.0).abs() <= 40.0, "live system EOL median {eol}");
 
-    // A backfilled (older) cycle is stored but does not move the filter backwards.
+    // Backfill: the older cycles 90..=99 are stored (and estimated) but not fed to the filter,
+    // which moves forward only: its cycle, state and prognosis stay exactly as they were.
+    for (c, d) in &cycles[90..100] {
+        let (s, b) = h
+            .post(&format!("/v1/motors/{m}/cycles"), &cycle_json(*c, d))
+            .await;
+        assert_eq!(s, 201, "{b}");
+        assert_eq!(b["created"], json!(true), "{b}");
+        assert!(b.get("rul").is_none(), "a backfill gives no fresh RUL: {b}");
+    }
+    let (_, after) = h.get(&format!("/v1/motors/{m}/rul")).await;
+    assert_eq!(after["computed_at_cycle"].as_u64(), Some(109), "{after}");
+    assert_eq!(
+        after["result"], rul["result"],
+        "the backfill moved the live filter"
+    );
+    let (_, page) = h
+        .get(&format!("/v1/motors/{m}/estimates?after=89&limit=10"))
+        .await;
+    let got: Vec<u64> = page["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["cycle"].as_u64().unwrap())
+        .collect();
+    assert_eq!(
+        got,
+        (90..100).collect::<Vec<u64>>(),
+        "backfilled cycles stored"
+    );
+
+    // A newer cycle after the gap steps the filter again.
     let (s, b) = h
         .post(
             &format!("/v1/motors/{m}/cycles"),
@@ -287,7 +373,9 @@ async fn live_rul_advances_the_persisted_filter_on_every_upload() {
         )
         .await;
     assert_eq!(s, 201, "{b}");
+    assert_eq!(b["rul"]["computed_at_cycle"].as_u64(), Some(200), "{b}");
     let (_, rul_after) = h.get(&format!("/v1/motors/{m}/rul")).await;
     assert_eq!(rul_after["computed_at_cycle"].as_u64(), Some(200));
+    assert_ne!(live_medians(&rul_after), live_medians(&rul));
     h.server.shutdown().await.unwrap();
 }
