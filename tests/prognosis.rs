@@ -131,6 +131,20 @@ fn what_if_truths_come_from_the_simulator() {
 }
 
 /// Every number of the case-3 list, with the default options (10⁴ samples, MCMC).
+///
+/// Where the numbers come from (all recomputed by `tests/data/golden.py`, which shares no code
+/// with the crate; the EOLs also by `what_if_truths_come_from_the_simulator` below):
+/// - 364: the first cycle whose noise-free S (Euler, 5 ms) of the true case-3 health falls
+///   below 0.7 S0, S0 = 0.99741 (the healthy motor's sampled peak output torque).
+/// - 0.9263: S of the true health at cycle 109. 682 / 526: the cycles the true laws cross the
+///   component thresholds: (1.28 − 0.8846) / 5.7974e-4 = 682.0 and ln(0.3892 / 0.05) / 3.9e-3
+///   = 526.2.
+/// - 0.8846 / 0.3892: the k_T and T_L values at which S alone reaches 0.7 S0 (bisection).
+/// - HI 0.160 / 0.078: (h0 − h(109)) / (h0 − threshold) with the true h(109).
+/// - what-if 527 / 682 (frozen), 404 / 430 (restart at 109): the true EOLs with the replaced
+///   part new from 109 on, kept new or degrading again by its law.
+/// The tolerances are the estimates' own uncertainty (the 95 % interval is ±4-5 cycles), not
+/// fitted to a run.
 fn check_case3(r: &PrognosisReport) {
     use HealthParameter::{LoadTorque, TorqueConstant};
     assert_eq!(r.current_cycle, 109);

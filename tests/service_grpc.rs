@@ -119,6 +119,8 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
         "progress is monotone"
     );
     let eol = last.system_eol.unwrap();
+    // 364: the true case-3 EOL (the simulator's noise-free S below 0.7 S0; recomputed by
+    // `tests/data/golden.py`). ±6 is about the 95 % interval's half-width at 2000 samples.
     assert!((eol.median - 364.0).abs() <= 6.0, "system EOL {eol:?}");
     let result: Value = serde_json::from_str(last.result_json.as_deref().unwrap()).unwrap();
     assert_eq!(result["system"]["eol"]["median"].as_f64(), Some(eol.median));
