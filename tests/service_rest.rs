@@ -4,6 +4,8 @@
 
 mod service_common;
 
+use motor_phm::core::physics::simulate::{health_at, paper_case};
+use motor_phm::core::physics::{HealthParameter, MotorParams};
 use serde_json::{Value, json};
 use service_common::*;
 use std::time::Duration;
@@ -280,6 +282,8 @@ async fn live_rul_advances_the_persisted_filter_on_every_upload() {
     let order: Vec<usize> = (0..90).chain(100..110).collect();
     let mut latencies = Vec::new();
     let mut last: Option<Vec<f64>> = None;
+    let (mut uploads, mut worst) = (3u32, 0.0f64);
+    let mut tracked = Vec::new();
     for &k in &order {
         let (c, d) = &cycles[k];
         let t = std::time::Instant::now();
@@ -309,9 +313,46 @@ async fn live_rul_advances_the_persisted_filter_on_every_upload() {
                 }
             }
             last = Some(now);
+            // Tracking error against the true health, in units of σ, the spread of one cycle's
+            // EKF estimate (0.0012 k_T, 0.0006 T_L, `tests/ekf.rs`): printed, see below.
+            uploads += 1;
+            let truth = health_at(
+                &MotorParams::PAPER_SIMULATION,
+                &paper_case(3),
+                f64::from(*c),
+            );
+            let mut medians = Vec::new();
+            for comp in stored["result"]["components"].as_array().unwrap() {
+                let (p, sigma) = match comp["parameter"].as_str().unwrap() {
+                    "torque_constant" => (HealthParameter::TorqueConstant, 0.0012),
+                    "load_torque" => (HealthParameter::LoadTorque, 0.0006),
+                    other => panic!("unexpected component {other}"),
+                };
+                let median = comp["current"].as_f64().unwrap();
+                medians.push((p, median, truth.get(p)));
+                if uploads >= 30 {
+                    worst = worst.max((median - truth.get(p)).abs() / sigma);
+                }
+            }
+            if *c == 30 || *c == 109 {
+                tracked.push(medians);
+            }
         } else {
             assert!(b.get("rul").is_none(), "{b}");
         }
+    }
+    eprintln!("live filter: worst tracking error from 30 observations on {worst:.1} σ");
+    // The filter follows the data: from cycle 30 to 109 each posterior median moves the way the
+    // truth does, by at least half the true change (k_T −0.046, T_L +0.020). A filter that
+    // ignores its observations moves by its prior's trend instead. Half, not all: the live RPF
+    // lags the trend (measured: up to 10σ behind on k_T at cycle 107, a known gap), so its
+    // medians are not held to σ-level tracking here.
+    for ((p, m30, t30), (_, m109, t109)) in tracked[0].iter().zip(&tracked[1]) {
+        let (moved, truth_moved) = (m109 - m30, t109 - t30);
+        assert!(
+            moved * truth_moved > 0.0 && moved.abs() >= 0.5 * truth_moved.abs(),
+            "{p:?}: the live median moved {moved} from cycle 30 to 109, the truth {truth_moved}"
+        );
     }
     latencies.sort();
     eprintln!(
