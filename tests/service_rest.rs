@@ -283,7 +283,6 @@ async fn live_rul_advances_the_persisted_filter_on_every_upload() {
     let mut latencies = Vec::new();
     let mut last: Option<Vec<f64>> = None;
     let (mut uploads, mut worst) = (3u32, 0.0f64);
-    let mut tracked = Vec::new();
     for &k in &order {
         let (c, d) = &cycles[k];
         let t = std::time::Instant::now();
@@ -313,15 +312,20 @@ async fn live_rul_advances_the_persisted_filter_on_every_upload() {
                 }
             }
             last = Some(now);
-            // Tracking error against the true health, in units of σ, the spread of one cycle's
-            // EKF estimate (0.0012 k_T, 0.0006 T_L, `tests/ekf.rs`): printed, see below.
+            // ... and it follows the data: from 30 observations on, each posterior median is
+            // nearer the true health of cycle c than half the way the motor has degraded since
+            // cycle 0, |h(c) − h₀| / 2 (k_T: 8.7e-3 at cycle 30, 3.2e-2 at 109; T_L: 3.1e-3 and
+            // 1.3e-2), i.e. it knows how far along its degradation the motor is. A filter that
+            // stopped following the data is off by the whole way travelled since it stopped;
+            // one that ignores its observations follows its prior instead. The bound is loose on
+            // purpose: the live RPF (1000 particles) lags the trend, up to 10σ on k_T at cycle
+            // 107 (σ = 0.0012, one cycle's EKF spread; a known gap, printed below).
             uploads += 1;
             let truth = health_at(
                 &MotorParams::PAPER_SIMULATION,
                 &paper_case(3),
                 f64::from(*c),
             );
-            let mut medians = Vec::new();
             for comp in stored["result"]["components"].as_array().unwrap() {
                 let (p, sigma) = match comp["parameter"].as_str().unwrap() {
                     "torque_constant" => (HealthParameter::TorqueConstant, 0.0012),
@@ -329,31 +333,22 @@ async fn live_rul_advances_the_persisted_filter_on_every_upload() {
                     other => panic!("unexpected component {other}"),
                 };
                 let median = comp["current"].as_f64().unwrap();
-                medians.push((p, median, truth.get(p)));
+                let err = (median - truth.get(p)).abs();
                 if uploads >= 30 {
-                    worst = worst.max((median - truth.get(p)).abs() / sigma);
+                    worst = worst.max(err / sigma);
+                    let bound = 0.5 * (truth.get(p) - MotorParams::PAPER_SIMULATION.get(p)).abs();
+                    assert!(
+                        err <= bound,
+                        "cycle {c}: live {p:?} median {median}, truth {}: off by {err:.2e} > {bound:.2e}; the live filter does not follow the data",
+                        truth.get(p)
+                    );
                 }
-            }
-            if *c == 30 || *c == 109 {
-                tracked.push(medians);
             }
         } else {
             assert!(b.get("rul").is_none(), "{b}");
         }
     }
     eprintln!("live filter: worst tracking error from 30 observations on {worst:.1} σ");
-    // The filter follows the data: from cycle 30 to 109 each posterior median moves the way the
-    // truth does, by at least half the true change (k_T −0.046, T_L +0.020). A filter that
-    // ignores its observations moves by its prior's trend instead. Half, not all: the live RPF
-    // lags the trend (measured: up to 10σ behind on k_T at cycle 107, a known gap), so its
-    // medians are not held to σ-level tracking here.
-    for ((p, m30, t30), (_, m109, t109)) in tracked[0].iter().zip(&tracked[1]) {
-        let (moved, truth_moved) = (m109 - m30, t109 - t30);
-        assert!(
-            moved * truth_moved > 0.0 && moved.abs() >= 0.5 * truth_moved.abs(),
-            "{p:?}: the live median moved {moved} from cycle 30 to 109, the truth {truth_moved}"
-        );
-    }
     latencies.sort();
     eprintln!(
         "upload → fresh live RUL: p50 {:?}, max {:?} (debug build)",
