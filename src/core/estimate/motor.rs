@@ -12,9 +12,12 @@
 //! or the exact ZOH map of [`crate::core::physics::zoh_maps`], differentiated with dual numbers.
 //!
 //! Math note: F = [[A, B], [0, I]] and H = [I₂ 0], so F P Fᵀ only touches the first two rows
-//! and columns, and the Joseph update reduces to P = M − M₍:,₀..₂₎ Kᵀ + K R Kᵀ with
-//! M = P⁻ − K P⁻₍₀..₂,:₎. This specialisation of [`super::ekf`] costs about 6N² + 4N²
-//! multiply-adds per sample; a test checks it against the generic nalgebra filter.
+//! and columns, and the Joseph update (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ expands to
+//! P⁻ − C Kᵀ + K Tᵀ with C = P⁻ Hᵀ (rows 0 and 1 of P⁻, by symmetry) and T = K S − C, which
+//! vanishes for the exact gain (so a gain error enters P at second order only). The step is
+//! written as loops over columns that the compiler vectorises, updates P in place (upper
+//! triangle, then mirrored: P is exactly symmetric) and allocates nothing; a test checks it
+//! against the generic nalgebra filter for every state layout to 1e-12.
 
 use super::ekf::FilterError;
 use crate::core::physics::{
@@ -57,6 +60,12 @@ pub struct MotorFilter<const N: usize> {
     slot: [Option<usize>; 3],
     /// Precomputed exact maps when neither k_T nor b is estimated (Φ is then constant).
     fixed_zoh: Option<Discretization>,
+    /// Which parameter each health slot holds (index into `[k_T, T_L, b]`), for the hot loop.
+    kind: [u8; 3],
+    /// Euler constants: dt/J, dt/L, 1 − R dt/L.
+    dtj: f64,
+    dtl: f64,
+    a11: f64,
 }
 
 impl<const N: usize> MotorFilter<N> {
@@ -81,6 +90,12 @@ impl<const N: usize> MotorFilter<N> {
         }
         let fixed_zoh = (integrator == Integrator::Exact && slot[0].is_none() && slot[2].is_none())
             .then(|| Discretization::new(&params, dt, Integrator::Exact));
+        let mut kind = [0; 3];
+        for (j, p) in health.iter().enumerate() {
+            kind[j] = p.index() as u8;
+        }
+        let dtj = dt / params.inertia;
+        let dtl = dt / params.inductance;
         Self {
             params,
             health: health.to_vec(),
@@ -88,49 +103,60 @@ impl<const N: usize> MotorFilter<N> {
             integrator,
             slot,
             fixed_zoh,
-        }
-    }
-
-    #[inline(always)]
-    fn value(&self, x: &[f64; N], p: usize, nominal: f64) -> f64 {
-        match self.slot[p] {
-            Some(s) => x[s],
-            None => nominal,
+            kind,
+            dtj,
+            dtl,
+            a11: 1.0 - params.resistance * dtl,
         }
     }
 
     /// Transition x⁻ = f(x, V) and its Jacobian F.
-    #[inline(always)]
     pub fn transition(&self, x: &[f64; N], v: f64) -> ([f64; N], Mat<N>) {
-        let mp = &self.params;
-        let k = self.value(x, 0, mp.torque_constant);
-        let tl = self.value(x, 1, mp.load_torque);
-        let b = self.value(x, 2, mp.friction);
-        let (w, i) = (x[0], x[1]);
+        let (next, f0, f1) = self.transition_rows(x, v);
         let mut f = [[0.0; N]; N];
+        f[0] = f0;
+        f[1] = f1;
         for (j, row) in f.iter_mut().enumerate().skip(2) {
             row[j] = 1.0;
         }
+        (next, f)
+    }
+
+    /// Transition x⁻ = f(x, V) and rows 0 and 1 of its Jacobian F (the rows of the health
+    /// parameters are identity rows).
+    #[inline(always)]
+    fn transition_rows(&self, x: &[f64; N], v: f64) -> ([f64; N], [f64; N], [f64; N]) {
+        let mp = &self.params;
+        let (mut k, mut tl, mut b) = (mp.torque_constant, mp.load_torque, mp.friction);
+        for j in 0..N - 2 {
+            match self.kind[j] {
+                0 => k = x[2 + j],
+                1 => tl = x[2 + j],
+                _ => b = x[2 + j],
+            }
+        }
+        let (w, i) = (x[0], x[1]);
+        let mut f0 = [0.0; N];
+        let mut f1 = [0.0; N];
         let mut next = *x;
         match self.integrator {
             Integrator::Euler => {
-                let dtj = self.dt / mp.inertia;
-                let dtl = self.dt / mp.inductance;
+                let (dtj, dtl) = (self.dtj, self.dtl);
                 next[0] = (1.0 - b * dtj) * w + dtj * (k * i - tl);
-                next[1] = -dtl * k * w + (1.0 - mp.resistance * dtl) * i + v * dtl;
-                f[0][0] = 1.0 - b * dtj;
-                f[0][1] = dtj * k;
-                f[1][0] = -dtl * k;
-                f[1][1] = 1.0 - mp.resistance * dtl;
-                if let Some(s) = self.slot[0] {
-                    f[0][s] = dtj * i;
-                    f[1][s] = -dtl * w;
-                }
-                if let Some(s) = self.slot[1] {
-                    f[0][s] = -dtj;
-                }
-                if let Some(s) = self.slot[2] {
-                    f[0][s] = -dtj * w;
+                next[1] = -dtl * k * w + self.a11 * i + v * dtl;
+                f0[0] = 1.0 - b * dtj;
+                f0[1] = dtj * k;
+                f1[0] = -dtl * k;
+                f1[1] = self.a11;
+                for j in 0..N - 2 {
+                    match self.kind[j] {
+                        0 => {
+                            f0[2 + j] = dtj * i;
+                            f1[2 + j] = -dtl * w;
+                        }
+                        1 => f0[2 + j] = -dtj,
+                        _ => f0[2 + j] = -dtj * w,
+                    }
                 }
             }
             Integrator::Exact => {
@@ -144,13 +170,13 @@ impl<const N: usize> MotorFilter<N> {
                         + d.phi[1][1] * i
                         + d.gamma_voltage[1] * v
                         + d.gamma_load[1] * tl;
-                    f[0][0] = d.phi[0][0];
-                    f[0][1] = d.phi[0][1];
-                    f[1][0] = d.phi[1][0];
-                    f[1][1] = d.phi[1][1];
+                    f0[0] = d.phi[0][0];
+                    f0[1] = d.phi[0][1];
+                    f1[0] = d.phi[1][0];
+                    f1[1] = d.phi[1][1];
                     if let Some(s) = self.slot[1] {
-                        f[0][s] = d.gamma_load[0];
-                        f[1][s] = d.gamma_load[1];
+                        f0[s] = d.gamma_load[0];
+                        f1[s] = d.gamma_load[1];
                     }
                 } else {
                     // Derivatives with respect to (k_T, b) through the matrix exponential.
@@ -176,28 +202,28 @@ impl<const N: usize> MotorFilter<N> {
                             + z.gamma_voltage[1] * vd
                             + z.gamma_load[1] * tl_d,
                     ];
-                    for r in 0..2 {
+                    for (r, f) in [&mut f0, &mut f1].into_iter().enumerate() {
                         next[r] = out[r].v;
-                        f[r][0] = z.phi[r][0].v;
-                        f[r][1] = z.phi[r][1].v;
+                        f[0] = z.phi[r][0].v;
+                        f[1] = z.phi[r][1].v;
                         if let Some(s) = self.slot[0] {
-                            f[r][s] = out[r].d[0];
+                            f[s] = out[r].d[0];
                         }
                         if let Some(s) = self.slot[1] {
-                            f[r][s] = z.gamma_load[r].v;
+                            f[s] = z.gamma_load[r].v;
                         }
                         if let Some(s) = self.slot[2] {
-                            f[r][s] = out[r].d[1];
+                            f[s] = out[r].d[1];
                         }
                     }
                 }
             }
         }
-        (next, f)
+        (next, f0, f1)
     }
 
     /// One filter step: predict with the voltage of the previous sample (unless `first`), then
-    /// update with z = [ω, i]. Q is N×N, R is 2×2.
+    /// update with z = [ω, i]. Q is N×N and symmetric, R is 2×2; P stays exactly symmetric.
     ///
     /// # Errors
     /// [`FilterError`] if S is not positive definite or the state becomes non-finite.
@@ -211,87 +237,115 @@ impl<const N: usize> MotorFilter<N> {
         r: &[[f64; 2]; 2],
         step: usize,
     ) -> Result<StepInfo<N>, FilterError> {
-        if let Some(v) = v_prev {
-            let (x, f) = self.transition(&s.x, v);
+        // Rows 0 and 1 of P⁻; the rows r ≥ 2 stay in s.p, whose columns 0 and 1 are p0[r] and
+        // p1[r] by symmetry (they are rewritten at the end).
+        let (p0, p1) = if let Some(v) = v_prev {
+            let (x, f0, f1) = self.transition_rows(&s.x, v);
             s.x = x;
             // M = F P: rows ≥ 2 of F are identity rows, so only rows 0 and 1 of M differ from P.
             let p = &s.p;
             let mut m0 = [0.0; N];
             let mut m1 = [0.0; N];
             for c in 0..N {
-                for j in 0..N {
-                    m0[c] += f[0][j] * p[j][c];
-                    m1[c] += f[1][j] * p[j][c];
+                m0[c] = f0[0] * p[0][c];
+                m1[c] = f1[0] * p[0][c];
+            }
+            for j in 1..N {
+                for c in 0..N {
+                    m0[c] += f0[j] * p[j][c];
+                    m1[c] += f1[j] * p[j][c];
                 }
             }
             // P⁻ = M Fᵀ + Q. By symmetry (F P)[a][r] = (P Fᵀ)[r][a], so for r ≥ 2 the entries
-            // P⁻[r][a], a ∈ {0, 1}, are M[a][r]; the h-h block is unchanged; only the 2×2
+            // P⁻[a][r], a ∈ {0, 1}, are M[a][r]; the h-h block is unchanged; only the 2×2
             // state block needs a product.
-            let mut pp = *p;
-            let (mut b00, mut b01, mut b11) = (0.0, 0.0, 0.0);
-            for j in 0..N {
-                b00 += m0[j] * f[0][j];
-                b01 += m0[j] * f[1][j];
-                b11 += m1[j] * f[1][j];
+            let (mut b00, mut b01, mut b11) = (m0[0] * f0[0], m0[0] * f1[0], m1[0] * f1[0]);
+            for j in 1..N {
+                b00 += m0[j] * f0[j];
+                b01 += m0[j] * f1[j];
+                b11 += m1[j] * f1[j];
             }
-            pp[0][0] = b00;
-            pp[0][1] = b01;
-            pp[1][0] = b01;
-            pp[1][1] = b11;
-            for r in 2..N {
-                pp[r][0] = m0[r];
-                pp[0][r] = m0[r];
-                pp[r][1] = m1[r];
-                pp[1][r] = m1[r];
+            m0[0] = b00;
+            m0[1] = b01;
+            m1[0] = b01;
+            m1[1] = b11;
+            for c in 0..N {
+                m0[c] += q[0][c];
+                m1[c] += q[1][c];
             }
-            for row in 0..N {
-                for c in 0..N {
-                    pp[row][c] += q[row][c];
+            for row in 2..N {
+                for c in 2..N {
+                    s.p[row][c] += q[row][c];
                 }
             }
-            s.p = pp;
-        }
-        let p = &s.p;
-        // S = H P⁻ Hᵀ + R, K = P⁻ Hᵀ S⁻¹.
-        let s00 = p[0][0] + r[0][0];
-        let s01 = 0.5 * (p[0][1] + p[1][0]) + 0.5 * (r[0][1] + r[1][0]);
-        let s11 = p[1][1] + r[1][1];
+            (m0, m1)
+        } else {
+            (s.p[0], s.p[1])
+        };
+        // S = H P⁻ Hᵀ + R, K = P⁻ Hᵀ S⁻¹; the columns P⁻ Hᵀ are the rows p0, p1.
+        let s00 = p0[0] + r[0][0];
+        let s01 = p0[1] + 0.5 * (r[0][1] + r[1][0]);
+        let s11 = p1[1] + r[1][1];
         let det = s00 * s11 - s01 * s01;
         if !(s00 > 0.0 && det > 0.0) {
             return Err(FilterError::CovarianceNotPositiveDefinite { step });
         }
         let inv_det = 1.0 / det;
         let (i00, i01, i11) = (s11 * inv_det, -s01 * inv_det, s00 * inv_det);
-        let mut gain = [[0.0; 2]; N];
-        for (row, g) in gain.iter_mut().enumerate() {
-            g[0] = p[row][0] * i00 + p[row][1] * i01;
-            g[1] = p[row][0] * i01 + p[row][1] * i11;
+        let mut k0 = [0.0; N];
+        let mut k1 = [0.0; N];
+        for c in 0..N {
+            k0[c] = p0[c] * i00 + p1[c] * i01;
+            k1[c] = p0[c] * i01 + p1[c] * i11;
         }
         let d = [z[0] - s.x[0], z[1] - s.x[1]];
-        for (xr, g) in s.x.iter_mut().zip(&gain) {
-            *xr += g[0] * d[0] + g[1] * d[1];
+        for c in 0..N {
+            s.x[c] += k0[c] * d[0] + k1[c] * d[1];
         }
-        // Joseph form: M = (I − K H) P⁻, P = M (I − K H)ᵀ + K R Kᵀ, i.e.
-        // P[r][c] = M[r][c] + K[c]·(R K[r] − M[r][0..2]). P is symmetric: compute the upper
-        // triangle and mirror it.
-        let mut out = [[0.0; N]; N];
+        // Joseph form (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ, expanded with C = P⁻ Hᵀ (rows p0, p1):
+        // P = P⁻ − C Kᵀ − K Cᵀ + K S Kᵀ = P⁻ − C Kᵀ + K Tᵀ with T = K S − C, row by row
+        // P[r][c] = P⁻[r][c] − (C[r]·K[c]) + K[r]·T[c]. T vanishes for the exact gain, so a
+        // rounding error in K enters P only at second order, the Joseph form's guarantee.
+        let mut t0 = [0.0; N];
+        let mut t1 = [0.0; N];
+        for c in 0..N {
+            t0[c] = s00 * k0[c] + s01 * k1[c] - p0[c];
+            t1[c] = s01 * k0[c] + s11 * k1[c] - p1[c];
+        }
+        // The upper triangle (in pairs of columns), in place: row r needs p0, p1 and its own
+        // old row; then the lower triangle is mirrored, so P is exactly symmetric.
         for row in 0..N {
-            let (g0, g1) = (gain[row][0], gain[row][1]);
-            let m_r0 = p[row][0] - (g0 * p[0][0] + g1 * p[1][0]);
-            let m_r1 = p[row][1] - (g0 * p[0][1] + g1 * p[1][1]);
-            let a0 = g0 * r[0][0] + g1 * r[1][0] - m_r0;
-            let a1 = g0 * r[0][1] + g1 * r[1][1] - m_r1;
-            for c in row..N {
-                let m_rc = p[row][c] - (g0 * p[0][c] + g1 * p[1][c]);
-                let v = m_rc + gain[c][0] * a0 + gain[c][1] * a1;
-                out[row][c] = v;
-                out[c][row] = v;
+            let prow = match row {
+                0 => p0,
+                1 => p1,
+                _ => s.p[row],
+            };
+            let (c0, c1, g0, g1) = (p0[row], p1[row], k0[row], k1[row]);
+            for c in (row & !1)..N {
+                s.p[row][c] = prow[c] - (c0 * k0[c] + c1 * k1[c]) + (g0 * t0[c] + g1 * t1[c]);
             }
         }
-        s.p = out;
-        // Independent comparisons (no serial chain of additions through every entry).
-        if !(s.x.iter().all(|v| v.is_finite()) && s.p.iter().flatten().all(|v| v.is_finite())) {
+        for row in 1..N {
+            for c in 0..row {
+                s.p[row][c] = s.p[c][row];
+            }
+        }
+        // v − v is 0 for a finite v and NaN otherwise: one comparison per column.
+        let mut acc = [0.0; N];
+        for c in 0..N {
+            acc[c] = s.x[c] - s.x[c];
+        }
+        for row in 0..N {
+            for c in 0..N {
+                acc[c] += s.p[row][c] - s.p[row][c];
+            }
+        }
+        if !acc.iter().fold(true, |ok, a| ok & (*a == 0.0)) {
             return Err(FilterError::NonFinite { step });
+        }
+        let mut gain = [[0.0; 2]; N];
+        for c in 0..N {
+            gain[c] = [k0[c], k1[c]];
         }
         Ok(StepInfo {
             innovation: d,
@@ -390,32 +444,23 @@ mod tests {
     use super::*;
     use nalgebra::{SMatrix, SVector};
 
-    struct Generic<'a>(&'a MotorFilter<4>);
+    struct Generic<'a, const N: usize>(&'a MotorFilter<N>);
 
-    impl Model<4, 2> for Generic<'_> {
+    impl<const N: usize> Model<N, 2> for Generic<'_, N> {
         type Input = f64;
-        fn transition(&self, x: &SVector<f64, 4>, u: f64) -> SVector<f64, 4> {
+        fn transition(&self, x: &SVector<f64, N>, u: f64) -> SVector<f64, N> {
             SVector::from(self.0.transition(&(*x).into(), u).0)
         }
-        fn transition_jacobian(&self, x: &SVector<f64, 4>, u: f64) -> SMatrix<f64, 4, 4> {
+        fn transition_jacobian(&self, x: &SVector<f64, N>, u: f64) -> SMatrix<f64, N, N> {
             let f = self.0.transition(&(*x).into(), u).1;
             SMatrix::from_fn(|r, c| f[r][c])
         }
-        fn measurement(&self, x: &SVector<f64, 4>) -> SVector<f64, 2> {
+        fn measurement(&self, x: &SVector<f64, N>) -> SVector<f64, 2> {
             SVector::from([x[0], x[1]])
         }
-        fn measurement_jacobian(&self, _x: &SVector<f64, 4>) -> SMatrix<f64, 2, 4> {
+        fn measurement_jacobian(&self, _x: &SVector<f64, N>) -> SMatrix<f64, 2, N> {
             SMatrix::from_fn(|r, c| if r == c { 1.0 } else { 0.0 })
         }
-    }
-
-    fn filter(integrator: Integrator) -> MotorFilter<4> {
-        MotorFilter::new(
-            MotorParams::PAPER_SIMULATION,
-            &[HealthParameter::TorqueConstant, HealthParameter::LoadTorque],
-            0.005,
-            integrator,
-        )
     }
 
     #[test]
@@ -453,60 +498,91 @@ mod tests {
         }
     }
 
+    /// Runs the specialised step and the generic nalgebra Joseph EKF side by side over 50
+    /// samples; returns the largest relative difference of x and P.
+    fn compare<const N: usize>(health: &[HealthParameter], integrator: Integrator) -> f64 {
+        let f = MotorFilter::<N>::new(MotorParams::PAPER_SIMULATION, health, 0.005, integrator);
+        let mut x0 = [0.0; N];
+        x0[0] = 1.0;
+        x0[1] = 0.2;
+        for (j, p) in health.iter().enumerate() {
+            x0[2 + j] = MotorParams::PAPER_SIMULATION.get(*p) * 0.97;
+        }
+        let diag = [0.01, 1e-4, 1.6, 0.0025, 1e-6];
+        let p0 = SMatrix::<f64, N, N>::from_fn(|r, c| {
+            if r == c {
+                diag[r]
+            } else {
+                1e-5 * 1e-3f64.powi((r + c) as i32 / 3)
+            }
+        });
+        let mut s = FilterState {
+            x: x0,
+            p: std::array::from_fn(|r| std::array::from_fn(|c| p0[(r, c)])),
+        };
+        let mut q = [[0.0; N]; N];
+        for (j, row) in q.iter_mut().enumerate() {
+            row[j] = if j < 2 { 1e-9 } else { 1e-12 };
+        }
+        let r = [[0.01, 0.0], [0.0, 1e-4]];
+        let mut g = GaussianState {
+            mean: SVector::from(s.x),
+            covariance: p0,
+        };
+        let gm = Generic(&f);
+        for k in 0..50 {
+            let z = [2.0 + 0.1 * f64::from(k), 0.3 - 0.001 * f64::from(k)];
+            let v_prev = (k > 0).then_some(10.0);
+            f.step(&mut s, v_prev, z, &q, &r, k as usize).unwrap();
+            let prior = if k > 0 {
+                ekf::predict(&gm, &g, 10.0, &SMatrix::from_fn(|a, b| q[a][b]))
+            } else {
+                g
+            };
+            g = ekf::update(
+                &gm,
+                &prior,
+                &SVector::from(z),
+                &SMatrix::from_fn(|a, b| r[a][b]),
+                k as usize,
+            )
+            .unwrap()
+            .0;
+            for a in 0..N {
+                for b in 0..N {
+                    assert_eq!(s.p[a][b].to_bits(), s.p[b][a].to_bits(), "P symmetric");
+                }
+            }
+        }
+        let mut worst: f64 = 0.0;
+        for a in 0..N {
+            worst = worst.max((s.x[a] - g.mean[a]).abs() / g.mean[a].abs().max(1e-300));
+            for b in 0..N {
+                // Relative to the entry's natural scale √(P_aa P_bb).
+                let scale = (g.covariance[(a, a)] * g.covariance[(b, b)]).sqrt();
+                worst = worst.max((s.p[a][b] - g.covariance[(a, b)]).abs() / scale);
+            }
+        }
+        // P stays positive definite.
+        let chol = SMatrix::<f64, N, N>::from_fn(|a, b| s.p[a][b]).cholesky();
+        assert!(chol.is_some(), "P not positive definite");
+        worst
+    }
+
     #[test]
     fn specialised_step_equals_generic_joseph_ekf() {
+        use HealthParameter::{Friction, LoadTorque, TorqueConstant};
         for integrator in [Integrator::Euler, Integrator::Exact] {
-            let f = filter(integrator);
-            let mut s = FilterState {
-                x: [1.0, 0.2, 1.25, 0.06],
-                p: [[0.0; 4]; 4],
-            };
-            let p0 = SMatrix::<f64, 4, 4>::from_fn(|r, c| {
-                if r == c {
-                    [0.01, 1e-4, 1.6, 0.0025][r]
-                } else {
-                    1e-5
-                }
-            });
-            for r in 0..4 {
-                for c in 0..4 {
-                    s.p[r][c] = p0[(r, c)];
-                }
-            }
-            let q = [
-                [1e-9, 0.0, 0.0, 0.0],
-                [0.0, 1e-9, 0.0, 0.0],
-                [0.0, 0.0, 1e-12, 0.0],
-                [0.0, 0.0, 0.0, 1e-12],
+            let worst = [
+                compare::<3>(&[TorqueConstant], integrator),
+                compare::<3>(&[Friction], integrator),
+                compare::<4>(&[TorqueConstant, LoadTorque], integrator),
+                compare::<4>(&[LoadTorque, Friction], integrator),
+                compare::<5>(&[TorqueConstant, LoadTorque, Friction], integrator),
+                compare::<5>(&[Friction, TorqueConstant, LoadTorque], integrator),
             ];
-            let r = [[0.01, 0.0], [0.0, 1e-4]];
-            let mut g = GaussianState {
-                mean: SVector::from(s.x),
-                covariance: p0,
-            };
-            let gm = Generic(&f);
-            for k in 0..50 {
-                let z = [2.0 + 0.1 * f64::from(k), 0.3 - 0.001 * f64::from(k)];
-                f.step(&mut s, Some(10.0), z, &q, &r, k as usize).unwrap();
-                let prior = ekf::predict(&gm, &g, 10.0, &SMatrix::from_fn(|a, b| q[a][b]));
-                g = ekf::update(
-                    &gm,
-                    &prior,
-                    &SVector::from(z),
-                    &SMatrix::from_fn(|a, b| r[a][b]),
-                    k as usize,
-                )
-                .unwrap()
-                .0;
-            }
-            for a in 0..4 {
-                assert!((s.x[a] - g.mean[a]).abs() < 1e-9 * (1.0 + g.mean[a].abs()));
-                for b in 0..4 {
-                    assert!(
-                        (s.p[a][b] - g.covariance[(a, b)]).abs()
-                            < 1e-9 * (1e-9 + g.covariance[(a, b)].abs()) + 1e-15
-                    );
-                }
+            for w in worst {
+                assert!(w < 1e-12, "{integrator:?}: relative difference {w:e}");
             }
         }
     }
