@@ -337,6 +337,25 @@ impl VoltageSampler<'_> {
             Self::Sampled(values) => values.get(k).copied().unwrap_or(0.0),
         }
     }
+
+    /// The input as two constant pieces `(first, switch, second)`: [`Self::at`] is `first`
+    /// for k < `switch` and `second` from `switch` on (`switch` is `usize::MAX` for a constant
+    /// input). `None` for a sampled profile.
+    pub fn two_pieces(&self) -> Option<(f64, usize, f64)> {
+        match *self {
+            // k < switch ⇔ k < ⌈switch⌉ for an integer k.
+            Self::Step { level, switch } => {
+                let sw = if switch > 0.0 {
+                    switch.ceil() as usize
+                } else {
+                    0
+                };
+                Some((level, sw, 0.0))
+            }
+            Self::Constant(level) => Some((level, usize::MAX, level)),
+            Self::Sampled(_) => None,
+        }
+    }
 }
 
 /// One operating cycle: sample period, length and voltage.

@@ -160,6 +160,18 @@ impl Performance {
     }
 
     fn max_output_torque(&self, params: &MotorParams, peak: PeakMode) -> f64 {
+        self.max_output_torque_with(params, peak, true).0
+    }
+
+    /// Max output torque, stopping the recurrence once [`PeakBound`] certifies that no later
+    /// sample can reach the running maximum (`early_stop`), or over the whole cycle. Also
+    /// returns the number of samples visited.
+    fn max_output_torque_with(
+        &self,
+        params: &MotorParams,
+        peak: PeakMode,
+        early_stop: bool,
+    ) -> (f64, usize) {
         let dt = self.cycle.dt;
         let d = Discretization::new(params, dt, self.integrator);
         let n = self.cycle.samples();
@@ -170,12 +182,35 @@ impl Performance {
         let mut best_prev = x;
         let mut prev = x;
         let volts = self.cycle.voltage.sampler(dt);
+        let bound = if early_stop {
+            volts
+                .two_pieces()
+                .and_then(|pieces| PeakBound::new(&d, k, tl, pieces, n))
+        } else {
+            None
+        };
+        // Checks run on a falling torque, at growing gaps while they fail (each costs a few
+        // logarithms and exponentials, about ten recurrence steps).
+        let mut next_check = 0;
+        let mut gap = 1;
+        let mut visited = n;
         for s in 0..n {
             let torque = k * x[1] - tl;
             if torque > best {
                 best = torque;
                 best_k = s;
                 best_prev = prev;
+                next_check = 0;
+                gap = 1;
+            } else if s >= next_check
+                && let Some(b) = &bound
+            {
+                if b.after(s, x) < best {
+                    visited = s + 1;
+                    break;
+                }
+                next_check = s + gap;
+                gap = (gap * 2).min(64);
             }
             prev = x;
             x = d.step(x, volts.at(s));
@@ -213,7 +248,7 @@ impl Performance {
             };
             best = best.max(golden_max(at, 0.0, span, 1e-12 * dt.max(1e-300)));
         }
-        best
+        (best, visited)
     }
 
     fn torque_at_speed(&self, params: &MotorParams, target: f64) -> f64 {
@@ -315,6 +350,185 @@ pub struct ThresholdNotReached {
     pub threshold: f64,
 }
 
+/// A certified upper bound on the output torque k_T i − T_L at every sample after the current
+/// one, for an input that is constant on two pieces (a step or a constant voltage).
+///
+/// Math note. On a piece with constant input V the recurrence x⁺ = Φ x + γ_V V + γ_L T_L has
+/// the fixed point x_ss = (I − Φ)⁻¹(γ_V V + γ_L T_L) and x_{s+m} = x_ss + Φᵐ e with
+/// e = x_s − x_ss. The current deviation f(t) = [Φᵗ e]₁ is bounded over all t ≥ 0 in closed
+/// form, which bounds every integer m ≥ 0:
+/// - real eigenvalues 1 > λ₁ > λ₂ > 0 (overdamped): by Sylvester's formula
+///   Φᵗ = (λ₁ᵗ (Φ − λ₂ I) − λ₂ᵗ (Φ − λ₁ I)) / (λ₁ − λ₂), f(t) = α λ₁ᵗ + β λ₂ᵗ has at most one
+///   critical point, so sup f = max(f(0), 0, f(t*));
+/// - real eigenvalues with λ₂ ≤ 0 (Euler at a large step): f ≤ max(α, 0) + |β|;
+/// - complex eigenvalues μ ± iν of modulus ρ < 1 (underdamped): (Φ − μ I)² = −ν² I gives
+///   Φᵗ = ρᵗ (cos θt I + sin θt (Φ − μ I)/ν), so |f| ≤ √(e₁² + ([(Φ − μ I) e]₁/ν)²).
+///
+/// After the switch to the second piece the state is x_ss,2 + Φᵐ(Δ + Φʲ e) with
+/// Δ = x_ss,1 − x_ss,2, so its current is at most i_ss,2 + sup f_Δ + sup f_e. The bound adds a
+/// margin of 1e-7 of the magnitudes involved, far above the rounding of these formulas and of
+/// the floating-point recurrence itself (≲ 1e-11 relative under the conditions below), so the
+/// maximum found with the early stop is the one of the full cycle, bit for bit (tested over
+/// random motors against the full recurrence). Outside these conditions (spectral radius
+/// within 1e-6 of 1, real eigenvalues closer than 1e-3, a sampled input) the full cycle runs.
+#[derive(Clone, Copy, Debug)]
+struct PeakBound {
+    phi10: f64,
+    phi11: f64,
+    modes: Modes,
+    /// Fixed points of the two pieces.
+    ss: [[f64; 2]; 2],
+    /// First sample driven by the second piece.
+    switch: usize,
+    /// Bound on the current beyond the deviation from each piece's fixed point: for the first
+    /// piece i_ss,2 + sup f_Δ (or i_ss,1 if the cycle ends first), for the second i_ss,2.
+    tail: [f64; 2],
+    /// Magnitude of the tail terms (for the margin).
+    tail_scale: [f64; 2],
+    k: f64,
+    tl: f64,
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Modes {
+    /// Real eigenvalues l1 > l2 (l1 in (0, 1), |l2| < 1) and their logarithms (l2 > 0 only).
+    Real {
+        l1: f64,
+        l2: f64,
+        ln1: f64,
+        ln2: f64,
+    },
+    /// Complex eigenvalues mu ± i nu.
+    Complex { mu: f64, nu: f64 },
+}
+
+impl PeakBound {
+    fn new(
+        d: &Discretization,
+        k: f64,
+        tl: f64,
+        pieces: (f64, usize, f64),
+        n: usize,
+    ) -> Option<Self> {
+        let p = &d.phi;
+        let tr = p[0][0] + p[1][1];
+        let det = p[0][0] * p[1][1] - p[0][1] * p[1][0];
+        let disc = 0.25 * tr * tr - det;
+        if !(disc.is_finite() && k.is_finite() && tl.is_finite()) {
+            return None;
+        }
+        let modes = if disc > 0.0 {
+            let h = disc.sqrt();
+            // The larger-modulus root first, the other from the product (no cancellation).
+            let big = if tr >= 0.0 {
+                0.5 * tr + h
+            } else {
+                0.5 * tr - h
+            };
+            let small = det / big;
+            let (l1, l2) = if big >= small {
+                (big, small)
+            } else {
+                (small, big)
+            };
+            if !(l1 > 0.0 && l1 < 1.0 - 1e-6 && l2 > -(1.0 - 1e-6) && l1 - l2 >= 1e-3) {
+                return None;
+            }
+            let ln2 = if l2 > 0.0 { l2.ln() } else { f64::NAN };
+            Modes::Real {
+                l1,
+                l2,
+                ln1: l1.ln(),
+                ln2,
+            }
+        } else {
+            let (mu, nu) = (0.5 * tr, (-disc).sqrt());
+            if !(det < (1.0 - 1e-6) * (1.0 - 1e-6) && nu > 1e-6 * mu.abs().max(1e-300)) {
+                return None;
+            }
+            Modes::Complex { mu, nu }
+        };
+        let m = [[1.0 - p[0][0], -p[0][1]], [-p[1][0], 1.0 - p[1][1]]];
+        let mdet = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+        let fixed = |v: f64| {
+            let g0 = d.gamma_voltage[0] * v + d.gamma_load[0] * d.load_torque;
+            let g1 = d.gamma_voltage[1] * v + d.gamma_load[1] * d.load_torque;
+            [
+                (m[1][1] * g0 - m[0][1] * g1) / mdet,
+                (m[0][0] * g1 - m[1][0] * g0) / mdet,
+            ]
+        };
+        let (v1, switch, v2) = pieces;
+        let mut b = Self {
+            phi10: p[1][0],
+            phi11: p[1][1],
+            modes,
+            ss: [fixed(v1), fixed(v2)],
+            switch,
+            tail: [0.0; 2],
+            tail_scale: [0.0; 2],
+            k,
+            tl,
+        };
+        let i2 = b.ss[1][1];
+        b.tail[1] = i2;
+        b.tail_scale[1] = i2.abs();
+        if switch < n {
+            let delta = [b.ss[0][0] - b.ss[1][0], b.ss[0][1] - b.ss[1][1]];
+            let (sup, amp) = b.sup_current(delta);
+            b.tail[0] = i2 + sup;
+            b.tail_scale[0] = i2.abs() + amp;
+        } else {
+            b.tail[0] = b.ss[0][1];
+            b.tail_scale[0] = b.ss[0][1].abs();
+        }
+        let finite = b.ss.iter().flatten().chain(&b.tail).chain(&b.tail_scale);
+        finite.into_iter().all(|v| v.is_finite()).then_some(b)
+    }
+
+    /// An upper bound on the current component of Φᵗ e over t ≥ 0, and the magnitude of the
+    /// modal amplitudes (for the margin).
+    #[inline]
+    fn sup_current(&self, e: [f64; 2]) -> (f64, f64) {
+        match self.modes {
+            Modes::Real { l1, l2, ln1, ln2 } => {
+                let g = l1 - l2;
+                let alpha = (self.phi10 * e[0] + (self.phi11 - l2) * e[1]) / g;
+                let beta = -(self.phi10 * e[0] + (self.phi11 - l1) * e[1]) / g;
+                let amp = alpha.abs() + beta.abs();
+                if l2 <= 0.0 {
+                    return (alpha.max(0.0) + beta.abs(), amp);
+                }
+                let mut sup = e[1].max(alpha + beta).max(0.0);
+                // f'(t) = 0 ⇔ (λ₁/λ₂)ᵗ = r.
+                let r = -(beta * ln2) / (alpha * ln1);
+                if r > 1.0 && r.is_finite() {
+                    let t = r.ln() / (ln1 - ln2);
+                    sup = sup.max(alpha * (ln1 * t).exp() + beta * (ln2 * t).exp());
+                }
+                (sup, amp)
+            }
+            Modes::Complex { mu, nu } => {
+                let b = (self.phi10 * e[0] + (self.phi11 - mu) * e[1]) / nu;
+                let amp = e[1].hypot(b);
+                (amp, amp)
+            }
+        }
+    }
+
+    /// An upper bound (margin included) on the torque at every sample after s, given x_s.
+    #[inline]
+    fn after(&self, s: usize, x: [f64; 2]) -> f64 {
+        let piece = usize::from(s >= self.switch);
+        let ss = self.ss[piece];
+        let (sup, amp) = self.sup_current([x[0] - ss[0], x[1] - ss[1]]);
+        let bound = self.k * (sup + self.tail[piece]) - self.tl;
+        let scale =
+            self.k * (amp + self.tail_scale[piece] + ss[1].abs() + x[1].abs()) + self.tl.abs();
+        bound + 1e-7 * scale
+    }
+}
+
 fn apply(z: &super::zoh::ZohMaps<f64>, x: [f64; 2], v: f64, tl: f64) -> [f64; 2] {
     [
         z.phi[0][0] * x[0] + z.phi[0][1] * x[1] + z.gamma_voltage[0] * v + z.gamma_load[0] * tl,
@@ -371,6 +585,131 @@ mod tests {
         assert!((s0 - 0.94231).abs() < 1e-5, "S0 exact sampled = {s0}");
         let s0 = sect3(Integrator::Exact, PeakMode::Continuous).evaluate(&p);
         assert!((s0 - 0.94392).abs() < 1e-5, "S0 exact continuous = {s0}");
+    }
+
+    /// The sample of the (first) sampled maximum over the full cycle.
+    fn peak_sample(perf: &Performance, params: &MotorParams) -> usize {
+        let d = Discretization::new(params, perf.cycle.dt, perf.integrator);
+        let volts = perf.cycle.voltage.sampler(perf.cycle.dt);
+        let (mut x, mut best, mut at) = ([0.0, 0.0], f64::NEG_INFINITY, 0);
+        for s in 0..perf.cycle.samples() {
+            let t = params.torque_constant * x[1] - params.load_torque;
+            if t > best {
+                best = t;
+                at = s;
+            }
+            x = d.step(x, volts.at(s));
+        }
+        at
+    }
+
+    #[test]
+    fn early_stop_gives_the_full_cycle_maximum_bit_for_bit_over_random_motors() {
+        use rand::rngs::ChaCha8Rng;
+        use rand::{RngExt, SeedableRng};
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let log_uniform = |rng: &mut ChaCha8Rng, lo: f64, hi: f64| {
+            (lo.ln() + (hi.ln() - lo.ln()) * rng.random::<f64>()).exp()
+        };
+        let (mut cases, mut stable, mut stopped, mut visited_stopped) = (0, 0, 0usize, 0usize);
+        // Cases whose peak lies in the first half of the cycle: there the stop should trigger.
+        let (mut early_peak, mut early_peak_stopped) = (0usize, 0usize);
+        for _ in 0..3000 {
+            let params = MotorParams {
+                resistance: log_uniform(&mut rng, 0.3, 60.0),
+                inductance: log_uniform(&mut rng, 1e-3, 1.0),
+                inertia: log_uniform(&mut rng, 1e-4, 0.1),
+                friction: log_uniform(&mut rng, 1e-7, 1e-2),
+                torque_constant: log_uniform(&mut rng, 0.01, 3.0),
+                load_torque: if rng.random::<f64>() < 0.1 {
+                    0.0
+                } else {
+                    log_uniform(&mut rng, 1e-5, 0.5)
+                },
+            };
+            let dt = [0.0005, 0.001, 0.005, 0.01, 0.05][rng.random_range(0..5)];
+            let voltage = if rng.random::<f64>() < 0.7 {
+                VoltageProfile::Step {
+                    level: log_uniform(&mut rng, 0.5, 50.0),
+                    on_until: log_uniform(&mut rng, 0.01, 3.0),
+                }
+            } else {
+                VoltageProfile::Constant {
+                    level: log_uniform(&mut rng, 0.5, 50.0),
+                }
+            };
+            let cycle = CycleConfig {
+                dt,
+                duration: log_uniform(&mut rng, 0.1, 4.0).max(dt),
+                voltage,
+            };
+            // The two pieces agree with the sampler.
+            let sampler = cycle.voltage.sampler(dt);
+            let (v1, sw, v2) = sampler.two_pieces().unwrap();
+            for s in 0..cycle.samples() {
+                assert_eq!(sampler.at(s), if s < sw { v1 } else { v2 });
+            }
+            for integrator in [Integrator::Euler, Integrator::Exact] {
+                let perf = Performance::new(
+                    PerformanceModel::MaxOutputTorque {
+                        peak: PeakMode::Sampled,
+                    },
+                    cycle.clone(),
+                    integrator,
+                );
+                let (full, n) = perf.max_output_torque_with(&params, PeakMode::Sampled, false);
+                let (fast, visited) = perf.max_output_torque_with(&params, PeakMode::Sampled, true);
+                cases += 1;
+                assert!(
+                    full.to_bits() == fast.to_bits() || (full.is_nan() && fast.is_nan()),
+                    "{params:?} {cycle:?} {integrator:?}: full {full} early stop {fast}"
+                );
+                if full.is_finite() {
+                    stable += 1;
+                }
+                if visited < n {
+                    stopped += 1;
+                    visited_stopped += visited;
+                }
+                let d = Discretization::new(&params, dt, integrator);
+                if full.is_finite()
+                    && PeakBound::new(
+                        &d,
+                        params.torque_constant,
+                        params.load_torque,
+                        (v1, sw, v2),
+                        n,
+                    )
+                    .is_some()
+                    && peak_sample(&perf, &params) < n / 2
+                {
+                    early_peak += 1;
+                    early_peak_stopped += usize::from(visited < n);
+                }
+                if integrator == Integrator::Exact && rng.random::<f64>() < 0.05 {
+                    let a = perf.max_output_torque_with(&params, PeakMode::Continuous, false);
+                    let b = perf.max_output_torque_with(&params, PeakMode::Continuous, true);
+                    assert_eq!(a.0.to_bits(), b.0.to_bits());
+                }
+            }
+        }
+        eprintln!(
+            "{cases} cases, {stable} finite, {stopped} stopped early after {} samples on average; \
+             {early_peak_stopped} of {early_peak} with a bound and the peak in the first half",
+            visited_stopped / stopped.max(1)
+        );
+        // The test is not vacuous: most cases that can stop early do.
+        assert!(stopped * 3 > stable, "{stopped} of {stable} stopped early");
+        assert!(
+            early_peak_stopped * 10 > early_peak * 9,
+            "{early_peak_stopped} of {early_peak}"
+        );
+        // The paper's motor stops right after its current peak.
+        let perf = sect3(Integrator::Euler, PeakMode::Sampled);
+        let (s0, visited) =
+            perf.max_output_torque_with(&MotorParams::PAPER_SIMULATION, PeakMode::Sampled, true);
+        assert!((s0 - 0.99741).abs() < 1e-5);
+        assert!(visited < 60, "visited {visited} of 600 samples");
     }
 
     #[test]
