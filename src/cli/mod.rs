@@ -104,9 +104,9 @@ pub fn read_motor(path: &std::path::Path) -> Result<MotorSpec> {
 /// # Errors
 /// I/O or [`csv::CsvError`] with the file name and line.
 pub fn read_cycles(path: &std::path::Path) -> Result<Vec<(u32, CycleData)>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    csv::parse_cycles_csv(&text).with_context(|| format!("invalid cycles CSV {}", path.display()))
+    let file = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+    csv::read_cycles_csv(std::io::BufReader::with_capacity(1 << 16, file))
+        .with_context(|| format!("invalid cycles CSV {}", path.display()))
 }
 
 fn serve(args: crate::server::ServeArgs) -> Result<()> {

@@ -1,14 +1,25 @@
-//! The cycles CSV of the CLI and of `text/csv` uploads: header `cycle,time,voltage,current,speed`,
-//! one row per sample, the rows of a cycle contiguous and in time order, cycles numbered from 0.
+//! The cycles CSV of the CLI and of `text/csv` uploads: a header naming the columns `cycle`,
+//! `time`, `voltage`, `current` and `speed` (in any order; other columns are ignored), one row
+//! per sample, the rows of a cycle contiguous and in time order.
 //!
 //! Pure text in, [`CycleData`] out: the sample period of each cycle is taken from its time
-//! column, which must be uniformly spaced.
+//! column, which must be uniformly spaced. A UTF-8 byte-order mark before the header is
+//! accepted (spreadsheet exports write one).
+//!
+//! The reader streams: [`read_cycles_csv`] takes any [`BufRead`] and reuses one line buffer,
+//! [`parse_cycles_csv`] walks a string in place; neither allocates per line, and the numbers
+//! are parsed with `fast-float2` (correctly rounded, the same values as `str::parse::<f64>`).
 
 use crate::core::estimate::CycleData;
+use std::collections::HashSet;
 use std::fmt::Write as _;
+use std::io::BufRead;
 
-/// The required header.
+/// The header [`write_cycles_csv`] writes (and the columns a file must have, in any order).
 pub const HEADER: &str = "cycle,time,voltage,current,speed";
+
+/// The required columns, in [`HEADER`] order.
+const COLUMNS: [&str; 5] = ["cycle", "time", "voltage", "current", "speed"];
 
 /// A malformed CSV: the 1-based line and what is wrong there.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -27,22 +38,79 @@ fn err(line: usize, reason: impl Into<String>) -> CsvError {
     }
 }
 
+/// Column role: one of [`COLUMNS`] by index, or ignored.
+const IGNORED: u8 = u8::MAX;
+
 struct Building {
     cycle: u32,
     first_line: usize,
-    time: Vec<f64>,
+    t0: f64,
+    t_prev: f64,
+    dt: f64,
     data: CycleData,
 }
 
 impl Building {
+    fn new(cycle: u32, first_line: usize, capacity: usize) -> Self {
+        Self {
+            cycle,
+            first_line,
+            t0: 0.0,
+            t_prev: 0.0,
+            dt: 0.0,
+            data: CycleData {
+                dt: 0.0,
+                voltage: Vec::with_capacity(capacity),
+                current: Vec::with_capacity(capacity),
+                speed: Vec::with_capacity(capacity),
+            },
+        }
+    }
+
+    /// Appends one sample; checks the time column against the cycle's sample period.
+    #[inline]
+    fn push(&mut self, line: usize, [t, v, i, w]: [f64; 4]) -> Result<(), CsvError> {
+        let n = self.data.speed.len();
+        match n {
+            0 => self.t0 = t,
+            1 => {
+                self.dt = t - self.t0;
+                if self.dt <= 0.0 {
+                    return Err(err(
+                        self.first_line,
+                        format!("cycle {}: time must increase", self.cycle),
+                    ));
+                }
+            }
+            _ => {
+                let step = t - self.t_prev;
+                if (step - self.dt).abs() > 1e-6 * self.dt.max(1e-12) + 1e-9 {
+                    return Err(err(
+                        line,
+                        format!(
+                            "cycle {}: time step {step} differs from the cycle's sample period {} (samples must be uniformly spaced)",
+                            self.cycle, self.dt
+                        ),
+                    ));
+                }
+            }
+        }
+        self.t_prev = t;
+        self.data.voltage.push(v);
+        self.data.current.push(i);
+        self.data.speed.push(w);
+        Ok(())
+    }
+
     fn finish(self) -> Result<(u32, CycleData), CsvError> {
         let Building {
             cycle,
             first_line,
-            time,
+            dt,
             mut data,
+            ..
         } = self;
-        if time.len() < 2 {
+        if data.speed.len() < 2 {
             return Err(err(
                 first_line,
                 format!(
@@ -50,95 +118,191 @@ impl Building {
                 ),
             ));
         }
-        let dt = time[1] - time[0];
-        if dt <= 0.0 {
-            return Err(err(
-                first_line,
-                format!("cycle {cycle}: time must increase"),
-            ));
-        }
-        for (k, w) in time.windows(2).enumerate() {
-            if ((w[1] - w[0]) - dt).abs() > 1e-6 * dt.max(1e-12) + 1e-9 {
-                return Err(err(
-                    first_line + k + 1,
-                    format!(
-                        "cycle {cycle}: time step {} differs from the cycle's sample period {dt} (samples must be uniformly spaced)",
-                        w[1] - w[0]
-                    ),
-                ));
-            }
-        }
         data.dt = dt;
         Ok((cycle, data))
     }
 }
 
-/// Parses a cycles CSV.
-///
-/// # Errors
-/// [`CsvError`] with the line of the first problem: a wrong header, a row with the wrong
-/// number of columns, a value that is not a finite number, a cycle index that is not a
-/// non-negative integer, a cycle whose rows are split, or a non-uniform time column.
-pub fn parse_cycles_csv(text: &str) -> Result<Vec<(u32, CycleData)>, CsvError> {
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
-    let header = loop {
-        match lines.next() {
-            Some((_, l)) if l.trim().is_empty() => continue,
-            Some(h) => break h,
-            None => return Err(err(1, format!("empty CSV: expected the header `{HEADER}`"))),
+/// The state of one parse, fed line by line.
+struct Parser {
+    /// Lines seen so far (the number of the line being parsed).
+    line: usize,
+    /// Role of each column, `None` until the header is read.
+    roles: Option<Vec<u8>>,
+    /// The header as written, for messages.
+    header: String,
+    out: Vec<(u32, CycleData)>,
+    seen: HashSet<u32>,
+    current: Option<Building>,
+}
+
+#[inline]
+fn trim(mut s: &[u8]) -> &[u8] {
+    while let [first, rest @ ..] = s {
+        if first.is_ascii_whitespace() {
+            s = rest;
+        } else {
+            break;
         }
-    };
-    let cols: Vec<&str> = header.1.split(',').map(str::trim).collect();
-    if cols != HEADER.split(',').collect::<Vec<_>>() {
-        return Err(err(
-            header.0,
-            format!("header must be `{HEADER}`, got `{}`", header.1.trim()),
-        ));
     }
-    let mut out: Vec<(u32, CycleData)> = Vec::new();
-    let mut seen = std::collections::HashSet::new();
-    let mut current: Option<Building> = None;
-    for (line, row) in lines {
-        if row.trim().is_empty() {
-            continue;
+    while let [rest @ .., last] = s {
+        if last.is_ascii_whitespace() {
+            s = rest;
+        } else {
+            break;
         }
-        let fields: Vec<&str> = row.split(',').map(str::trim).collect();
-        if fields.len() != 5 {
+    }
+    s
+}
+
+/// A non-negative integer that fits in u32 (digits only, an optional leading `+`).
+#[inline]
+fn parse_u32(s: &[u8]) -> Option<u32> {
+    let digits = s.strip_prefix(b"+").unwrap_or(s);
+    if digits.is_empty() {
+        return None;
+    }
+    let mut v: u32 = 0;
+    for &b in digits {
+        if !b.is_ascii_digit() {
+            return None;
+        }
+        v = v.checked_mul(10)?.checked_add(u32::from(b - b'0'))?;
+    }
+    Some(v)
+}
+
+fn lossy(s: &[u8]) -> std::borrow::Cow<'_, str> {
+    String::from_utf8_lossy(s)
+}
+
+impl Parser {
+    fn new() -> Self {
+        Self {
+            line: 0,
+            roles: None,
+            header: String::new(),
+            out: Vec::new(),
+            seen: HashSet::new(),
+            current: None,
+        }
+    }
+
+    fn header(&mut self, row: &[u8]) -> Result<(), CsvError> {
+        let row = row.strip_prefix("\u{feff}".as_bytes()).unwrap_or(row);
+        let text = lossy(trim(row)).into_owned();
+        let mut roles = Vec::new();
+        let mut found = [false; 5];
+        for name in text.split(',').map(str::trim) {
+            let role = match COLUMNS.iter().position(|c| *c == name) {
+                Some(j) if found[j] => {
+                    return Err(err(
+                        self.line,
+                        format!("the header names the column `{name}` twice: `{text}`"),
+                    ));
+                }
+                Some(j) => {
+                    found[j] = true;
+                    j as u8
+                }
+                None => IGNORED,
+            };
+            roles.push(role);
+        }
+        let missing: Vec<&str> = COLUMNS
+            .iter()
+            .zip(found)
+            .filter(|(_, f)| !f)
+            .map(|(c, _)| *c)
+            .collect();
+        if !missing.is_empty() {
             return Err(err(
-                line,
-                format!("expected 5 columns ({HEADER}), got {}", fields.len()),
+                self.line,
+                format!(
+                    "the header lacks the column{} `{}` (it needs {HEADER}, in any order), got `{text}`",
+                    if missing.len() > 1 { "s" } else { "" },
+                    missing.join("`, `"),
+                ),
             ));
         }
-        let cycle: u32 = fields[0].parse().map_err(|_| {
+        self.roles = Some(roles);
+        self.header = text;
+        Ok(())
+    }
+
+    /// Feeds one line (without its `\n`; a trailing `\r` is allowed).
+    #[inline]
+    fn feed(&mut self, raw: &[u8]) -> Result<(), CsvError> {
+        self.line += 1;
+        let row = raw.strip_suffix(b"\r").unwrap_or(raw);
+        let Some(roles) = &self.roles else {
+            let bare = row.strip_prefix("\u{feff}".as_bytes()).unwrap_or(row);
+            if trim(bare).is_empty() {
+                return Ok(());
+            }
+            return self.header(row);
+        };
+        if trim(row).is_empty() {
+            return Ok(());
+        }
+        let line = self.line;
+        let mut fields: [&[u8]; 5] = [&[]; 5];
+        let mut count = 0;
+        for field in row.split(|b| *b == b',') {
+            if let Some(&role) = roles.get(count)
+                && role != IGNORED
+            {
+                fields[role as usize] = trim(field);
+            }
+            count += 1;
+        }
+        if count != roles.len() {
+            return Err(err(
+                line,
+                format!(
+                    "expected {} columns ({}), got {count}",
+                    roles.len(),
+                    self.header
+                ),
+            ));
+        }
+        let cycle = parse_u32(fields[0]).ok_or_else(|| {
             err(
                 line,
-                format!("cycle must be a non-negative integer, got `{}`", fields[0]),
+                format!(
+                    "cycle must be a non-negative integer, got `{}`",
+                    lossy(fields[0])
+                ),
             )
         })?;
         let mut v = [0.0; 4];
-        for (j, name) in ["time", "voltage", "current", "speed"].iter().enumerate() {
-            let x: f64 = fields[j + 1].parse().map_err(|_| {
+        for j in 0..4 {
+            let text = fields[j + 1];
+            let x: f64 = fast_float2::parse(text).map_err(|_| {
                 err(
                     line,
-                    format!("{name} must be a number, got `{}`", fields[j + 1]),
+                    format!("{} must be a number, got `{}`", COLUMNS[j + 1], lossy(text)),
                 )
             })?;
             if !x.is_finite() {
                 return Err(err(
                     line,
-                    format!("{name} must be a finite number, got `{}`", fields[j + 1]),
+                    format!(
+                        "{} must be a finite number, got `{}`",
+                        COLUMNS[j + 1],
+                        lossy(text)
+                    ),
                 ));
             }
             v[j] = x;
         }
-        if current.as_ref().is_none_or(|b| b.cycle != cycle) {
-            if let Some(done) = current.take() {
-                out.push(done.finish()?);
+        if self.current.as_ref().is_none_or(|b| b.cycle != cycle) {
+            let mut capacity = 0;
+            if let Some(done) = self.current.take() {
+                capacity = done.data.speed.len();
+                self.out.push(done.finish()?);
             }
-            if !seen.insert(cycle) {
+            if !self.seen.insert(cycle) {
                 return Err(err(
                     line,
                     format!(
@@ -146,28 +310,64 @@ pub fn parse_cycles_csv(text: &str) -> Result<Vec<(u32, CycleData)>, CsvError> {
                     ),
                 ));
             }
-            current = Some(Building {
-                cycle,
-                first_line: line,
-                time: Vec::new(),
-                data: CycleData {
-                    dt: 0.0,
-                    voltage: Vec::new(),
-                    current: Vec::new(),
-                    speed: Vec::new(),
-                },
-            });
+            self.current = Some(Building::new(cycle, line, capacity));
         }
-        let b = current.as_mut().expect("set above");
-        b.time.push(v[0]);
-        b.data.voltage.push(v[1]);
-        b.data.current.push(v[2]);
-        b.data.speed.push(v[3]);
+        self.current.as_mut().expect("set above").push(line, v)
     }
-    if let Some(done) = current.take() {
-        out.push(done.finish()?);
+
+    fn finish(mut self) -> Result<Vec<(u32, CycleData)>, CsvError> {
+        if self.roles.is_none() {
+            return Err(err(
+                self.line.max(1),
+                format!("empty CSV: expected a header such as `{HEADER}`"),
+            ));
+        }
+        if let Some(done) = self.current.take() {
+            self.out.push(done.finish()?);
+        }
+        Ok(self.out)
     }
-    Ok(out)
+}
+
+/// Parses a cycles CSV held in memory.
+///
+/// # Errors
+/// [`CsvError`] with the line of the first problem: a header without one of the columns, a
+/// row with a different number of columns than the header, a value that is not a finite
+/// number, a cycle index that is not a non-negative integer, a cycle whose rows are split, or
+/// a non-uniform time column.
+pub fn parse_cycles_csv(text: &str) -> Result<Vec<(u32, CycleData)>, CsvError> {
+    let mut p = Parser::new();
+    let bytes = text.as_bytes();
+    let bytes = bytes.strip_suffix(b"\n").unwrap_or(bytes);
+    if !bytes.is_empty() {
+        for line in bytes.split(|b| *b == b'\n') {
+            p.feed(line)?;
+        }
+    }
+    p.finish()
+}
+
+/// Parses a cycles CSV from a reader, one reused line buffer (wrap a file in a
+/// [`std::io::BufReader`]).
+///
+/// # Errors
+/// As [`parse_cycles_csv`]; a read error is reported at the line being read.
+pub fn read_cycles_csv(mut reader: impl BufRead) -> Result<Vec<(u32, CycleData)>, CsvError> {
+    let mut p = Parser::new();
+    let mut buf = Vec::with_capacity(256);
+    loop {
+        buf.clear();
+        let n = reader
+            .read_until(b'\n', &mut buf)
+            .map_err(|e| err(p.line + 1, format!("reading: {e}")))?;
+        if n == 0 {
+            break;
+        }
+        let line = buf.strip_suffix(b"\n").unwrap_or(&buf);
+        p.feed(line)?;
+    }
+    p.finish()
 }
 
 /// Writes cycles as CSV (with header). Floats use the shortest representation that parses back
@@ -206,6 +406,7 @@ mod tests {
         assert_eq!(back[1].0, 1);
         assert_eq!(back[1].1.speed, d.speed);
         assert!((back[0].1.dt - 0.005).abs() < 1e-15);
+        assert_eq!(read_cycles_csv(text.as_bytes()).unwrap(), back);
     }
 
     #[test]
@@ -233,5 +434,88 @@ mod tests {
         )
         .unwrap_err();
         assert_eq!(e.line, 4);
+        let e = parse_cycles_csv("cycle,time,voltage,current,speed\n0,0,1,0,0\n1,0,1,0,0\n")
+            .unwrap_err();
+        assert_eq!(e.line, 2);
+        assert!(e.reason.contains("one sample"), "{}", e.reason);
+        let e = parse_cycles_csv("cycle,time,voltage,current,speed\n-1,0,1,0,0\n").unwrap_err();
+        assert_eq!(e.line, 2);
+        assert!(e.reason.contains("cycle"), "{}", e.reason);
+        let e = parse_cycles_csv("").unwrap_err();
+        assert_eq!(e.line, 1);
+        assert!(e.reason.contains("empty"), "{}", e.reason);
+        // The reader reports the same lines.
+        let e = read_cycles_csv(
+            "cycle,time,voltage,current,speed\n0,0,10,0,0\n0,0.005,10,abc,0\n".as_bytes(),
+        )
+        .unwrap_err();
+        assert_eq!(e.line, 3);
+    }
+
+    #[test]
+    fn columns_in_any_order_extra_ignored_missing_named() {
+        let canonical = "cycle,time,voltage,current,speed\n\
+                         0,0,10,0,0\n0,0.005,10,0.41,0.01\n0,0.01,10,0.62,0.05\n";
+        let want = parse_cycles_csv(canonical).unwrap();
+        let shuffled = "speed, note ,current,cycle,voltage,time\n\
+                        0,a,0,0,10,0\n0.01,b,0.41,0,10,0.005\n0.05,,0.62,0,10,0.01\n";
+        assert_eq!(parse_cycles_csv(shuffled).unwrap(), want);
+        let e = parse_cycles_csv("time,voltage,cycle,current\n0,1,0,0\n").unwrap_err();
+        assert_eq!(e.line, 1);
+        assert!(
+            e.reason.contains("lacks the column `speed`"),
+            "{}",
+            e.reason
+        );
+        let e = parse_cycles_csv("time,voltage,cycle\n").unwrap_err();
+        assert!(e.reason.contains("`current`, `speed`"), "{}", e.reason);
+        let e = parse_cycles_csv("cycle,time,voltage,current,speed,speed\n").unwrap_err();
+        assert!(e.reason.contains("twice"), "{}", e.reason);
+        // A row must have the header's number of columns, extra ones included.
+        let e = parse_cycles_csv("cycle,time,voltage,current,speed,x\n0,0,1,0,0\n").unwrap_err();
+        assert_eq!(e.line, 2);
+        assert!(e.reason.contains("expected 6 columns"), "{}", e.reason);
+    }
+
+    #[test]
+    fn byte_order_mark_crlf_and_blank_lines_are_accepted() {
+        let text = "\u{feff}cycle,time,voltage,current,speed\r\n0,0,10,0,0\r\n\r\n0,0.005,10,0.41,0.01\r\n";
+        let c = parse_cycles_csv(text).unwrap();
+        assert_eq!(c.len(), 1);
+        assert_eq!(c[0].1.current, vec![0.0, 0.41]);
+        assert_eq!(read_cycles_csv(text.as_bytes()).unwrap(), c);
+        // Lines are still counted from the BOM line.
+        let e =
+            parse_cycles_csv("\u{feff}cycle,time,voltage,current,speed\n0,0,10,x,0\n").unwrap_err();
+        assert_eq!(e.line, 2);
+    }
+
+    #[test]
+    fn numbers_parse_exactly_as_the_standard_library_does() {
+        let values = [
+            "0.1",
+            "-0.30000000000000004",
+            "1e-300",
+            "2.2250738585072014e-308",
+            "123456789.123456789",
+            "7.3227",
+            "+5",
+            ".5",
+            "5.",
+            "1E5",
+        ];
+        let mut text = String::from("cycle,time,voltage,current,speed\n");
+        for (k, v) in values.iter().enumerate() {
+            let _ = writeln!(text, "0,{},{v},{v},{v}", k as f64 * 0.5);
+        }
+        let c = parse_cycles_csv(&text).unwrap();
+        for (k, v) in values.iter().enumerate() {
+            let want: f64 = v.parse().unwrap();
+            assert_eq!(c[0].1.voltage[k].to_bits(), want.to_bits(), "{v}");
+        }
+        let e = parse_cycles_csv("cycle,time,voltage,current,speed\n0,0,1,inf,0\n").unwrap_err();
+        assert!(e.reason.contains("finite"), "{}", e.reason);
+        let e = parse_cycles_csv("cycle,time,voltage,current,speed\n0,0,1,1.0.0,0\n").unwrap_err();
+        assert!(e.reason.contains("must be a number"), "{}", e.reason);
     }
 }
