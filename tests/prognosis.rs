@@ -951,3 +951,32 @@ fn particle_filter_priors_come_from_the_options() {
         "{err:?}"
     );
 }
+
+#[test]
+fn prognosis_is_identical_with_one_and_two_threads() {
+    // The per-sample EOL searches, what-ifs and the S band run on the rayon pool in fixed
+    // chunks: the report and the posterior must not depend on the number of threads.
+    let data = synthetic(3, 109, 1, 0.0);
+    let opts = PrognosisOptions {
+        samples: 3000,
+        what_if_samples: 600,
+        ..Default::default()
+    };
+    let run_with = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| prognose_observations(&spec(3), &data, &opts, &|_| true).unwrap())
+    };
+    let one = run_with(1);
+    let two = run_with(2);
+    assert_eq!(one, two);
+    assert_eq!(
+        serde_json::to_string(&one.report).unwrap(),
+        serde_json::to_string(&two.report).unwrap()
+    );
+    // And the same as the default pool.
+    let default = prognose_observations(&spec(3), &data, &opts, &|_| true).unwrap();
+    assert_eq!(default, one);
+}

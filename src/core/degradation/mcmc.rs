@@ -184,7 +184,7 @@ impl Target<'_> {
             // Forward substitution: u = L⁻¹ (z − μ).
             let mut u = [0.0; 3];
             for i in 0..self.m {
-                let model = self.components[i].model.model();
+                let model = self.components[i].model;
                 let mut r = zk[i] - model.value(&thetas[i][..self.dims[i]], *tk);
                 for (j, uj) in u.iter().enumerate().take(i) {
                     r -= l[i][j] * uj;

@@ -316,6 +316,17 @@ pub enum ModelKind {
 }
 
 impl ModelKind {
+    /// [`DegradationModel::value`] of the model, dispatched statically (the hot loops of the
+    /// MCMC likelihood and the EOL search call it).
+    #[inline]
+    pub fn value(self, theta: &[f64], t: f64) -> f64 {
+        match self {
+            Self::Linear => Linear.value(theta, t),
+            Self::Exponential => Exponential.value(theta, t),
+            Self::DoubleExponential => DoubleExponential.value(theta, t),
+        }
+    }
+
     /// The model implementation.
     pub fn model(self) -> &'static dyn DegradationModel {
         match self {

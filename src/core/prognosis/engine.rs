@@ -17,6 +17,8 @@
 use crate::core::degradation::HealthPosterior;
 use crate::core::physics::MotorParams;
 use crate::core::physics::performance::Performance;
+use rayon::prelude::*;
+use std::ops::Range;
 
 /// How a component is treated from the replacement cycle on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -88,14 +90,13 @@ impl<'a> Engine<'a> {
     #[inline]
     pub fn component(&self, s: usize, j: usize, scenario: &Scenario, t: f64) -> f64 {
         let c = &self.posterior.components[j];
-        let model = c.model.model();
         let theta = &self.posterior.samples[s][self.offsets[j]..self.offsets[j] + self.dims[j]];
         if t >= f64::from(scenario.at) {
             match scenario.treatment[j] {
                 Treatment::Fitted => {}
                 Treatment::Frozen => return self.initial[j],
                 Treatment::Restart => {
-                    return model.restarted_value(
+                    return c.model.model().restarted_value(
                         theta,
                         self.initial[j],
                         f64::from(scenario.at),
@@ -104,7 +105,7 @@ impl<'a> Engine<'a> {
                 }
             }
         }
-        model.value(theta, t)
+        c.model.value(theta, t)
     }
 
     /// System performance S of sample s at cycle t.
@@ -221,6 +222,45 @@ pub(crate) fn first_failure(
         }
     }
     Some(bad)
+}
+
+/// Samples per unit of parallel work. Fixed, so the work split (and each chunk's search
+/// guesses, which restart at every chunk) does not depend on the number of threads.
+pub(crate) const CHUNK: usize = 256;
+
+/// Chunks per call of the caller's progress check.
+const CHUNKS_PER_BATCH: usize = 8;
+
+/// Maps `f` over `0..n` on the rayon pool in chunks of [`CHUNK`] indices, in order: `f` gets
+/// a chunk's range and returns one value per index (so a chunk may carry state, such as the
+/// previous sample's EOL as the next search's guess, from one index to the next). Between
+/// batches of chunks, `keep_going(done)` runs on the calling thread; returning `false` stops
+/// with `None`. The result is the same for any thread count.
+pub(crate) fn par_chunks<T: Send>(
+    n: usize,
+    keep_going: impl Fn(usize) -> bool,
+    f: impl Fn(Range<usize>) -> Vec<T> + Sync,
+) -> Option<Vec<T>> {
+    let mut out = Vec::with_capacity(n);
+    let batch = CHUNK * CHUNKS_PER_BATCH;
+    let mut start = 0;
+    while start < n {
+        if !keep_going(start) {
+            return None;
+        }
+        let stop = (start + batch).min(n);
+        let parts: Vec<Vec<T>> = (start..stop)
+            .step_by(CHUNK)
+            .collect::<Vec<usize>>()
+            .into_par_iter()
+            .map(|c| f(c..(c + CHUNK).min(stop)))
+            .collect();
+        for part in parts {
+            out.extend(part);
+        }
+        start = stop;
+    }
+    Some(out)
 }
 
 #[cfg(test)]

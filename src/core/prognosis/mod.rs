@@ -34,6 +34,7 @@ use crate::core::physics::{HealthParameter, Integrator};
 use crate::core::spec::MotorSpec;
 use crate::core::uncertain::{Interval, Samples};
 use engine::{Engine, Guess, Scenario, Treatment};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -777,20 +778,24 @@ pub fn report_from_posterior(
     let level = opts.interval;
     let none = Scenario::none(m);
 
-    // System EOL per sample (and S now).
-    let mut eol: Vec<Option<u32>> = Vec::with_capacity(n);
-    let mut s_now = Vec::with_capacity(n);
-    let mut guess = Guess::Near(current.saturating_add(1));
-    for s in 0..n {
-        if s % 512 == 0 && !progress(0.5 * s as f64 / n as f64) {
-            return Err(PrognosisError::Cancelled);
-        }
-        let now = engine.performance(s, &none, current);
-        s_now.push(now);
-        let e = engine.system_eol(s, &none, current, end, guess, Some(now < threshold));
-        guess = Guess::after(e);
-        eol.push(e);
-    }
+    // System EOL per sample (and S now), in parallel chunks.
+    let per_sample = engine::par_chunks(
+        n,
+        |done| progress(0.5 * done as f64 / n as f64),
+        |range| {
+            let mut guess = Guess::Near(current.saturating_add(1));
+            range
+                .map(|s| {
+                    let now = engine.performance(s, &none, current);
+                    let e = engine.system_eol(s, &none, current, end, guess, Some(now < threshold));
+                    guess = Guess::after(e);
+                    (now, e)
+                })
+                .collect()
+        },
+    )
+    .ok_or(PrognosisError::Cancelled)?;
+    let (s_now, eol): (Vec<f64>, Vec<Option<u32>>) = per_sample.into_iter().unzip();
     let eol_interval = CycleInterval::from_samples(&eol, level);
     let eol_f: Vec<f64> = eol
         .iter()
@@ -827,16 +832,23 @@ pub fn report_from_posterior(
         let (eol_c, rul_c, hi) = match thr {
             Some(thr) => {
                 let sign = p.degradation_sign();
-                let mut g = Guess::Near(current.saturating_add(1));
-                let e: Vec<Option<u32>> = (0..n)
-                    .map(|s| {
-                        let r = engine::first_failure(current, end, g, None, |t| {
-                            sign * (engine.component(s, j, &none, f64::from(t)) - thr) > 0.0
-                        });
-                        g = Guess::after(r);
-                        r
-                    })
-                    .collect();
+                let e: Vec<Option<u32>> = engine::par_chunks(
+                    n,
+                    |_| true,
+                    |range| {
+                        let mut g = Guess::Near(current.saturating_add(1));
+                        range
+                            .map(|s| {
+                                let r = engine::first_failure(current, end, g, None, |t| {
+                                    sign * (engine.component(s, j, &none, f64::from(t)) - thr) > 0.0
+                                });
+                                g = Guess::after(r);
+                                r
+                            })
+                            .collect()
+                    },
+                )
+                .expect("never cancelled");
                 let ci = CycleInterval::from_samples(&e, level);
                 let hi = if h0 != thr {
                     Some((h0 - h_now) / (h0 - thr))
@@ -921,26 +933,30 @@ pub fn report_from_posterior(
     let start = posterior.fit_start.min(current);
     let span = band_end - start;
     let stride = (span.div_ceil(opts.band_points as u32 - 1)).max(1);
-    let mut points = Vec::new();
+    let mut cycles = Vec::new();
     let mut t = start;
     loop {
-        let vals: Vec<f64> = band_idx
-            .iter()
-            .map(|&s| engine.performance(s, &none, t))
-            .collect();
-        if let Some(iv) = Samples::new(vals).interval(level) {
-            points.push(BandPoint {
-                cycle: t,
-                median: iv.median,
-                lower: iv.lower,
-                upper: iv.upper,
-            });
-        }
+        cycles.push(t);
         if t >= band_end {
             break;
         }
         t = (t + stride).min(band_end);
     }
+    let points: Vec<BandPoint> = cycles
+        .par_iter()
+        .filter_map(|&t| {
+            let vals: Vec<f64> = band_idx
+                .iter()
+                .map(|&s| engine.performance(s, &none, t))
+                .collect();
+            Samples::new(vals).interval(level).map(|iv| BandPoint {
+                cycle: t,
+                median: iv.median,
+                lower: iv.lower,
+                upper: iv.upper,
+            })
+        })
+        .collect();
     if !progress(1.0) {
         return Err(PrognosisError::Cancelled);
     }
@@ -991,24 +1007,36 @@ fn run_what_if(
         })
         .collect();
     let scenario = Scenario { at, treatment };
-    let mut guess = Guess::Near(at.saturating_add(1));
-    let mut new_eol = Vec::with_capacity(subset.len());
-    let mut added = Vec::new();
-    for &s in subset {
-        // Failing before the replacement: the replacement comes too late.
-        let e = match base_eol[s] {
-            Some(b) if b < at => Some(b),
-            _ => {
-                let e = engine.system_eol(s, &scenario, at, end, guess, None);
-                guess = Guess::after(e);
-                e
-            }
-        };
-        if let (Some(e), Some(b)) = (e, base_eol[s]) {
-            added.push(f64::from(e) - f64::from(b));
-        }
-        new_eol.push(e);
-    }
+    let new_eol: Vec<Option<u32>> = engine::par_chunks(
+        subset.len(),
+        |_| true,
+        |range| {
+            let mut guess = Guess::Near(at.saturating_add(1));
+            range
+                .map(|i| {
+                    let s = subset[i];
+                    // Failing before the replacement: the replacement comes too late.
+                    match base_eol[s] {
+                        Some(b) if b < at => Some(b),
+                        _ => {
+                            let e = engine.system_eol(s, &scenario, at, end, guess, None);
+                            guess = Guess::after(e);
+                            e
+                        }
+                    }
+                })
+                .collect()
+        },
+    )
+    .expect("never cancelled");
+    let added: Vec<f64> = subset
+        .iter()
+        .zip(&new_eol)
+        .filter_map(|(&s, e)| match (e, base_eol[s]) {
+            (Some(e), Some(b)) => Some(f64::from(*e) - f64::from(b)),
+            _ => None,
+        })
+        .collect();
     let eol = CycleInterval::from_samples(&new_eol, level);
     WhatIfResult {
         replace: replace.to_vec(),
@@ -1215,14 +1243,21 @@ pub fn system_eol_samples(
     let engine = Engine::new(spec.performance_model(), spec.model, threshold, posterior);
     let none = Scenario::none(posterior.components.len());
     let end = current.saturating_add(horizon);
-    let mut guess = Guess::Near(current.saturating_add(1));
-    Ok((0..posterior.len())
-        .map(|s| {
-            let e = engine.system_eol(s, &none, current, end, guess, None);
-            guess = Guess::after(e);
-            e
-        })
-        .collect())
+    Ok(engine::par_chunks(
+        posterior.len(),
+        |_| true,
+        |range| {
+            let mut guess = Guess::Near(current.saturating_add(1));
+            range
+                .map(|s| {
+                    let e = engine.system_eol(s, &none, current, end, guess, None);
+                    guess = Guess::after(e);
+                    e
+                })
+                .collect()
+        },
+    )
+    .expect("never cancelled"))
 }
 
 /// Options of a standalone what-if.
@@ -1295,10 +1330,23 @@ pub fn what_if(
     let end = current.saturating_add(opts.horizon);
     let none = Scenario::none(posterior.components.len());
     let mut base = vec![None; n];
-    let mut g = Guess::Near(current.saturating_add(1));
-    for &s in &subset {
-        base[s] = engine.system_eol(s, &none, current, end, g, None);
-        g = Guess::after(base[s]);
+    let subset_eol = engine::par_chunks(
+        subset.len(),
+        |_| true,
+        |range| {
+            let mut g = Guess::Near(current.saturating_add(1));
+            range
+                .map(|i| {
+                    let e = engine.system_eol(subset[i], &none, current, end, g, None);
+                    g = Guess::after(e);
+                    e
+                })
+                .collect()
+        },
+    )
+    .expect("never cancelled");
+    for (&s, e) in subset.iter().zip(subset_eol) {
+        base[s] = e;
     }
     Ok(run_what_if(
         &engine,
