@@ -150,17 +150,31 @@ fn simulate(scenario: &std::path::Path, out: &std::path::Path) -> Result<()> {
 fn estimate(motor: &std::path::Path, cycles: &std::path::Path) -> Result<()> {
     let spec = read_motor(motor)?;
     let cycles = read_cycles(cycles)?;
+    /// One output line (keys in the order the JSON object always had: alphabetical).
+    #[derive(serde::Serialize)]
+    struct Line<'a> {
+        cycle: u32,
+        health: &'a std::collections::BTreeMap<
+            crate::core::physics::HealthParameter,
+            crate::core::estimate::MeanStd,
+        >,
+        integrator: crate::core::physics::Integrator,
+        performance: f64,
+    }
     let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mut out = std::io::BufWriter::with_capacity(1 << 16, stdout.lock());
     for (cycle, data) in &cycles {
         let e = estimate_cycle(&spec, data).with_context(|| format!("cycle {cycle}"))?;
-        let line = serde_json::json!({
-            "cycle": cycle,
-            "health": e.health,
-            "performance": e.performance,
-            "integrator": spec.integrator,
-        });
-        writeln!(out, "{line}")?;
+        serde_json::to_writer(
+            &mut out,
+            &Line {
+                cycle: *cycle,
+                health: &e.health,
+                integrator: spec.integrator,
+                performance: e.performance,
+            },
+        )?;
+        out.write_all(b"\n")?;
     }
     out.flush()?;
     Ok(())
