@@ -124,9 +124,9 @@ pub fn read_motor(path: &std::path::Path) -> Result<MotorSpec> {
 /// # Errors
 /// I/O or [`csv::CsvError`] with the file name and line.
 pub fn read_cycles(path: &std::path::Path) -> Result<Vec<(u32, CycleData)>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    csv::parse_cycles_csv(&text).with_context(|| format!("invalid cycles CSV {}", path.display()))
+    let file = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+    csv::read_cycles_csv(std::io::BufReader::with_capacity(1 << 16, file))
+        .with_context(|| format!("invalid cycles CSV {}", path.display()))
 }
 
 fn serve(args: crate::server::ServeArgs) -> Result<()> {
@@ -192,17 +192,31 @@ fn write_truth(path: Option<&std::path::Path>, text: &str) -> Result<()> {
 fn estimate(motor: &std::path::Path, cycles: &std::path::Path) -> Result<()> {
     let spec = read_motor(motor)?;
     let cycles = read_cycles(cycles)?;
+    /// One output line (keys in the order the JSON object always had: alphabetical).
+    #[derive(serde::Serialize)]
+    struct Line<'a> {
+        cycle: u32,
+        health: &'a std::collections::BTreeMap<
+            crate::core::physics::HealthParameter,
+            crate::core::estimate::MeanStd,
+        >,
+        integrator: crate::core::physics::Integrator,
+        performance: f64,
+    }
     let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mut out = std::io::BufWriter::with_capacity(1 << 16, stdout.lock());
     for (cycle, data) in &cycles {
         let e = estimate_cycle(&spec, data).with_context(|| format!("cycle {cycle}"))?;
-        let line = serde_json::json!({
-            "cycle": cycle,
-            "health": e.health,
-            "performance": e.performance,
-            "integrator": spec.integrator,
-        });
-        writeln!(out, "{line}")?;
+        serde_json::to_writer(
+            &mut out,
+            &Line {
+                cycle: *cycle,
+                health: &e.health,
+                integrator: spec.integrator,
+                performance: e.performance,
+            },
+        )?;
+        out.write_all(b"\n")?;
     }
     out.flush()?;
     Ok(())
