@@ -48,6 +48,21 @@ pub struct ServeArgs {
     /// Cycles in one batch upload (CSV, JSON array or gRPC stream).
     #[arg(long, env = "MAX_CYCLES_PER_UPLOAD", default_value_t = 10_000)]
     pub max_cycles_per_upload: usize,
+    /// Samples in one cycle: of an uploaded cycle, and of the cycle a motor document declares
+    /// (cycle.duration / cycle.dt).
+    #[arg(long, env = "MAX_SAMPLES_PER_CYCLE", default_value_t = 1_000_000)]
+    pub max_samples_per_cycle: usize,
+    /// Work of one prognosis job or live-filter step, in sample-steps: posterior samples (or
+    /// particles) × samples per cycle of the motor; larger requests get 413.
+    #[arg(long, env = "MAX_JOB_WORK", default_value_t = 200_000_000)]
+    pub max_job_work: u64,
+    /// Wall-time limit of one job attempt (s); a fit that runs longer fails with the reason.
+    #[arg(long, env = "JOB_TIMEOUT_SECS", default_value_t = 600)]
+    pub job_timeout_secs: u64,
+    /// Attempts of a job whose worker process dies while running it (crash, kill); then the
+    /// job fails with the reason instead of being re-queued.
+    #[arg(long, env = "JOB_MAX_ATTEMPTS", default_value_t = 5)]
+    pub job_max_attempts: u32,
     /// Longest REST request (s).
     #[arg(long, env = "REQUEST_TIMEOUT_SECS", default_value_t = 120)]
     pub request_timeout_secs: u64,
@@ -69,6 +84,10 @@ impl ServeArgs {
             body_limit: 16 * 1024 * 1024,
             grpc_max_message: 16 * 1024 * 1024,
             max_cycles_per_upload: 10_000,
+            max_samples_per_cycle: 1_000_000,
+            max_job_work: 200_000_000,
+            job_timeout_secs: 600,
+            job_max_attempts: 5,
             request_timeout_secs: 120,
             shutdown_grace_secs: 10,
         }
@@ -121,7 +140,10 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
         workers: args.workers.max(1),
         queue_capacity: args.queue_capacity,
         max_cycles_per_upload: args.max_cycles_per_upload,
-        ..AppConfig::default()
+        max_samples_per_cycle: args.max_samples_per_cycle,
+        max_job_work: args.max_job_work,
+        job_timeout: Duration::from_secs(args.job_timeout_secs.max(1)),
+        job_max_attempts: args.job_max_attempts.max(1),
     };
     let app = App::new(store.clone(), config);
     app.start().await.context("recovering jobs")?;

@@ -80,7 +80,7 @@ async fn queue_capacity_recovery_and_finishing_once() {
     let claimed = s.claim_next_job().await.unwrap().unwrap();
     assert_eq!(claimed.job_id, a.job_id);
     // A crash leaves it running; recovery re-queues it.
-    assert_eq!(s.recover_jobs().await.unwrap(), 1);
+    assert_eq!(s.recover_jobs(5).await.unwrap(), 1);
     assert_eq!(
         s.get_job(a.job_id).await.unwrap().unwrap().status,
         JobStatus::Queued

@@ -194,6 +194,12 @@ impl App {
             ));
         }
         let params = request.into_params()?;
+        super::motors::check_job_work(
+            self.config(),
+            "samples",
+            params.samples,
+            entry.spec.cycle.samples(),
+        )?;
         if self.store().last_cycle(motor_id).await?.is_none() {
             return Err(AppError::infeasible(format!(
                 "motor {motor_id} has no cycles yet: upload cycles before a prognosis"
@@ -247,6 +253,14 @@ impl App {
             .cancel_job(job_id)
             .await?
             .ok_or_else(|| AppError::not_found("job", job_id))?;
+        // The job may have finished between the read above and the cancel: a cancel that
+        // came too late is refused, never answered 200 on a job that then reads `succeeded`.
+        if matches!(job.status, JobStatus::Succeeded | JobStatus::Failed) {
+            return Err(AppError::conflict(
+                None,
+                format!("job {job_id} already {}", job.status.as_str()),
+            ));
+        }
         if let Some(flag) = self
             .jobs()
             .cancel_flags
@@ -280,7 +294,8 @@ impl App {
             .unwrap_or_else(|p| p.into_inner())
             .insert(job_id, cancel.clone());
         self.jobs().notify_change(job_id);
-        let outcome = self.execute(&job, cancel.clone()).await;
+        let timed_out = Arc::new(AtomicBool::new(false));
+        let outcome = self.execute(&job, cancel.clone(), timed_out.clone()).await;
         self.jobs()
             .cancel_flags
             .lock()
@@ -289,7 +304,9 @@ impl App {
         let store = self.store();
         let written = match outcome {
             Ok(PrognosisOutcome::Done { report, posterior }) => match ReportSummary::of(&report) {
-                Ok(summary) => store
+                // A cancel accepted while the fit ran wins over its result: the job ends
+                // `cancelled` (succeed_job refuses a row with cancel_requested).
+                Ok(summary) => match store
                     .succeed_job(
                         &job,
                         &report,
@@ -298,7 +315,15 @@ impl App {
                         summary.system.rul.lower,
                     )
                     .await
-                    .map(|_| ()),
+                {
+                    Ok(true) => Ok(()),
+                    Ok(false) => {
+                        store
+                            .finish_job(job_id, JobStatus::Cancelled, Some("cancelled by request"))
+                            .await
+                    }
+                    Err(e) => Err(e),
+                },
                 Err(e) => {
                     tracing::error!(job_id, error = %e, "prognosis document lacks its summary");
                     store
@@ -309,6 +334,19 @@ impl App {
             Ok(PrognosisOutcome::Stopped) if cancel.load(Ordering::Relaxed) => {
                 store
                     .finish_job(job_id, JobStatus::Cancelled, Some("cancelled by request"))
+                    .await
+            }
+            Ok(PrognosisOutcome::Stopped) if timed_out.load(Ordering::Relaxed) => {
+                let limit = self.config().job_timeout.as_secs_f64();
+                store
+                    .finish_job(
+                        job_id,
+                        JobStatus::Failed,
+                        Some(&format!(
+                            "the fit exceeded the job wall-time limit of {limit} s \
+                             (serve --job-timeout-secs); use fewer samples"
+                        )),
+                    )
                     .await
             }
             // Stopped for a shutdown: back to the queue, to be rerun from the start.
@@ -333,6 +371,7 @@ impl App {
         &self,
         job: &Job,
         cancel: Arc<AtomicBool>,
+        timed_out: Arc<AtomicBool>,
     ) -> Result<PrognosisOutcome, AppError> {
         let params: PrognosisParams = serde_json::from_value(job.params.clone())
             .map_err(|e| AppError::internal(format!("job params: {e}")))?;
@@ -355,9 +394,15 @@ impl App {
                 tokio::time::sleep(Duration::from_millis(100)).await;
             }
         });
+        let deadline = std::time::Instant::now() + self.config().job_timeout;
         let result = tokio::task::spawn_blocking(move || {
+            fault_hook_abort_in_job(&entry.spec.name);
             let progress = |p: f64| {
                 let _ = tx.send(p);
+                if std::time::Instant::now() > deadline {
+                    timed_out.store(true, Ordering::Relaxed);
+                    return false;
+                }
                 !(cancel.load(Ordering::Relaxed) || shutdown.is_cancelled())
             };
             numerics::run_prognosis(&entry.spec, &estimates, &params, &progress)
@@ -365,5 +410,19 @@ impl App {
         .await;
         let _ = writer.await;
         result?
+    }
+}
+
+/// Test-only fault hook, compiled into debug builds only: when the environment variable
+/// `MOTOR_PHM_FAULT_ABORT_IN_JOB` equals the motor's name, the process aborts inside the
+/// job's worker thread, as a crashing fit would. `tests/crash.rs` uses it to check that a job
+/// that keeps killing its worker fails with a reason after `--job-max-attempts`. A release
+/// build ignores the variable.
+fn fault_hook_abort_in_job(motor_name: &str) {
+    if cfg!(debug_assertions)
+        && std::env::var("MOTOR_PHM_FAULT_ABORT_IN_JOB").is_ok_and(|v| v == motor_name)
+    {
+        eprintln!("MOTOR_PHM_FAULT_ABORT_IN_JOB: aborting inside a job of motor {motor_name:?}");
+        std::process::abort();
     }
 }

@@ -31,8 +31,20 @@ pub struct AppConfig {
     pub queue_capacity: u32,
     /// Cycles in one batch upload (CSV or gRPC stream).
     pub max_cycles_per_upload: usize,
-    /// Samples per cycle.
+    /// Samples per cycle: of an uploaded cycle, and of the cycle a motor document declares
+    /// (`cycle.duration / cycle.dt`).
     pub max_samples_per_cycle: usize,
+    /// Work of one job or live-filter step, in sample-steps: posterior samples (or particles)
+    /// × samples per cycle of the motor. Every posterior sample's EOL search runs the motor
+    /// cycle ≈ 5-10 times, so this bounds a fit's CPU time (≈ 3.4 ns per sample-step and
+    /// evaluation in a release build).
+    pub max_job_work: u64,
+    /// Wall-time limit of one job attempt; a fit that runs longer fails with the reason.
+    pub job_timeout: std::time::Duration,
+    /// Attempts of a job: a job whose worker process died (crash, kill, power cut) this many
+    /// times while running it fails with the reason instead of being re-queued again (the
+    /// `job.interruptions` column; graceful shutdowns do not count).
+    pub job_max_attempts: u32,
 }
 
 impl Default for AppConfig {
@@ -42,6 +54,9 @@ impl Default for AppConfig {
             queue_capacity: 64,
             max_cycles_per_upload: 10_000,
             max_samples_per_cycle: 1_000_000,
+            max_job_work: 200_000_000,
+            job_timeout: std::time::Duration::from_secs(600),
+            job_max_attempts: 5,
         }
     }
 }
@@ -130,7 +145,11 @@ impl App {
     /// # Errors
     /// Database errors.
     pub async fn start(&self) -> Result<(), AppError> {
-        let requeued = self.inner.store.recover_jobs().await?;
+        let requeued = self
+            .inner
+            .store
+            .recover_jobs(self.inner.config.job_max_attempts)
+            .await?;
         if requeued > 0 {
             tracing::info!(requeued, "re-queued jobs interrupted by the previous run");
         }

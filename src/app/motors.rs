@@ -145,6 +145,7 @@ impl App {
             Some(v) => Some(parse_auto_prognosis(v)?),
         };
         let spec = MotorSpec::from_value(document.clone())?;
+        self.check_motor_limits(&spec, auto.as_ref())?;
         let row = self
             .store()
             .insert_motor(&NewMotor {
@@ -159,6 +160,39 @@ impl App {
             .await?;
         let entry = Arc::new(entry_of(row)?);
         Ok(entry)
+    }
+
+    /// The service's limits on a (valid) motor document: its cycle has at most
+    /// `max_samples_per_cycle` samples, its healthy S and failure threshold are finite, and a
+    /// live filter's step (particles × samples per cycle) is within `max_job_work`.
+    fn check_motor_limits(
+        &self,
+        spec: &MotorSpec,
+        auto: Option<&AutoPrognosis>,
+    ) -> Result<(), AppError> {
+        let cfg = self.config();
+        let n = spec.cycle.samples();
+        if n > cfg.max_samples_per_cycle {
+            return Err(AppError::invalid(
+                "cycle.duration",
+                format!(
+                    "a cycle of {} s at dt {} s has {n} samples, more than the limit of {} \
+                     samples per cycle (serve --max-samples-per-cycle)",
+                    spec.cycle.duration, spec.cycle.dt, cfg.max_samples_per_cycle
+                ),
+            ));
+        }
+        let (s0, threshold) = spec.initial_performance_and_threshold();
+        if !(s0.is_finite() && threshold.is_finite()) {
+            return Err(AppError::infeasible(format!(
+                "the healthy performance S0 = {s0} or its failure threshold {threshold} is not \
+                 finite for these parameters and this cycle"
+            )));
+        }
+        if let Some(a) = auto {
+            check_job_work(cfg, "auto_prognosis.samples", a.samples, n)?;
+        }
+        Ok(())
     }
 
     /// One motor.
@@ -230,6 +264,29 @@ impl App {
     pub async fn list_fleets(&self) -> Result<Vec<Fleet>, AppError> {
         Ok(self.store().list_fleets().await?)
     }
+}
+
+/// Checks the work of a fit or a live-filter step: `samples` posterior samples (or particles)
+/// × `cycle_samples` samples per cycle ≤ `max_job_work`.
+///
+/// # Errors
+/// [`AppError::TooLarge`] naming both factors and the limit.
+pub fn check_job_work(
+    cfg: &super::AppConfig,
+    field: &str,
+    samples: u32,
+    cycle_samples: usize,
+) -> Result<(), AppError> {
+    let work = u64::from(samples).saturating_mul(cycle_samples as u64);
+    if work > cfg.max_job_work {
+        return Err(AppError::TooLarge {
+            what: format!(
+                "{field}: {samples} samples × {cycle_samples} samples per cycle = {work} sample-steps"
+            ),
+            limit: format!("{} sample-steps (serve --max-job-work)", cfg.max_job_work),
+        });
+    }
+    Ok(())
 }
 
 /// Checks a page size.

@@ -877,7 +877,9 @@ impl Store {
     }
 
     /// Finishes a running job with a result, and makes the result the motor's latest prognosis
-    /// in the same transaction. Returns false if the job was no longer running.
+    /// in the same transaction. Returns false if the job was no longer running or a cancel
+    /// was accepted meanwhile (the caller then finishes it `cancelled`): SQLite serialises
+    /// this update and the cancel's, so a cancel answered 200 always ends `cancelled`.
     ///
     /// # Errors
     /// Database errors.
@@ -892,7 +894,8 @@ impl Store {
         let mut tx = self.writer.begin().await?;
         let r = sqlx::query(
             "update job set status = 'succeeded', progress = 1, result = ?2, error = null, \
-             finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') where job_id = ?1 and status = 'running'",
+             finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') \
+             where job_id = ?1 and status = 'running' and cancel_requested = 0",
         )
         .bind(job.job_id)
         .bind(json_text(result))
@@ -930,8 +933,12 @@ impl Store {
         status: JobStatus,
         error: Option<&str>,
     ) -> Result<(), StoreError> {
+        // A failure after an accepted cancel ends `cancelled` too (the cancel was answered 200).
         sqlx::query(
-            "update job set status = ?2, error = ?3, finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') \
+            "update job set \
+             status = case when ?2 = 'failed' and cancel_requested = 1 then 'cancelled' else ?2 end, \
+             error = case when ?2 = 'failed' and cancel_requested = 1 then 'cancelled by request' else ?3 end, \
+             finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') \
              where job_id = ?1 and status in ('running', 'queued')",
         )
         .bind(job_id)
@@ -954,13 +961,16 @@ impl Store {
         Ok(())
     }
 
-    /// At startup: jobs left `running` by a previous process were interrupted. Those with a
-    /// cancel request become `cancelled`, the others go back to `queued`. Returns how many
-    /// were re-queued.
+    /// At startup: jobs left `running` by a previous process were interrupted; each such row
+    /// counts one more `interruption`. Those with a cancel request become `cancelled`; those
+    /// interrupted `max_attempts` times (the process died that often while running them: a
+    /// fit that crashes its worker) become `failed` with the reason; the others go back to
+    /// `queued`. Graceful shutdowns ([`Store::requeue_job`]) are not interruptions. Returns
+    /// how many were re-queued.
     ///
     /// # Errors
     /// Database errors.
-    pub async fn recover_jobs(&self) -> Result<u64, StoreError> {
+    pub async fn recover_jobs(&self, max_attempts: u32) -> Result<u64, StoreError> {
         let mut tx = self.writer.begin().await?;
         sqlx::query(
             "update job set status = 'cancelled', error = 'cancelled by request', \
@@ -968,6 +978,25 @@ impl Store {
         )
         .execute(&mut *tx)
         .await?;
+        sqlx::query("update job set interruptions = interruptions + 1 where status = 'running'")
+            .execute(&mut *tx)
+            .await?;
+        let failed = sqlx::query(
+            "update job set status = 'failed', \
+             error = 'the worker process stopped ' || interruptions || ' times while running this job \
+             (crash or kill); not retried after ' || ?1 || ' attempts (serve --job-max-attempts)', \
+             finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') where status = 'running' and interruptions >= ?1",
+        )
+        .bind(i64::from(max_attempts.max(1)))
+        .execute(&mut *tx)
+        .await?;
+        if failed.rows_affected() > 0 {
+            tracing::warn!(
+                jobs = failed.rows_affected(),
+                max_attempts,
+                "jobs failed after repeatedly stopping the worker process"
+            );
+        }
         let r =
             sqlx::query("update job set status = 'queued', progress = 0 where status = 'running'")
                 .execute(&mut *tx)

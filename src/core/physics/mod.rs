@@ -175,29 +175,40 @@ impl MotorParams {
         [w, (v - k * w) / r]
     }
 
-    /// Checks that every parameter is finite and physically admissible.
+    /// Physically meaningful range of each parameter, `(name, min, max, unit)`: generous
+    /// enough for a 1 g drone motor (R ≈ 0.1 Ω, L ≈ 10 µH, J ≈ 1e-7 kg·m², k_T ≈ 1e-3 N·m/A)
+    /// and a 100 kW traction motor, tight enough that subnormal or astronomical values
+    /// (inductance 4.9e-324, inertia 1e300), which make every cycle non-finite, are refused
+    /// when the motor is created. The lower bounds of resistance, inductance and inertia are
+    /// > 0 (they divide), the others may be 0.
+    pub const RANGES: [(&'static str, f64, f64, &'static str); 6] = [
+        ("resistance", 1e-6, 1e6, "Ω"),
+        ("inductance", 1e-9, 1e3, "H"),
+        ("inertia", 1e-12, 1e6, "kg·m²"),
+        ("friction", 0.0, 1e3, "N·m·s/rad"),
+        ("torque_constant", 0.0, 1e3, "N·m/A"),
+        ("load_torque", 0.0, 1e6, "N·m"),
+    ];
+
+    /// Checks that every parameter is finite and within [`Self::RANGES`].
     ///
     /// # Errors
     /// The name of the first offending field and what is wrong with it.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        let positive = [
-            ("resistance", self.resistance),
-            ("inductance", self.inductance),
-            ("inertia", self.inertia),
+        let values = [
+            self.resistance,
+            self.inductance,
+            self.inertia,
+            self.friction,
+            self.torque_constant,
+            self.load_torque,
         ];
-        for (name, v) in positive {
-            if !v.is_finite() || v <= 0.0 {
-                return Err((name, format!("must be a finite number > 0, got {v}")));
-            }
-        }
-        let non_negative = [
-            ("friction", self.friction),
-            ("torque_constant", self.torque_constant),
-            ("load_torque", self.load_torque),
-        ];
-        for (name, v) in non_negative {
-            if !v.is_finite() || v < 0.0 {
-                return Err((name, format!("must be a finite number ≥ 0, got {v}")));
+        for ((name, lo, hi, unit), v) in Self::RANGES.into_iter().zip(values) {
+            if !(lo..=hi).contains(&v) {
+                return Err((
+                    name,
+                    format!("must be a finite number in [{lo:e}, {hi:e}] {unit}, got {v}"),
+                ));
             }
         }
         if self.torque_constant == 0.0 && self.friction == 0.0 {
@@ -363,6 +374,8 @@ impl CycleConfig {
     /// Longest sample period (s). A DC motor's electrical and mechanical time constants are
     /// milliseconds to seconds: a sample every 100 s observes nothing of them.
     pub const MAX_DT: f64 = 100.0;
+    /// Largest |voltage| of a cycle's profile (V).
+    pub const MAX_VOLTAGE: f64 = 1e5;
     /// Relative tolerance of "the same sample period" (a cycle's dt against the motor's).
     pub const DT_RTOL: f64 = 1e-9;
 
@@ -421,13 +434,20 @@ impl CycleConfig {
         if self.samples() > 10_000_000 {
             return Err(("duration", "more than 10^7 samples per cycle".into()));
         }
+        let volts = |v: &f64| v.is_finite() && v.abs() <= Self::MAX_VOLTAGE;
         let ok = match &self.voltage {
-            VoltageProfile::Step { level, on_until } => level.is_finite() && on_until.is_finite(),
-            VoltageProfile::Constant { level } => level.is_finite(),
-            VoltageProfile::Sampled { values } => values.iter().all(|v| v.is_finite()),
+            VoltageProfile::Step { level, on_until } => volts(level) && on_until.is_finite(),
+            VoltageProfile::Constant { level } => volts(level),
+            VoltageProfile::Sampled { values } => values.iter().all(volts),
         };
         if !ok {
-            return Err(("voltage", "every voltage value must be finite".into()));
+            return Err((
+                "voltage",
+                format!(
+                    "every voltage value must be a finite number within ±{:e} V",
+                    Self::MAX_VOLTAGE
+                ),
+            ));
         }
         Ok(())
     }
