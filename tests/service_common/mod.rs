@@ -66,6 +66,8 @@ pub fn upload_msg(motor_id: i64, cycle: u32, d: &CycleData) -> pb::UploadCyclesR
 pub fn args_for(db: &Path) -> ServeArgs {
     let mut a = ServeArgs::ephemeral(format!("sqlite://{}", db.display()));
     a.shutdown_grace_secs = 20;
+    // These tests are about the API, not its access control (tests/auth.rs is).
+    a.insecure_no_auth = true;
     a
 }
 
@@ -146,7 +148,7 @@ impl Harness {
 
     /// Uploads cycles as one CSV batch.
     pub async fn upload_csv(&self, motor_id: i64, cycles: &[(u32, CycleData)]) -> (u16, Value) {
-        let csv = motor_phm::cli::csv::write_cycles_csv(cycles.iter().map(|(c, d)| (*c, d)));
+        let csv = motor_phm::codec::csv::write_cycles_csv(cycles.iter().map(|(c, d)| (*c, d)));
         self.post_raw(&format!("/v1/motors/{motor_id}/cycles"), "text/csv", csv)
             .await
     }
