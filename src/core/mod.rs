@@ -9,5 +9,6 @@ pub mod metrics;
 pub mod physics;
 pub mod prognosis;
 pub mod spec;
+pub mod system;
 pub mod truth;
 pub mod uncertain;
