@@ -10,6 +10,7 @@
 
 pub mod csv;
 pub mod demo;
+pub mod flights;
 pub mod prognose;
 
 use crate::core::estimate::{CycleData, estimate_cycle};
@@ -61,6 +62,12 @@ pub enum Command {
     /// The whole offline pipeline on the embedded default (the paper's Sect. 3 motor, case 3
     /// to cycle 109): simulate, estimate, fit, predict; prints the prognosis and the truth.
     Demo(demo::DemoArgs),
+    /// Run the hover pipeline (force KF, mixer, friction EKF, max thrust) on every flight of a
+    /// flights CSV; one JSON line per flight.
+    VehicleEstimate(flights::VehicleEstimateArgs),
+    /// Estimate every flight, detect each rotor's first prediction time, fit eq 23 by RPF and
+    /// predict rotor and vehicle EOL/RUL; one JSON document.
+    VehiclePrognose(flights::VehiclePrognoseArgs),
     /// Serve the REST (axum) and gRPC (tonic) APIs over a SQLite database.
     Serve(crate::server::ServeArgs),
 }
@@ -92,6 +99,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Estimate { motor, cycles } => estimate(&motor, &cycles),
         Command::Prognose(args) => prognose::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::VehicleEstimate(args) => flights::run_estimate(&args),
+        Command::VehiclePrognose(args) => flights::run_prognose(&args),
         Command::Serve(args) => serve(args),
     }
 }
@@ -138,6 +147,9 @@ fn simulate(
 ) -> Result<()> {
     let text = std::fs::read_to_string(scenario)
         .with_context(|| format!("reading {}", scenario.display()))?;
+    if serde_json::from_str::<serde_json::Value>(&text).is_ok_and(|v| v.get("vehicle").is_some()) {
+        return simulate_vehicle(&text, scenario, out, truth);
+    }
     let s = ScenarioSpec::from_json(&text)
         .with_context(|| format!("invalid scenario {}", scenario.display()))?;
     let m = &s.motor;
@@ -161,6 +173,25 @@ fn simulate(
     let horizon = s.cycles.saturating_mul(20).max(10_000);
     let t = crate::core::truth::motor_truth(m, &s.degradation, horizon);
     let text = serde_json::to_string_pretty(&serde_json::json!({"kind": "motor", "motor": t}))?;
+    write_truth(truth, &text)
+}
+
+/// A vehicle scenario (a document with a `vehicle`): hover-flight logs as CSV, the truth per
+/// rotor and for the vehicle.
+fn simulate_vehicle(
+    text: &str,
+    scenario: &std::path::Path,
+    out: &std::path::Path,
+    truth: Option<&std::path::Path>,
+) -> Result<()> {
+    use crate::core::vehicle::{VehicleScenario, simulate_flight, vehicle_truth};
+    let s = VehicleScenario::from_json(text)
+        .with_context(|| format!("invalid vehicle scenario {}", scenario.display()))?;
+    let flights: Vec<_> = (0..s.flights).map(|t| simulate_flight(&s, t)).collect();
+    std::fs::write(out, flights::write_flights_csv(&flights))
+        .with_context(|| format!("writing {}", out.display()))?;
+    let t = vehicle_truth(&s, s.flights.saturating_mul(20).max(1000));
+    let text = serde_json::to_string_pretty(&serde_json::json!({"kind": "vehicle", "vehicle": t}))?;
     write_truth(truth, &text)
 }
 
