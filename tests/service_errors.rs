@@ -22,6 +22,9 @@ fn every_error_kind_has_one_http_status_and_one_grpc_code() {
         (ErrorKind::Infeasible, 422, Code::FailedPrecondition),
         (ErrorKind::Busy, 503, Code::Unavailable),
         (ErrorKind::TooLarge, 413, Code::ResourceExhausted),
+        (ErrorKind::Unauthenticated, 401, Code::Unauthenticated),
+        (ErrorKind::PermissionDenied, 403, Code::PermissionDenied),
+        (ErrorKind::RateLimited, 429, Code::ResourceExhausted),
         (ErrorKind::Internal, 500, Code::Internal),
     ];
     assert_eq!(table.len(), ErrorKind::ALL.len());
@@ -134,7 +137,7 @@ async fn upload_bad_input_classes_name_the_field_and_store_nothing() {
     assert_error(s, &b, 400, "invalid_input", Some("line 3"));
 
     // Nothing partially written: a CSV whose last cycle is bad stores none of the good ones.
-    let mut csv = motor_phm::cli::csv::write_cycles_csv(cycles[..2].iter().map(|(c, d)| (*c, d)));
+    let mut csv = motor_phm::codec::csv::write_cycles_csv(cycles[..2].iter().map(|(c, d)| (*c, d)));
     csv.push_str("2,0,10,0,0\n2,0.005,10,oops,0\n");
     let bad_line = csv.lines().count();
     let (s, b) = h.post_raw(&path, "text/csv", csv).await;

@@ -11,7 +11,7 @@
 //!     [--particles 3000] [--interval 0.9] [--seed 1]
 //! ```
 
-use super::csv::CsvError;
+use crate::codec::csv::CsvError;
 use crate::core::vehicle::{
     FlightEstimate, HoverFlight, VehiclePrognosisOptions, VehicleSpec, estimate_flight,
     vehicle_prognosis,
