@@ -1,6 +1,7 @@
 # Smoke stack for a machine with a registry: the server built from this repository
-# (docker/Dockerfile), then one-shot clients in other containers: REST (curl image) and gRPC
-# (grpcurl image, which has no shell: one call per service).
+# (docker/Dockerfile, tokens required), then one-shot clients in other containers: REST (curl
+# image) and gRPC (grpcurl image, which has no shell: one call per service). The data path
+# (motors, cycles, jobs, RUL) is exercised by tests/docker.rs against the scratch image.
 #
 #   docker compose -f docker/compose.yaml build
 #   docker compose -f docker/compose.yaml run --rm smoke      # exits 0 when every check passed
@@ -44,23 +45,22 @@ services:
       start_period: 10s
       retries: 5
 
-  # REST: health, OpenAPI, create the paper's Sect. 3 motor, list motors. The curl image runs as
-  # a non-root user and needs nothing installed.
+  # REST: health, OpenAPI, and that the API refuses a caller without a token (the server
+  # prints its first admin token once in its log: `docker compose logs server`; more with
+  # `motor-phm token create`). The curl image runs as a non-root user and installs nothing.
   smoke-rest:
     image: curlimages/curl:8.11.1
     depends_on:
       server:
         condition: service_healthy
-    volumes:
-      - ../tests/data:/fixtures:ro
     entrypoint: ["/bin/sh", "-c"]
     command:
       - |
         set -eu
         curl -fsS http://server:8080/healthz
         curl -fsS http://server:8080/v1/openapi.json >/dev/null
-        curl -fsS -X POST -H 'content-type: application/json' --data @/fixtures/case3_motor.json http://server:8080/v1/motors
-        curl -fsS http://server:8080/v1/motors
+        status=$$(curl -sS -o /dev/null -w '%{http_code}' http://server:8080/v1/motors)
+        test "$$status" = 401 || { echo "GET /v1/motors without a token answered $$status, not 401"; exit 1; }
         echo rest smoke ok
 
   # gRPC health service (the grpcurl image is FROM scratch: its entrypoint is grpcurl).
@@ -71,7 +71,7 @@ services:
         condition: service_healthy
     command: ["-plaintext", "-d", '{"service": "motor_phm.v1.MotorPhm"}', "server:50051", "grpc.health.v1.Health/Check"]
 
-  # gRPC through server reflection (no proto file): the motor smoke-rest created.
+  # gRPC server reflection (no proto file needed): the service and its methods.
   smoke:
     image: fullstorydev/grpcurl:v1.9.1
     depends_on:
@@ -79,7 +79,7 @@ services:
         condition: service_completed_successfully
       smoke-grpc-health:
         condition: service_completed_successfully
-    command: ["-plaintext", "-d", '{"motor_id": 1}', "server:50051", "motor_phm.v1.MotorPhm/GetMotor"]
+    command: ["-plaintext", "server:50051", "describe", "motor_phm.v1.MotorPhm"]
 
 volumes:
   phm-data:

@@ -1,8 +1,9 @@
 //! The `FROM scratch` image (docker/Dockerfile.scratch) in a real Docker engine: build it from
 //! the prebuilt static binary (`MOTOR_PHM_STATIC_BIN`), run it on the host network (REST and
 //! gRPC on 127.0.0.1 only) with a named volume, wait for its HEALTHCHECK (`motor-phm
-//! healthcheck`), run the paper's Sect. 3 round trip over REST and gRPC from the host, restart
-//! the container and find everything still there, then stop it with SIGTERM mid-job and check
+//! healthcheck`), take the admin token a first start prints, run the paper's Sect. 3 round
+//! trip over REST and gRPC from the host, restart the container and find everything (token
+//! included) still there, then stop it with SIGTERM mid-job and check
 //! the graceful drain: exit code 0, the drain in the log, the interrupted fit re-run once at
 //! the next start. Skipped (with the reason printed) without an engine or the binary, unless
 //! `MOTOR_PHM_REQUIRE_DOCKER=1` (see tests/docker_common).
@@ -39,12 +40,54 @@ async fn wait_job(http: &reqwest::Client, s: &Server, job_id: i64, timeout: Dura
     }
 }
 
-async fn grpc(s: &Server) -> pb::motor_phm_client::MotorPhmClient<tonic::transport::Channel> {
-    pb::motor_phm_client::MotorPhmClient::connect(s.grpc_url())
+/// Adds `authorization: Bearer <token>` to every gRPC call.
+#[derive(Clone)]
+struct Bearer(tonic::metadata::MetadataValue<tonic::metadata::Ascii>);
+
+impl tonic::service::Interceptor for Bearer {
+    fn call(&mut self, mut r: tonic::Request<()>) -> Result<tonic::Request<()>, tonic::Status> {
+        r.metadata_mut().insert("authorization", self.0.clone());
+        Ok(r)
+    }
+}
+
+type Client = pb::motor_phm_client::MotorPhmClient<
+    tonic::service::interceptor::InterceptedService<tonic::transport::Channel, Bearer>,
+>;
+
+async fn grpc(s: &Server, token: &str) -> Client {
+    let channel = tonic::transport::Endpoint::from_shared(s.grpc_url())
+        .unwrap()
+        .connect()
         .await
-        .expect("gRPC connects")
+        .expect("gRPC connects");
+    let bearer = Bearer(format!("Bearer {token}").parse().unwrap());
+    pb::motor_phm_client::MotorPhmClient::with_interceptor(channel, bearer)
         .max_decoding_message_size(64 << 20)
         .max_encoding_message_size(64 << 20)
+}
+
+/// A REST client that sends the bearer token.
+fn rest(token: &str) -> reqwest::Client {
+    let mut headers = reqwest::header::HeaderMap::new();
+    headers.insert(
+        reqwest::header::AUTHORIZATION,
+        format!("Bearer {token}").parse().unwrap(),
+    );
+    reqwest::Client::builder()
+        .default_headers(headers)
+        .build()
+        .unwrap()
+}
+
+fn first_admin_token(logs: &str) -> String {
+    let mut lines = logs.lines();
+    lines
+        .find(|l| l.starts_with("First start: created admin token"))
+        .and_then(|_| lines.next())
+        .map(|t| t.trim().to_owned())
+        .filter(|t| t.starts_with("mphm_"))
+        .unwrap_or_else(|| panic!("no first admin token in the logs:\n{logs}"))
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -68,7 +111,15 @@ async fn scratch_image_round_trip_survives_restart_and_drains_on_sigterm() {
         "{logs}"
     );
 
-    let http = reqwest::Client::new();
+    // A first start creates the admin token and prints it once (the line after this one).
+    let token = first_admin_token(&logs);
+    let (st, denied) = send(reqwest::Client::new().get(s.http("/v1/motors"))).await;
+    assert_eq!(
+        (st, denied["error"]["kind"].as_str()),
+        (401, Some("unauthenticated")),
+        "{denied}"
+    );
+    let http = rest(&token);
     let cycles = case3_cycles(110);
 
     // Sect. 3 round trip. The motor document over REST...
@@ -89,7 +140,7 @@ async fn scratch_image_round_trip_survives_restart_and_drains_on_sigterm() {
     )
     .await;
     assert_eq!((st, batch["created"].as_u64()), (201, Some(55)), "{batch}");
-    let mut c = grpc(&s).await;
+    let mut c = grpc(&s, &token).await;
     let msgs: Vec<_> = cycles[55..]
         .iter()
         .map(|(k, d)| upload_msg(m, *k, d))
@@ -171,11 +222,16 @@ async fn scratch_image_round_trip_survives_restart_and_drains_on_sigterm() {
             .enumerate()
             .all(|(i, e)| e["cycle"].as_u64() == Some(i as u64))
     );
+    assert_eq!(
+        s.logs().matches("First start: created admin token").count(),
+        1,
+        "the token survived in the volume: no new one on restart"
+    );
     let (_, job_after) = send(http.get(s.http(&format!("/v1/jobs/{job_id}")))).await;
     assert_eq!(job_after, job_before, "the job and its result survived");
     let (_, rul_after) = send(http.get(s.http(&format!("/v1/motors/{m}/rul")))).await;
     assert_eq!(rul_after, rul, "the RUL survived");
-    let mut c = grpc(&s).await;
+    let mut c = grpc(&s, &token).await;
     let again = c
         .get_motor(pb::GetMotorRequest { motor_id: m })
         .await
