@@ -35,7 +35,8 @@ COPY --from=build --chown=65532:65532 /data-dir /data
 ENV HTTP_ADDR=0.0.0.0:8080 \
     GRPC_ADDR=0.0.0.0:50051 \
     DATABASE_URL=sqlite:///data/motor-phm.db \
-    RUST_LOG=motor_phm=info,tower_http=info
+    RUST_LOG=motor_phm=info,tower_http=info \
+    NO_COLOR=1
 VOLUME ["/data"]
 WORKDIR /data
 EXPOSE 8080 50051
