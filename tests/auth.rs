@@ -586,6 +586,12 @@ fn serve_binary(db: &Path) -> Served {
         .spawn()
         .unwrap();
     let out = child.stdout.take().unwrap();
+    // From here on the child is killed and reaped by Served's Drop, whatever happens.
+    let mut served = Served {
+        child,
+        lines: Vec::new(),
+        http: String::new(),
+    };
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         for line in BufReader::new(out).lines() {
@@ -595,7 +601,6 @@ fn serve_binary(db: &Path) -> Served {
         }
     });
     let start = Instant::now();
-    let mut lines = Vec::new();
     loop {
         let line = rx
             .recv_timeout(Duration::from_secs(30).saturating_sub(start.elapsed()))
@@ -604,13 +609,10 @@ fn serve_binary(db: &Path) -> Served {
             .split_whitespace()
             .find_map(|w| w.strip_prefix("http_addr="))
             .map(str::to_owned);
-        lines.push(line);
+        served.lines.push(line);
         if let Some(a) = addr {
-            return Served {
-                child,
-                lines,
-                http: format!("http://{a}"),
-            };
+            served.http = format!("http://{a}");
+            return served;
         }
     }
 }
