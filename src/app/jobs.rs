@@ -280,7 +280,18 @@ impl App {
             .unwrap_or_else(|p| p.into_inner())
             .insert(job_id, cancel.clone());
         self.jobs().notify_change(job_id);
+        let started = std::time::Instant::now();
         let outcome = self.execute(&job, cancel.clone()).await;
+        let status = match &outcome {
+            Ok(PrognosisOutcome::Done { .. }) => "succeeded",
+            Ok(PrognosisOutcome::Stopped) if cancel.load(Ordering::Relaxed) => "cancelled",
+            Ok(PrognosisOutcome::Stopped) => "requeued",
+            Err(_) => "failed",
+        };
+        self.metrics()
+            .job_seconds
+            .with_label_values(&[status])
+            .observe(started.elapsed().as_secs_f64());
         self.jobs()
             .cancel_flags
             .lock()

@@ -5,12 +5,15 @@
 //! CPU work (the EKF on upload, prognosis fits) runs off the async runtime on blocking
 //! threads; long fits are durable jobs (see [`jobs`]).
 
+pub mod charts;
 pub mod error;
 pub mod jobs;
 pub mod motors;
 pub mod numerics;
+pub mod overview;
 pub mod planning;
 pub mod rul;
+pub mod telemetry;
 pub mod uploads;
 
 pub use error::{AppError, ErrorKind};
@@ -108,6 +111,8 @@ struct Inner {
     /// the insert and the live-filter step must see each other), motors run in parallel.
     upload_locks: Mutex<HashMap<i64, Arc<tokio::sync::Mutex<()>>>>,
     jobs: JobRunner,
+    /// Prometheus metrics of this app (`GET /metrics`).
+    metrics: telemetry::Metrics,
 }
 
 impl App {
@@ -121,6 +126,7 @@ impl App {
                 motors: RwLock::new(HashMap::new()),
                 upload_locks: Mutex::new(HashMap::new()),
                 jobs,
+                metrics: telemetry::Metrics::new(),
             }),
         }
     }
@@ -152,6 +158,11 @@ impl App {
     /// The configuration.
     pub fn config(&self) -> &AppConfig {
         &self.inner.config
+    }
+
+    /// The metrics.
+    pub fn metrics(&self) -> &telemetry::Metrics {
+        &self.inner.metrics
     }
 
     pub(crate) fn jobs(&self) -> &JobRunner {

@@ -361,3 +361,18 @@ pub fn what_if(
     let result = prognosis::what_if(spec, &posterior, &req, &opts)?;
     serde_json::to_value(&result).map_err(AppError::internal)
 }
+
+/// Posterior samples (at most `samples`) of a motor's persisted live particle filter, e.g.
+/// for the fitted health bands of its charts.
+///
+/// # Errors
+/// [`AppError::Internal`] for a corrupt state; [`AppError::Infeasible`] for a filter that has
+/// not stepped yet.
+pub fn live_posterior(state: &str, samples: usize) -> Result<HealthPosterior, AppError> {
+    let live = serde_json::from_str::<LiveState>(state)
+        .map_err(|e| AppError::internal(format!("live filter state: {e}")))?;
+    Ok(live
+        .filter
+        .posterior(samples.max(1))
+        .map_err(PrognosisError::from)?)
+}

@@ -93,7 +93,17 @@ impl App {
         // Run to completion even if the client goes away mid-request: a stored cycle always
         // gets its live-filter step.
         let app = self.clone();
-        tokio::spawn(async move { app.upload_cycles_inner(motor_id, inputs, prefix).await }).await?
+        let started = std::time::Instant::now();
+        let out =
+            tokio::spawn(async move { app.upload_cycles_inner(motor_id, inputs, prefix).await })
+                .await?;
+        let m = self.metrics();
+        m.upload_seconds.observe(started.elapsed().as_secs_f64());
+        if let Ok(o) = &out {
+            m.cycles_ingested
+                .inc_by(o.cycles.iter().filter(|c| c.created).count() as u64);
+        }
+        out
     }
 
     async fn upload_cycles_inner(
@@ -148,13 +158,17 @@ impl App {
         // prior read; an identical re-upload wastes one EKF run (≈ 0.1 ms) and returns the
         // stored estimate.
         let spec = entry.clone();
+        let timer = self.metrics().estimate_seconds.clone();
         let (inputs, estimates) = tokio::task::spawn_blocking(move || {
             let estimates: Result<Vec<CycleEstimate>, AppError> = inputs
                 .iter()
                 .enumerate()
                 .map(|(i, c)| {
-                    numerics::estimate_cycle(&spec.spec, &c.data)
-                        .map_err(|e| prefixed(prefix, i, e))
+                    let t = std::time::Instant::now();
+                    let e = numerics::estimate_cycle(&spec.spec, &c.data)
+                        .map_err(|e| prefixed(prefix, i, e));
+                    timer.observe(t.elapsed().as_secs_f64());
+                    e
                 })
                 .collect();
             (inputs, estimates)

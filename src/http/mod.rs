@@ -4,6 +4,7 @@
 //! Handlers are thin: parse (errors in the service format, see [`extract`]), call one `App`
 //! method, render. Errors map to statuses through the `ErrorKind` only ([`error`]).
 
+pub mod dashboard;
 pub mod error;
 pub mod extract;
 pub mod handlers;
@@ -31,6 +32,7 @@ use utoipa_swagger_ui::SwaggerUi;
         handlers::upload_cycles, handlers::list_estimates,
         handlers::start_prognosis, handlers::list_jobs, handlers::get_job, handlers::cancel_job,
         handlers::get_rul, handlers::list_rul, handlers::what_if,
+        dashboard::motor_plot,
     ),
     components(schemas(error::ErrorBody, error::ErrorDetail)),
     tags((name = "motors"), (name = "fleets"), (name = "cycles"), (name = "prognosis"), (name = "rul"), (name = "health"))
@@ -76,6 +78,7 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("get", "/v1/motors/{motor_id}/rul"),
     ("get", "/v1/rul"),
     ("post", "/v1/motors/{motor_id}/what-if"),
+    ("get", "/v1/motors/{motor_id}/plots/{file}"),
 ];
 
 async fn not_found() -> error::HttpError {
@@ -108,6 +111,14 @@ pub fn router(app: App, limits: &HttpLimits) -> Router {
         .route("/v1/motors/{motor_id}/rul", get(h::get_rul))
         .route("/v1/rul", get(h::list_rul))
         .route("/v1/motors/{motor_id}/what-if", post(h::what_if))
+        .route(
+            "/v1/motors/{motor_id}/plots/{file}",
+            get(dashboard::motor_plot),
+        )
+        // What people look at (not part of the JSON API): pages and metrics.
+        .route("/", get(dashboard::index))
+        .route("/motors/{motor_id}", get(dashboard::motor_page))
+        .route("/metrics", get(dashboard::metrics))
         .method_not_allowed_fallback(|| async {
             error::HttpError(AppError::invalid(
                 "method",

@@ -7,6 +7,7 @@
 //! the safety net.
 
 mod blob;
+pub mod overview;
 
 pub use blob::{decode_f64s, encode_f64s};
 

@@ -1,0 +1,222 @@
+//! The charts of one motor (`GET /v1/motors/{id}/plots/{name}.svg`): gathers the stored data
+//! (estimates, the last cycle's samples, the latest prognosis and its posterior, the RUL
+//! history) and draws it with [`crate::plots`] on a blocking thread.
+
+use super::overview::MotorOverview;
+use super::{App, AppError, numerics};
+use crate::core::degradation::HealthPosterior;
+use crate::core::estimate::estimate_cycle_trace;
+use crate::core::prognosis::{PrognosisReport, health_bands, system_eol_samples};
+use crate::plots::{self, PlotError, PlotKind, RulHistoryPoint};
+
+/// Posterior samples used for the health bands and the EOL histogram of a chart: enough for
+/// smooth 95 % quantiles, cheap enough to draw on request.
+const CHART_SAMPLES: usize = 1000;
+
+/// One entry of a motor's RUL history.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RulHistoryEntry {
+    /// `job` or `live`.
+    pub source: String,
+    /// The job, for job results.
+    pub job_id: Option<i64>,
+    /// Cycle the prediction was made at.
+    pub cycle: u32,
+    /// Predicted system RUL.
+    pub rul: crate::core::prognosis::CycleInterval,
+    /// When it was computed (RFC 3339).
+    pub at: String,
+}
+
+impl From<PlotError> for AppError {
+    fn from(e: PlotError) -> Self {
+        match e {
+            PlotError::NoData(why) => AppError::infeasible(format!("nothing to plot: {why}")),
+            PlotError::Drawing(why) => AppError::internal(why),
+        }
+    }
+}
+
+impl App {
+    /// The motor's RUL history: every succeeded prognosis job, then the live result if it is
+    /// newer, ascending by cycle.
+    ///
+    /// # Errors
+    /// [`AppError::NotFound`]; database errors.
+    pub async fn rul_history(&self, motor_id: i64) -> Result<Vec<RulHistoryEntry>, AppError> {
+        let overview = self.motor_overview(motor_id).await?;
+        let mut out = Vec::new();
+        for job in self.store().succeeded_jobs(motor_id, 10_000).await? {
+            let Some(result) = job.result else { continue };
+            match serde_json::from_value::<PrognosisReport>(result) {
+                Ok(r) => out.push(RulHistoryEntry {
+                    source: "job".into(),
+                    job_id: Some(job.job_id),
+                    cycle: r.current_cycle,
+                    rul: r.system.rul,
+                    at: job.finished_at.unwrap_or(job.created_at),
+                }),
+                Err(e) => tracing::error!(job_id = job.job_id, error = %e, "unreadable job result"),
+            }
+        }
+        if let Some(p) = overview.prognosis.as_ref().filter(|p| p.source == "live") {
+            out.push(RulHistoryEntry {
+                source: "live".into(),
+                job_id: None,
+                cycle: p.computed_at_cycle,
+                rul: p.report.system.rul,
+                at: p.updated_at.clone(),
+            });
+        }
+        out.sort_by_key(|e| (e.cycle, e.at.clone()));
+        Ok(out)
+    }
+
+    /// The posterior behind the motor's latest prognosis (the job's stored samples, or the
+    /// live filter's cloud), at most [`CHART_SAMPLES`] samples.
+    async fn latest_posterior(
+        &self,
+        overview: &MotorOverview,
+    ) -> Result<Option<HealthPosterior>, AppError> {
+        let Some(p) = &overview.prognosis else {
+            return Ok(None);
+        };
+        if let Some(job_id) = p.job_id.filter(|_| p.source == "job") {
+            let Some(v) = self.store().get_posterior(job_id).await? else {
+                return Ok(None);
+            };
+            let mut post: HealthPosterior = serde_json::from_value(v)
+                .map_err(|e| AppError::internal(format!("posterior of job {job_id}: {e}")))?;
+            if post.samples.len() > CHART_SAMPLES {
+                let n = post.samples.len();
+                post.samples = (0..CHART_SAMPLES)
+                    .map(|i| post.samples[i * n / CHART_SAMPLES].clone())
+                    .collect();
+            }
+            return Ok(Some(post));
+        }
+        match self.store().get_live(overview.motor_id).await? {
+            Some((_, state)) => tokio::task::spawn_blocking(move || {
+                numerics::live_posterior(&state, CHART_SAMPLES).map(Some)
+            })
+            .await?,
+            None => Ok(None),
+        }
+    }
+
+    /// One chart of a motor as an SVG document.
+    ///
+    /// # Errors
+    /// [`AppError::NotFound`] for an unknown motor; [`AppError::Infeasible`] when there is
+    /// nothing to draw yet (no cycles, no prognosis, not an SKPF fit, no characteristic for
+    /// this motor).
+    pub async fn motor_plot(&self, motor_id: i64, kind: PlotKind) -> Result<String, AppError> {
+        let entry = self.motor_entry(motor_id).await?;
+        let overview = self.motor_overview(motor_id).await?;
+        let name = format!("{} (motor {motor_id})", entry.row.name);
+        let report = overview.prognosis.as_ref().map(|p| p.report.clone());
+        let spec = entry.spec.clone();
+        match kind {
+            PlotKind::EkfTrace => {
+                let (cycle, data) = self
+                    .store()
+                    .cycle_data(motor_id, None)
+                    .await?
+                    .ok_or_else(|| AppError::infeasible("nothing to plot: no cycles yet"))?;
+                tokio::task::spawn_blocking(move || {
+                    let trace = estimate_cycle_trace(&spec, &data)
+                        .map_err(|e| AppError::internal(format!("trace of cycle {cycle}: {e}")))?;
+                    Ok(plots::ekf_trace(
+                        &format!("EKF within cycle {cycle} — {name}"),
+                        &trace,
+                        None,
+                    )?)
+                })
+                .await?
+            }
+            PlotKind::Health | PlotKind::Performance => {
+                let estimates = self.all_estimates(motor_id, None).await?;
+                let posterior = self.latest_posterior(&overview).await?;
+                tokio::task::spawn_blocking(move || {
+                    let r = report.as_deref();
+                    if kind == PlotKind::Health {
+                        let bands = match (&posterior, r) {
+                            (Some(post), Some(r)) => {
+                                let end = r
+                                    .performance_band
+                                    .points
+                                    .last()
+                                    .map_or(r.current_cycle + 1, |p| p.cycle);
+                                let start = post.fit_start.min(end);
+                                let step = ((end - start) / 120).max(1) as usize;
+                                let cycles: Vec<u32> = (start..=end).step_by(step).collect();
+                                health_bands(post, &cycles, CHART_SAMPLES, r.interval)
+                            }
+                            _ => Vec::new(),
+                        };
+                        Ok(plots::health(
+                            &format!("Health parameters — {name}"),
+                            &estimates,
+                            &bands,
+                            r,
+                        )?)
+                    } else {
+                        let eols = match (&posterior, r) {
+                            (Some(post), Some(r)) => {
+                                system_eol_samples(&spec, post, r.current_cycle, 5000).ok()
+                            }
+                            _ => None,
+                        };
+                        Ok(plots::performance(
+                            &format!("System performance — {name}"),
+                            &estimates,
+                            r,
+                            eols.as_deref(),
+                            None,
+                        )?)
+                    }
+                })
+                .await?
+            }
+            PlotKind::Rul => {
+                let r = report
+                    .ok_or_else(|| AppError::infeasible("nothing to plot: no prognosis yet"))?;
+                Ok(plots::rul(
+                    &format!("RUL at cycle {} — {name}", r.current_cycle),
+                    &r,
+                    &[],
+                )?)
+            }
+            PlotKind::RulHistory => {
+                let history: Vec<RulHistoryPoint> = self
+                    .rul_history(motor_id)
+                    .await?
+                    .into_iter()
+                    .map(|e| RulHistoryPoint {
+                        cycle: e.cycle,
+                        rul: e.rul,
+                    })
+                    .collect();
+                Ok(plots::rul_history(
+                    &format!("Predicted system RUL — {name}"),
+                    &history,
+                    None,
+                    0.2,
+                )?)
+            }
+            PlotKind::Decision => {
+                let points = report
+                    .as_ref()
+                    .and_then(|r| r.fit.decision.clone())
+                    .unwrap_or_default();
+                Ok(plots::decision(
+                    &format!("SKPF decision function — {name}"),
+                    &points,
+                )?)
+            }
+            PlotKind::Characteristic => Err(AppError::infeasible(
+                "nothing to plot: the torque-speed characteristic applies to torque_at_speed motors (reaction wheels)",
+            )),
+        }
+    }
+}
