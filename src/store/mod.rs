@@ -8,6 +8,9 @@
 
 mod blob;
 pub mod overview;
+mod tokens;
+
+pub use tokens::TokenRow;
 
 pub use blob::{decode_f64s, encode_f64s};
 
