@@ -20,6 +20,16 @@ use tokio::net::TcpListener;
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
+/// Format of the server's log lines.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LogFormat {
+    /// Human-readable lines; ANSI colours only when stdout is a terminal.
+    #[default]
+    Text,
+    /// One JSON object per line (for log shippers).
+    Json,
+}
+
 /// `motor-phm serve` options. Every flag has an environment variable.
 #[derive(clap::Args, Clone, Debug)]
 pub struct ServeArgs {
@@ -60,6 +70,9 @@ pub struct ServeArgs {
     /// Refused unless both listeners are on loopback; prints a warning. For demos and tests.
     #[arg(long, env = "INSECURE_NO_AUTH")]
     pub insecure_no_auth: bool,
+    /// Log lines as `text` (ANSI colours only on a terminal) or `json` (one object per line).
+    #[arg(long, env = "LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
     /// Sustained requests per second allowed to one token (0: no limit); over it: 429 with
     /// Retry-After (gRPC RESOURCE_EXHAUSTED with RetryInfo).
     #[arg(long, env = "RATE_LIMIT_PER_SECOND", default_value_t = 200)]
@@ -94,6 +107,7 @@ impl ServeArgs {
             request_timeout_secs: 120,
             shutdown_grace_secs: 10,
             insecure_no_auth: false,
+            log_format: LogFormat::Text,
             rate_limit_per_second: 200,
             rate_limit_burst: 400,
             cors_origins: Vec::new(),

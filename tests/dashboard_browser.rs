@@ -71,7 +71,11 @@ async fn screenshot(url: String, path: &Path, size: &str) {
     )
     .await;
     let len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
-    assert!(len > 10_000, "screenshot {} has {len} bytes", path.display());
+    assert!(
+        len > 10_000,
+        "screenshot {} has {len} bytes",
+        path.display()
+    );
 }
 
 /// Values of attribute `attr` of every element in `html` that has it, in document order.
@@ -135,7 +139,9 @@ async fn dashboard_lists_motors_in_risk_order_and_renders_every_chart() {
     let mut ids = Vec::new();
     for (i, (name, case, n, prognosis)) in seeds.iter().enumerate() {
         let id = h
-            .create_motor(json!({"name": name, "fleet": "rig", "labels": {"bay": format!("{i}<x>")}}))
+            .create_motor(
+                json!({"name": name, "fleet": "rig", "labels": {"bay": format!("{i}<x>")}}),
+            )
             .await;
         let cycles = cycles_of(*case, *n, 10 + i as u64);
         for chunk in cycles.chunks(100) {
@@ -176,7 +182,11 @@ async fn dashboard_lists_motors_in_risk_order_and_renders_every_chart() {
     }
     expected.sort();
     let expected: Vec<String> = expected.iter().map(|(_, id)| id.to_string()).collect();
-    assert_eq!(expected[0], ids[0].to_string(), "physics: the old case-3 motor is riskiest");
+    assert_eq!(
+        expected[0],
+        ids[0].to_string(),
+        "physics: the old case-3 motor is riskiest"
+    );
     assert_eq!(expected[4], ids[4].to_string());
 
     let dom = dump_dom(h.url("/")).await;
@@ -185,9 +195,15 @@ async fn dashboard_lists_motors_in_risk_order_and_renders_every_chart() {
     let statuses = attr_values(&dom, "data-status");
     assert_eq!(statuses[0], "due", "{statuses:?}");
     assert_eq!(statuses[4], "no_prognosis", "{statuses:?}");
-    assert!(statuses[1..4].iter().all(|s| s == "healthy"), "{statuses:?}");
+    assert!(
+        statuses[1..4].iter().all(|s| s == "healthy"),
+        "{statuses:?}"
+    );
     // User text is escaped: it shows as text and injects no element.
-    assert!(dom.contains("magnet &lt;b&gt;&amp;amp;&lt;/b&gt; \"x\""), "escaped name");
+    assert!(
+        dom.contains("magnet &lt;b&gt;&amp;amp;&lt;/b&gt; \"x\""),
+        "escaped name"
+    );
     assert!(!dom.contains("<b>&amp;</b>"));
     assert!(dom.contains("bay=0&lt;x&gt;"));
     assert!(dom.contains("<th scope=\"col\">"), "table headers");

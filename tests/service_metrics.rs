@@ -71,7 +71,10 @@ fn parse(text: &str) -> (BTreeMap<String, String>, Vec<Sample>) {
             assert!(valid_name(&name), "{line}");
             let family = ["_bucket", "_sum", "_count"]
                 .iter()
-                .find_map(|s| name.strip_suffix(s).filter(|f| types.get(*f).is_some_and(|t| t == "histogram")))
+                .find_map(|s| {
+                    name.strip_suffix(s)
+                        .filter(|f| types.get(*f).is_some_and(|t| t == "histogram"))
+                })
                 .unwrap_or(&name);
             assert!(types.contains_key(family), "sample before its TYPE: {line}");
             samples.push(Sample {
@@ -90,7 +93,9 @@ fn value(samples: &[Sample], name: &str, labels: &[(&str, &str)]) -> Option<f64>
         .find(|s| {
             s.name == name
                 && s.labels.len() == labels.len()
-                && labels.iter().all(|(k, v)| s.labels.get(*k).map(String::as_str) == Some(*v))
+                && labels
+                    .iter()
+                    .all(|(k, v)| s.labels.get(*k).map(String::as_str) == Some(*v))
         })
         .map(|s| s.value)
 }
@@ -99,8 +104,12 @@ fn value(samples: &[Sample], name: &str, labels: &[(&str, &str)]) -> Option<f64>
 async fn metrics_scrape_parses_and_matches_the_api() {
     let dir = tempfile::tempdir().unwrap();
     let h = Harness::start(args_for(&dir.path().join("phm.db"))).await;
-    let with = h.create_motor(serde_json::json!({"name": "with prognosis"})).await;
-    let without = h.create_motor(serde_json::json!({"name": "no prognosis"})).await;
+    let with = h
+        .create_motor(serde_json::json!({"name": "with prognosis"}))
+        .await;
+    let without = h
+        .create_motor(serde_json::json!({"name": "no prognosis"}))
+        .await;
     let cycles = case3_cycles(30);
     // Three uploads for the first motor (one an identical re-upload), one for the second.
     assert_eq!(h.upload_csv(with, &cycles[..20]).await.0, 201);
@@ -162,11 +171,21 @@ async fn metrics_scrape_parses_and_matches_the_api() {
     let est_sum = value(&samples, "motor_phm_estimate_duration_seconds_sum", &[]).unwrap();
     assert!(est_sum > 0.0 && est_sum < 45.0, "{est_sum}");
     assert_eq!(
-        value(&samples, "motor_phm_job_duration_seconds_count", &[("status", "succeeded")]),
+        value(
+            &samples,
+            "motor_phm_job_duration_seconds_count",
+            &[("status", "succeeded")]
+        ),
         Some(1.0)
     );
-    assert_eq!(value(&samples, "motor_phm_jobs", &[("status", "succeeded")]), Some(1.0));
-    assert_eq!(value(&samples, "motor_phm_jobs", &[("status", "queued")]), Some(0.0));
+    assert_eq!(
+        value(&samples, "motor_phm_jobs", &[("status", "succeeded")]),
+        Some(1.0)
+    );
+    assert_eq!(
+        value(&samples, "motor_phm_jobs", &[("status", "queued")]),
+        Some(0.0)
+    );
     assert_eq!(value(&samples, "motor_phm_job_queue_depth", &[]), Some(0.0));
     assert_eq!(value(&samples, "motor_phm_motors", &[]), Some(2.0));
     // Histogram buckets are cumulative and end at +Inf with the count.
@@ -192,8 +211,14 @@ async fn metrics_scrape_parses_and_matches_the_api() {
         value(&samples, "motor_phm_motor_rul_lower_cycles", &m),
         Some(as_f(&rul["system_rul"]["lower"]))
     );
-    assert_eq!(value(&samples, "motor_phm_motor_last_cycle", &m), Some(29.0));
-    assert_eq!(value(&samples, "motor_phm_motor_prognosis_age_cycles", &m), Some(0.0));
+    assert_eq!(
+        value(&samples, "motor_phm_motor_last_cycle", &m),
+        Some(29.0)
+    );
+    assert_eq!(
+        value(&samples, "motor_phm_motor_prognosis_age_cycles", &m),
+        Some(0.0)
+    );
     let age = value(&samples, "motor_phm_motor_prognosis_age_seconds", &m).unwrap();
     assert!((0.0..300.0).contains(&age), "{age}");
     for c in rul["result"]["components"].as_array().unwrap() {
@@ -209,26 +234,52 @@ async fn metrics_scrape_parses_and_matches_the_api() {
         );
     }
     let status = |motor: &str, st: &str| {
-        value(&samples, "motor_phm_motor_status", &[("motor", motor), ("status", st)])
+        value(
+            &samples,
+            "motor_phm_motor_status",
+            &[("motor", motor), ("status", st)],
+        )
     };
     let healthy_or_due = status(&id, "healthy").or(status(&id, "due"));
     assert_eq!(healthy_or_due, Some(1.0));
     let other = without.to_string();
     assert_eq!(status(&other, "no_prognosis"), Some(1.0));
-    assert_eq!(value(&samples, "motor_phm_motor_last_cycle", &[("motor", &other)]), Some(4.0));
     assert_eq!(
-        value(&samples, "motor_phm_motor_rul_median_cycles", &[("motor", &other)]),
+        value(&samples, "motor_phm_motor_last_cycle", &[("motor", &other)]),
+        Some(4.0)
+    );
+    assert_eq!(
+        value(
+            &samples,
+            "motor_phm_motor_rul_median_cycles",
+            &[("motor", &other)]
+        ),
         None,
         "no RUL gauge without a prognosis"
     );
 
     // A retired motor leaves the per-motor gauges.
-    let (s, _) = h.post(&format!("/v1/motors/{without}/retire"), &serde_json::json!({})).await;
+    let (s, _) = h
+        .post(
+            &format!("/v1/motors/{without}/retire"),
+            &serde_json::json!({}),
+        )
+        .await;
     assert_eq!(s, 200);
-    let text = h.http.get(h.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    let text = h
+        .http
+        .get(h.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
     let (_, samples) = parse(&text);
     assert!(
-        !samples.iter().any(|s| s.labels.get("motor") == Some(&other)),
+        !samples
+            .iter()
+            .any(|s| s.labels.get("motor") == Some(&other)),
         "retired motor still scraped"
     );
     assert_eq!(value(&samples, "motor_phm_motors", &[]), Some(1.0));

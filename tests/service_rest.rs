@@ -176,7 +176,41 @@ async fn case3_over_rest_from_upload_to_maintenance_plan() {
         .collect();
     assert!(lowers[0] <= lowers[1], "{lowers:?}");
     let (_, all) = h.get("/v1/rul").await;
-    assert_eq!(all["items"].as_array().unwrap().len(), 2);
+    let rows = all["items"].as_array().unwrap();
+    assert_eq!(
+        rows.len(),
+        3,
+        "every motor, with or without a prognosis: {all}"
+    );
+    assert_eq!(rows[2]["status"], "no_prognosis", "{all}");
+    assert!(rows[2]["system_rul"].is_null(), "{all}");
+    let (_, full) = h.get("/v1/rul?view=full").await;
+    assert_eq!(
+        full["items"].as_array().unwrap().len(),
+        2,
+        "full: prognoses only"
+    );
+    assert!(full["items"][0]["result"]["system"].is_object(), "{full}");
+    // Keyset paging: one row per page, following `next`, gives the same order.
+    let mut paged = Vec::new();
+    let mut link = Some("/v1/rul?limit=1".to_owned());
+    while let Some(l) = link {
+        let (s, page) = h.get(&l).await;
+        assert_eq!(s, 200, "{page}");
+        assert!(page["items"].as_array().unwrap().len() <= 1);
+        paged.extend(
+            page["items"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|r| r["motor_id"].clone()),
+        );
+        link = page["next"].as_str().map(str::to_owned);
+    }
+    let ids_all: Vec<Value> = rows.iter().map(|r| r["motor_id"].clone()).collect();
+    assert_eq!(paged, ids_all);
+    let (s, b) = h.get("/v1/rul?after=nonsense").await;
+    assert_error(s, &b, 400, "invalid_input", Some("after"));
     let (_, by_label) = h.get("/v1/rul?label=role%3Dfront-right").await;
     let ids: Vec<i64> = by_label["items"]
         .as_array()

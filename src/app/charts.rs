@@ -96,10 +96,12 @@ impl App {
             return Ok(Some(post));
         }
         match self.store().get_live(overview.motor_id).await? {
-            Some((_, state)) => tokio::task::spawn_blocking(move || {
-                numerics::live_posterior(&state, CHART_SAMPLES).map(Some)
-            })
-            .await?,
+            Some((_, state)) => {
+                tokio::task::spawn_blocking(move || {
+                    numerics::live_posterior(&state, CHART_SAMPLES).map(Some)
+                })
+                .await?
+            }
             None => Ok(None),
         }
     }

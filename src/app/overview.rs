@@ -170,7 +170,10 @@ impl App {
     ///
     /// # Errors
     /// [`AppError::NotFound`] for an unknown fleet; database errors.
-    pub async fn fleet_overview(&self, filter: &MotorFilter) -> Result<Vec<MotorOverview>, AppError> {
+    pub async fn fleet_overview(
+        &self,
+        filter: &MotorFilter,
+    ) -> Result<Vec<MotorOverview>, AppError> {
         if let Some(f) = &filter.fleet_id {
             self.get_fleet(f).await?;
         }
@@ -180,7 +183,9 @@ impl App {
             match MotorOverview::of(row) {
                 Ok(m) => out.push(m),
                 // One unreadable row must not take the whole dashboard down.
-                Err(e) => tracing::error!(motor_id = id, error = %e, "skipping motor in the overview"),
+                Err(e) => {
+                    tracing::error!(motor_id = id, error = %e, "skipping motor in the overview")
+                }
             }
         }
         out.sort_by_key(MotorOverview::risk_key);

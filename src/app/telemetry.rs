@@ -56,7 +56,8 @@ impl Metrics {
             "Cycles stored since the process started (identical re-uploads not counted).",
         )
         .expect("valid metric");
-        r.register(Box::new(cycles_ingested.clone())).expect("unique metric");
+        r.register(Box::new(cycles_ingested.clone()))
+            .expect("unique metric");
         let upload_seconds = Histogram::with_opts(
             HistogramOpts::new(
                 "motor_phm_upload_duration_seconds",
@@ -65,7 +66,8 @@ impl Metrics {
             .buckets(prometheus::exponential_buckets(0.0005, 2.0, 14).expect("buckets")),
         )
         .expect("valid metric");
-        r.register(Box::new(upload_seconds.clone())).expect("unique metric");
+        r.register(Box::new(upload_seconds.clone()))
+            .expect("unique metric");
         let estimate_seconds = Histogram::with_opts(
             HistogramOpts::new(
                 "motor_phm_estimate_duration_seconds",
@@ -74,7 +76,8 @@ impl Metrics {
             .buckets(prometheus::exponential_buckets(0.00001, 2.0, 14).expect("buckets")),
         )
         .expect("valid metric");
-        r.register(Box::new(estimate_seconds.clone())).expect("unique metric");
+        r.register(Box::new(estimate_seconds.clone()))
+            .expect("unique metric");
         let job_seconds = HistogramVec::new(
             HistogramOpts::new(
                 "motor_phm_job_duration_seconds",
@@ -84,7 +87,8 @@ impl Metrics {
             &["status"],
         )
         .expect("valid metric");
-        r.register(Box::new(job_seconds.clone())).expect("unique metric");
+        r.register(Box::new(job_seconds.clone()))
+            .expect("unique metric");
         let motor_status = IntGaugeVec::new(
             Opts::new(
                 "motor_phm_motor_status",
@@ -93,12 +97,16 @@ impl Metrics {
             &["motor", "status"],
         )
         .expect("valid metric");
-        r.register(Box::new(motor_status.clone())).expect("unique metric");
+        r.register(Box::new(motor_status.clone()))
+            .expect("unique metric");
         let motors = IntGauge::new("motor_phm_motors", "Active (not retired) motors.")
             .expect("valid metric");
         r.register(Box::new(motors.clone())).expect("unique metric");
         let jobs = IntGaugeVec::new(
-            Opts::new("motor_phm_jobs", "Prognosis jobs in the database, by status."),
+            Opts::new(
+                "motor_phm_jobs",
+                "Prognosis jobs in the database, by status.",
+            ),
             &["status"],
         )
         .expect("valid metric");
@@ -108,7 +116,8 @@ impl Metrics {
             "Queued prognosis jobs waiting for a worker.",
         )
         .expect("valid metric");
-        r.register(Box::new(queue_depth.clone())).expect("unique metric");
+        r.register(Box::new(queue_depth.clone()))
+            .expect("unique metric");
         Self {
             motor_rul_median: gauge_vec(
                 &r,
@@ -193,7 +202,8 @@ impl App {
             g.reset();
         }
         m.motor_status.reset();
-        m.motors.set(i64::try_from(overview.len()).unwrap_or(i64::MAX));
+        m.motors
+            .set(i64::try_from(overview.len()).unwrap_or(i64::MAX));
         let bound = |v: Option<u32>| v.map_or(f64::INFINITY, f64::from);
         for o in &overview {
             let id = o.motor_id.to_string();
@@ -202,15 +212,23 @@ impl App {
                 .with_label_values(&[id, o.status.as_str()])
                 .set(1);
             if let Some(c) = o.last_cycle {
-                m.motor_last_cycle.with_label_values(&[id]).set(f64::from(c));
+                m.motor_last_cycle
+                    .with_label_values(&[id])
+                    .set(f64::from(c));
             }
             let Some(p) = &o.prognosis else {
                 continue;
             };
             let rul = p.system_rul();
-            m.motor_rul_median.with_label_values(&[id]).set(bound(rul.median));
-            m.motor_rul_lower.with_label_values(&[id]).set(bound(rul.lower));
-            m.motor_rul_upper.with_label_values(&[id]).set(bound(rul.upper));
+            m.motor_rul_median
+                .with_label_values(&[id])
+                .set(bound(rul.median));
+            m.motor_rul_lower
+                .with_label_values(&[id])
+                .set(bound(rul.lower));
+            m.motor_rul_upper
+                .with_label_values(&[id])
+                .set(bound(rul.upper));
             m.motor_age_cycles
                 .with_label_values(&[id])
                 .set(f64::from(p.age_cycles));

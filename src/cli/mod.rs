@@ -130,12 +130,18 @@ pub fn read_cycles(path: &std::path::Path) -> Result<Vec<(u32, CycleData)>> {
 }
 
 fn serve(args: crate::server::ServeArgs) -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "motor_phm=info,tower_http=info".into()),
-        )
-        .init();
+    use std::io::IsTerminal;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| "motor_phm=info,tower_http=info".into());
+    let builder = tracing_subscriber::fmt().with_env_filter(filter);
+    match args.log_format {
+        crate::server::LogFormat::Json => builder
+            .json()
+            .flatten_event(true)
+            .with_current_span(true)
+            .init(),
+        crate::server::LogFormat::Text => builder.with_ansi(std::io::stdout().is_terminal()).init(),
+    }
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()

@@ -67,6 +67,12 @@ pub const OPERATIONS: &[(&str, &str, Operation)] = &[
         "/v1/motors/{motor_id}/plots/{file}",
         Operation::GetRul,
     ),
+    (
+        "get",
+        "/v1/motors/{motor_id}/rul/history",
+        Operation::GetRul,
+    ),
+    ("get", "/v1/jobs/{job_id}/events", Operation::GetJob),
     // The dashboard pages and the metrics show what the RUL reads show.
     ("get", "/", Operation::ListRul),
     ("get", "/motors/{motor_id}", Operation::GetRul),

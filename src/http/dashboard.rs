@@ -154,10 +154,7 @@ fn status_badge(s: MotorStatus) -> String {
         MotorStatus::NoPrognosis => "no prognosis",
         other => other.as_str(),
     };
-    format!(
-        "<span class=\"status status-{}\">{text}</span>",
-        s.as_str()
-    )
+    format!("<span class=\"status status-{}\">{text}</span>", s.as_str())
 }
 
 fn labels_html(m: &MotorOverview) -> String {
@@ -215,13 +212,12 @@ fn fleet_row(rank: usize, m: &MotorOverview) -> String {
             .fleet
             .as_deref()
             .map_or_else(|| "<span class=\"muted\">—</span>".to_owned(), esc),
-        labels_s = esc(
-            &m.labels
-                .iter()
-                .map(|(k, v)| format!("{k}={v}"))
-                .collect::<Vec<_>>()
-                .join(",")
-        ),
+        labels_s = esc(&m
+            .labels
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect::<Vec<_>>()
+            .join(",")),
         labels = labels_html(m),
         last = m.last_cycle.map_or(-1, i64::from),
         last_html = m
@@ -259,7 +255,9 @@ async fn jobs_section(app: &App) -> Result<String, AppError> {
     let jobs = app.active_jobs().await?;
     let mut s = String::from("<h2 id=\"jobs\">Running jobs</h2>\n");
     if jobs.is_empty() {
-        s.push_str("<p class=\"muted\" id=\"no-jobs\">No prognosis job is queued or running.</p>\n");
+        s.push_str(
+            "<p class=\"muted\" id=\"no-jobs\">No prognosis job is queued or running.</p>\n",
+        );
         return Ok(s);
     }
     s.push_str(
@@ -294,11 +292,9 @@ pub async fn index(State(app): State<App>, RawQuery(raw): RawQuery) -> HttpResul
             "fleet" => filter.fleet_id = Some(v),
             "label" => selectors.push(v),
             other => {
-                return Err(AppError::invalid(
-                    other,
-                    "unknown parameter: use fleet or label",
-                )
-                .into());
+                return Err(
+                    AppError::invalid(other, "unknown parameter: use fleet or label").into(),
+                );
             }
         }
     }
@@ -340,7 +336,10 @@ pub async fn index(State(app): State<App>, RawQuery(raw): RawQuery) -> HttpResul
         "Prognosis age",
         "Status",
     ] {
-        let _ = write!(body, "<th scope=\"col\"><button type=\"button\">{h}</button></th>");
+        let _ = write!(
+            body,
+            "<th scope=\"col\"><button type=\"button\">{h}</button></th>"
+        );
     }
     body.push_str("</tr></thead><tbody>\n");
     for (rank, m) in motors.iter().enumerate() {
@@ -373,7 +372,8 @@ pub async fn motor_page(
         m.fleet.as_deref().map_or_else(|| "—".to_owned(), esc),
         labels_html(&m),
         m.cycles,
-        m.last_cycle.map_or_else(|| "—".to_owned(), |c| c.to_string()),
+        m.last_cycle
+            .map_or_else(|| "—".to_owned(), |c| c.to_string()),
     );
     let mut charts: Vec<PlotKind> = Vec::new();
     if m.cycles > 0 {
@@ -409,8 +409,10 @@ pub async fn motor_page(
                 body,
                 "<tr><th scope=\"row\">{sym} ({unit})</th><td class=\"num\">{:.5}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
                 c.current,
-                c.threshold.map_or_else(|| "—".to_owned(), |t| format!("{t:.5}")),
-                c.health_index.map_or_else(|| "—".to_owned(), |h| format!("{h:.3}")),
+                c.threshold
+                    .map_or_else(|| "—".to_owned(), |t| format!("{t:.5}")),
+                c.health_index
+                    .map_or_else(|| "—".to_owned(), |h| format!("{h:.3}")),
                 c.rul.map_or_else(|| "—".to_owned(), interval_text),
             );
         }
@@ -461,7 +463,9 @@ pub async fn motor_page(
         let alt = match k {
             PlotKind::EkfTrace => "EKF estimates within the last cycle with 95 % bands",
             PlotKind::Health => "Health parameters over cycles with the fitted median and interval",
-            PlotKind::Performance => "System performance over cycles with the predictive band, threshold and EOL distribution",
+            PlotKind::Performance => {
+                "System performance over cycles with the predictive band, threshold and EOL distribution"
+            }
             PlotKind::Rul => "System and component RUL with intervals and what-if replacements",
             PlotKind::RulHistory => "Predicted system RUL against the cycle it was made at",
             PlotKind::Decision => "SKPF decision function and threshold",
@@ -475,4 +479,187 @@ pub async fn motor_page(
         );
     }
     Ok(page(&format!("{} — motor-phm", m.name), &body))
+}
+
+/// One entry of a motor's RUL history.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct RulHistoryItem {
+    /// `job` or `live`.
+    pub source: String,
+    /// The job, for job results.
+    pub job_id: Option<i64>,
+    /// Cycle the prediction was made at.
+    pub cycle: u32,
+    /// System RUL `{median, lower, upper}` from `cycle` (`null`: beyond the search horizon).
+    #[schema(value_type = Object)]
+    pub system_rul: CycleInterval,
+    /// When it was computed (RFC 3339, UTC).
+    pub computed_at: String,
+}
+
+/// A motor's RUL history: every succeeded prognosis job and the current live result, with
+/// the cycle each was made at and its wall-clock time, ascending by cycle.
+#[utoipa::path(get, path = "/v1/motors/{motor_id}/rul/history", tag = "rul", params(("motor_id" = i64, Path, description = "Motor id")),
+    responses((status = 200, description = "`{\"items\": [RulHistoryItem]}`", body = Object), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
+pub async fn rul_history(
+    State(app): State<App>,
+    Path(id): Path<String>,
+) -> HttpResult<axum::Json<serde_json::Value>> {
+    let items: Vec<RulHistoryItem> = app
+        .rul_history(parse_id("motor_id", &id)?)
+        .await?
+        .into_iter()
+        .map(|e| RulHistoryItem {
+            source: e.source,
+            job_id: e.job_id,
+            cycle: e.cycle,
+            system_rul: e.rul,
+            computed_at: e.at,
+        })
+        .collect();
+    Ok(axum::Json(serde_json::json!({ "items": items })))
+}
+
+/// One row of the RUL summary (`GET /v1/rul`, default view).
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct RulSummaryRow {
+    /// Motor.
+    pub motor_id: i64,
+    /// Name.
+    pub name: String,
+    /// Fleet.
+    pub fleet: Option<String>,
+    /// The motor's labels.
+    #[schema(value_type = Object)]
+    pub labels: crate::store::Labels,
+    /// `failed`, `due`, `healthy` or `no_prognosis`.
+    pub status: String,
+    /// Last uploaded cycle.
+    pub last_cycle: Option<u32>,
+    /// `job` or `live` (absent without a prognosis).
+    pub source: Option<String>,
+    /// Cycle the prognosis was computed at.
+    pub computed_at_cycle: Option<u32>,
+    /// Cycles uploaded since.
+    pub age_cycles: Option<u32>,
+    /// Seconds since it was written.
+    pub age_seconds: Option<f64>,
+    /// System RUL `{median, lower, upper}` from `computed_at_cycle` (`null` bound: beyond the
+    /// horizon).
+    #[schema(value_type = Object)]
+    pub system_rul: Option<CycleInterval>,
+    /// The lower bound less the age: cycles left at the pessimistic end (`null`: beyond).
+    pub remaining_lower: Option<u32>,
+    /// The EOL search horizon (cycles after `computed_at_cycle`), given when a bound of the
+    /// RUL is beyond it.
+    pub horizon: Option<u32>,
+    /// Critical component.
+    pub critical_component: Option<String>,
+    /// Health index per component.
+    #[schema(value_type = Object)]
+    pub health_index: std::collections::BTreeMap<String, Option<f64>>,
+    /// Sort key of this row, the `after` cursor of the next page.
+    pub cursor: String,
+}
+
+fn cursor_of(m: &MotorOverview) -> String {
+    let (s, r, id) = m.risk_key();
+    format!("{}.{}.{}", s as u8, r, id)
+}
+
+fn parse_cursor(s: &str) -> Result<(u8, u64, i64), AppError> {
+    let bad = || {
+        AppError::invalid(
+            "after",
+            format!("{s:?} is not a cursor of this list: use a row's `cursor` or the `next` link"),
+        )
+    };
+    let mut it = s.split('.');
+    let a = it.next().and_then(|v| v.parse().ok()).ok_or_else(bad)?;
+    let b = it.next().and_then(|v| v.parse().ok()).ok_or_else(bad)?;
+    let c = it.next().and_then(|v| v.parse().ok()).ok_or_else(bad)?;
+    if it.next().is_some() {
+        return Err(bad());
+    }
+    Ok((a, b, c))
+}
+
+/// The summary view of the RUL list: every motor matching the filter, with or without a
+/// prognosis, riskiest first, keyset-paged by `after`; `next` is the link of the next page.
+///
+/// # Errors
+/// [`AppError::InvalidInput`] for a bad cursor or limit; [`AppError::NotFound`] for an
+/// unknown fleet.
+pub async fn rul_summary(
+    app: &App,
+    filter: &MotorFilter,
+    after: Option<&str>,
+    limit: u32,
+    path: &str,
+    query_without_after: &str,
+) -> Result<serde_json::Value, AppError> {
+    if !(1..=1000).contains(&limit) {
+        return Err(AppError::invalid(
+            "limit",
+            format!("must be in 1..=1000, got {limit}"),
+        ));
+    }
+    let after = after.map(parse_cursor).transpose()?;
+    let horizon = crate::core::prognosis::PrognosisOptions::default().horizon;
+    let all = app.fleet_overview(filter).await?;
+    let mut rows = Vec::new();
+    let mut more = false;
+    for m in all.iter().filter(|m| {
+        let (s, r, id) = m.risk_key();
+        after.is_none_or(|a| (s as u8, r, id) > a)
+    }) {
+        if rows.len() == limit as usize {
+            more = true;
+            break;
+        }
+        let p = m.prognosis.as_ref();
+        let rul = p.map(|p| p.system_rul());
+        rows.push(RulSummaryRow {
+            motor_id: m.motor_id,
+            name: m.name.clone(),
+            fleet: m.fleet.clone(),
+            labels: m.labels.clone(),
+            status: m.status.as_str().to_owned(),
+            last_cycle: m.last_cycle,
+            source: p.map(|p| p.source.clone()),
+            computed_at_cycle: p.map(|p| p.computed_at_cycle),
+            age_cycles: p.map(|p| p.age_cycles),
+            age_seconds: p.map(|p| p.age_seconds),
+            system_rul: rul,
+            remaining_lower: p.and_then(|p| p.remaining_lower()),
+            horizon: rul
+                .filter(|r| r.median.is_none() || r.lower.is_none() || r.upper.is_none())
+                .map(|_| horizon),
+            critical_component: p
+                .and_then(|p| p.report.critical_component)
+                .map(|c| c.as_str().to_owned()),
+            health_index: p
+                .map(|p| {
+                    p.health_index()
+                        .into_iter()
+                        .map(|(k, v)| (k.as_str().to_owned(), v))
+                        .collect()
+                })
+                .unwrap_or_default(),
+            cursor: cursor_of(m),
+        });
+    }
+    let next = if more {
+        rows.last().map(|r| {
+            let sep = if query_without_after.is_empty() {
+                ""
+            } else {
+                "&"
+            };
+            format!("{path}?{query_without_after}{sep}after={}", r.cursor)
+        })
+    } else {
+        None
+    };
+    Ok(serde_json::json!({"view": "summary", "items": rows, "next": next}))
 }

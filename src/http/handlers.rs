@@ -410,29 +410,74 @@ pub async fn get_rul(State(app): State<App>, Path(id): Path<String>) -> HttpResu
 async fn rul_list(app: &App, raw: Option<&str>, fleet: Option<String>) -> HttpResult<Json<Value>> {
     let q = Query::new(raw);
     q.only(&if fleet.is_some() {
-        vec!["label", "include_retired", "limit"]
+        vec!["label", "include_retired", "limit", "view", "after"]
     } else {
-        vec!["fleet", "label", "include_retired", "limit"]
+        vec![
+            "fleet",
+            "label",
+            "include_retired",
+            "limit",
+            "view",
+            "after",
+        ]
     })?;
+    let path = fleet
+        .as_deref()
+        .map_or_else(|| "/v1/rul".to_owned(), |f| format!("/v1/fleets/{f}/rul"));
     let filter = motor_filter(&q, fleet)?;
-    let items = app.list_rul(&filter, q.parse("limit", 100u32)?).await?;
-    Ok(Json(json!({"items": items})))
+    let limit = q.parse("limit", 100u32)?;
+    match q.get("view").unwrap_or("summary") {
+        "summary" => {
+            // The `next` link repeats the query (as the client encoded it) with a new cursor.
+            let rest: Vec<&str> = raw
+                .unwrap_or("")
+                .split('&')
+                .filter(|p| !p.is_empty() && !p.starts_with("after="))
+                .collect();
+            let body = super::dashboard::rul_summary(
+                app,
+                &filter,
+                q.get("after"),
+                limit,
+                &path,
+                &rest.join("&"),
+            )
+            .await?;
+            Ok(Json(body))
+        }
+        "full" => {
+            if q.get("after").is_some() {
+                return Err(
+                    AppError::invalid("after", "the full view is not paged: use limit").into(),
+                );
+            }
+            let items = app.list_rul(&filter, limit).await?;
+            Ok(Json(json!({"view": "full", "items": items})))
+        }
+        other => {
+            Err(AppError::invalid("view", format!("{other:?} is not one of summary, full")).into())
+        }
+    }
 }
 
-/// Latest prognoses of all motors, most urgent (lowest system RUL lower bound) first.
+/// Every motor (with or without a prognosis), riskiest first: the summary view (default; one
+/// row per motor with status, RUL interval, remaining life, horizon; keyset-paged with `after`
+/// and a `next` link), or `view=full`: the latest prognosis documents, lowest RUL lower bound first.
 #[utoipa::path(get, path = "/v1/rul", tag = "rul",
     params(("fleet" = Option<String>, Query, description = "Only this fleet"), ("label" = Option<String>, Query, description = "key=value; repeat to AND"),
-           ("include_retired" = Option<bool>, Query, description = "Default false"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100")),
-    responses((status = 200, description = "Ordered by system RUL lower bound", body = RulList), (status = 400, description = "Bad parameter", body = super::error::ErrorBody)))]
+           ("include_retired" = Option<bool>, Query, description = "Default false"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100"),
+           ("view" = Option<String>, Query, description = "summary (default) or full"), ("after" = Option<String>, Query, description = "Cursor (summary view): a row's `cursor`")),
+    responses((status = 200, description = "summary: `{view, items: [RulSummaryRow], next}`; full: `{view, items: [RulDoc]}`", body = Object), (status = 400, description = "Bad parameter", body = super::error::ErrorBody)))]
 pub async fn list_rul(State(app): State<App>, RawQuery(raw): RawQuery) -> HttpResult<Json<Value>> {
     rul_list(&app, raw.as_deref(), None).await
 }
 
-/// Latest prognoses of a fleet's motors, most urgent first.
+/// A fleet's motors, riskiest first (as `GET /v1/rul`).
 #[utoipa::path(get, path = "/v1/fleets/{fleet_id}/rul", tag = "rul",
     params(("fleet_id" = String, Path, description = "Fleet id"), ("label" = Option<String>, Query, description = "key=value; repeat to AND"),
-           ("include_retired" = Option<bool>, Query, description = "Default false"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100")),
-    responses((status = 200, description = "Ordered by system RUL lower bound", body = RulList), (status = 404, description = "Unknown fleet", body = super::error::ErrorBody)))]
+           ("include_retired" = Option<bool>, Query, description = "Default false"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100"),
+           ("view" = Option<String>, Query, description = "summary (default) or full"), ("after" = Option<String>, Query, description = "Cursor (summary view)")),
+    responses((status = 200, description = "As GET /v1/rul", body = Object), (status = 404, description = "Unknown fleet", body = super::error::ErrorBody)))]
 pub async fn fleet_rul(
     State(app): State<App>,
     Path(fleet_id): Path<String>,

@@ -5,10 +5,12 @@
 //! method, render. Errors map to statuses through the `ErrorKind` only ([`error`]).
 
 pub mod auth;
+pub mod caching;
 pub mod dashboard;
 pub mod error;
 pub mod extract;
 pub mod handlers;
+pub mod stream;
 pub mod views;
 
 use crate::app::auth::Authenticator;
@@ -35,7 +37,7 @@ use utoipa_swagger_ui::SwaggerUi;
         handlers::upload_cycles, handlers::list_estimates,
         handlers::start_prognosis, handlers::list_jobs, handlers::get_job, handlers::cancel_job,
         handlers::get_rul, handlers::list_rul, handlers::what_if,
-        dashboard::motor_plot,
+        dashboard::motor_plot, dashboard::rul_history, stream::job_events,
     ),
     components(schemas(error::ErrorBody, error::ErrorDetail)),
     tags((name = "motors"), (name = "fleets"), (name = "cycles"), (name = "prognosis"), (name = "rul"), (name = "health"))
@@ -82,6 +84,8 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("get", "/v1/rul"),
     ("post", "/v1/motors/{motor_id}/what-if"),
     ("get", "/v1/motors/{motor_id}/plots/{file}"),
+    ("get", "/v1/motors/{motor_id}/rul/history"),
+    ("get", "/v1/jobs/{job_id}/events"),
 ];
 
 async fn not_found() -> error::HttpError {
@@ -147,6 +151,11 @@ pub fn router(app: App, limits: &HttpLimits, security: RestSecurity) -> Router {
             "/v1/motors/{motor_id}/plots/{file}",
             get(dashboard::motor_plot),
         )
+        .route(
+            "/v1/motors/{motor_id}/rul/history",
+            get(dashboard::rul_history),
+        )
+        .route("/v1/jobs/{job_id}/events", get(stream::job_events))
         // What people look at (not part of the JSON API): pages and metrics.
         .route("/", get(dashboard::index))
         .route("/motors/{motor_id}", get(dashboard::motor_page))
@@ -167,6 +176,10 @@ pub fn router(app: App, limits: &HttpLimits, security: RestSecurity) -> Router {
     let mut r = Router::new()
         .merge(SwaggerUi::new("/swagger-ui").url("/v1/openapi.json", ApiDoc::openapi()))
         .merge(api)
+        .layer(axum::middleware::from_fn(caching::etag))
+        // gzip when the client accepts it; the default predicate leaves event streams, gRPC,
+        // raster images and bodies under 32 bytes alone.
+        .layer(tower_http::compression::CompressionLayer::new().gzip(true))
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
             limits.request_timeout,
@@ -180,5 +193,16 @@ pub fn router(app: App, limits: &HttpLimits, security: RestSecurity) -> Router {
         std::sync::Arc::new(security.browser),
         auth::browser_guard,
     ))
-    .layer(TraceLayer::new_for_http())
+    // One access-log line per request at INFO: method, path and version in the span; status
+    // and latency on the line.
+    .layer(
+        TraceLayer::new_for_http()
+            .make_span_with(tower_http::trace::DefaultMakeSpan::new().level(tracing::Level::INFO))
+            .on_request(())
+            .on_response(
+                tower_http::trace::DefaultOnResponse::new()
+                    .level(tracing::Level::INFO)
+                    .latency_unit(tower_http::LatencyUnit::Micros),
+            ),
+    )
 }

@@ -2,8 +2,8 @@
 //! prognosis in one query, job counts by status, and the active jobs.
 
 use super::{
-    Job, JobStatus, Labels, MotorFilter, Store, StoreError, cycle_u32, job_from_row,
-    labels_match, parse_json, parse_labels,
+    Job, JobStatus, Labels, MotorFilter, Store, StoreError, cycle_u32, job_from_row, labels_match,
+    parse_json, parse_labels,
 };
 use crate::core::estimate::CycleData;
 use serde_json::Value;
