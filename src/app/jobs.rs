@@ -295,7 +295,19 @@ impl App {
             .insert(job_id, cancel.clone());
         self.jobs().notify_change(job_id);
         let timed_out = Arc::new(AtomicBool::new(false));
+        let started = std::time::Instant::now();
         let outcome = self.execute(&job, cancel.clone(), timed_out.clone()).await;
+        let status = match &outcome {
+            Ok(PrognosisOutcome::Done { .. }) => "succeeded",
+            Ok(PrognosisOutcome::Stopped) if cancel.load(Ordering::Relaxed) => "cancelled",
+            Ok(PrognosisOutcome::Stopped) if timed_out.load(Ordering::Relaxed) => "failed",
+            Ok(PrognosisOutcome::Stopped) => "requeued",
+            Err(_) => "failed",
+        };
+        self.metrics()
+            .job_seconds
+            .with_label_values(&[status])
+            .observe(started.elapsed().as_secs_f64());
         self.jobs()
             .cancel_flags
             .lock()

@@ -7,6 +7,7 @@
 //! the safety net.
 
 mod blob;
+pub mod overview;
 mod tokens;
 
 pub use tokens::TokenRow;
