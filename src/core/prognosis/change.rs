@@ -57,6 +57,12 @@ pub struct TrendChange {
     /// The residual check of the refit from the change cycle.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub refit_check: Option<ResidualCheck>,
+    /// True when the prognosis uses the refit: only a refit that explains the recent cycles
+    /// better than the first fit (smaller |z|) replaces it. A fit whose misfit comes from the
+    /// fitting method itself (e.g. a small particle cloud lagging a smooth trend) is not made
+    /// worse by cutting its history.
+    #[serde(default)]
+    pub refit_used: bool,
 }
 
 /// Model-free noise scale of a series: MAD of the first differences / (0.6745 √2).

@@ -670,6 +670,7 @@ pub fn prognose_observations(
             initial_check: check.clone(),
             change_cycle: None,
             refit_check: None,
+            refit_used: false,
         };
         if check.misfit {
             let j = components
@@ -693,10 +694,28 @@ pub fn prognose_observations(
                     let refit_progress = |f: f64| progress(0.6 * f);
                     let (p2, f2) = fit_history(spec, &components, &recent, opts, &refit_progress)?;
                     let second = residual_check(&p2, &recent);
+                    tc.change_cycle = Some(tau);
+                    let better = second.as_ref().is_some_and(|c2| c2.z.abs() < check.z.abs());
+                    if !better {
+                        warning.push_str(&format!(
+                            "the trend changed at about cycle {tau}, but a refit from there                              explains the recent cycles no better (z = {}): the first fit is                              kept and its EOL is likely wrong (try another method or more                              samples)",
+                            second
+                                .as_ref()
+                                .map_or("n/a".to_owned(), |c2| format!("{:+.1}", c2.z))
+                        ));
+                        fit.warnings.push(warning);
+                        tc.refit_check = second;
+                        fit.trend_change = Some(tc);
+                        posterior.current_cycle = current;
+                        let report = report_from_posterior(spec, &posterior, opts, fit, &|f| {
+                            progress(0.6 + 0.4 * f)
+                        })?;
+                        return Ok(Prognosis { report, posterior });
+                    }
+                    tc.refit_used = true;
                     warning.push_str(&format!(
                         "the trend changed at about cycle {tau}: refitted from there"
                     ));
-                    tc.change_cycle = Some(tau);
                     posterior = p2;
                     let warnings = std::mem::take(&mut fit.warnings);
                     fit = f2;
