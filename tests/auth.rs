@@ -570,6 +570,8 @@ impl Drop for Served {
 }
 
 /// Starts `motor-phm serve` on port 0 and reads its stdout until it logs its addresses.
+// The child is waited for by `Served`'s Drop; on the panic path the test process ends anyway.
+#[allow(clippy::zombie_processes)]
 fn serve_binary(db: &Path) -> Served {
     let mut child = bin()
         .args([

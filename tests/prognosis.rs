@@ -143,6 +143,7 @@ fn what_if_truths_come_from_the_simulator() {
 /// - HI 0.160 / 0.078: (h0 − h(109)) / (h0 − threshold) with the true h(109).
 /// - what-if 527 / 682 (frozen), 404 / 430 (restart at 109): the true EOLs with the replaced
 ///   part new from 109 on, kept new or degrading again by its law.
+///
 /// The tolerances are the estimates' own uncertainty (the 95 % interval is ±4-5 cycles), not
 /// fitted to a run.
 fn check_case3(r: &PrognosisReport) {
