@@ -12,6 +12,7 @@
 //! - `token create --tenant T --role R | list | revoke ID [--database-url URL]` (see [`token`])
 
 pub mod demo;
+pub mod flights;
 pub mod healthcheck;
 pub mod prognose;
 pub mod token;
@@ -66,6 +67,12 @@ pub enum Command {
     /// The whole offline pipeline on the embedded default (the paper's Sect. 3 motor, case 3
     /// to cycle 109): simulate, estimate, fit, predict; prints the prognosis and the truth.
     Demo(demo::DemoArgs),
+    /// Run the hover pipeline (force KF, mixer, friction EKF, max thrust) on every flight of a
+    /// flights CSV; one JSON line per flight.
+    VehicleEstimate(flights::VehicleEstimateArgs),
+    /// Estimate every flight, detect each rotor's first prediction time, fit eq 23 by RPF and
+    /// predict rotor and vehicle EOL/RUL; one JSON document.
+    VehiclePrognose(flights::VehiclePrognoseArgs),
     /// Serve the REST (axum) and gRPC (tonic) APIs over a SQLite database.
     Serve(crate::server::ServeArgs),
     /// Create, list or revoke API tokens in the server's database.
@@ -102,6 +109,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Estimate { motor, cycles } => estimate(&motor, &cycles),
         Command::Prognose(args) => prognose::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::VehicleEstimate(args) => flights::run_estimate(&args),
+        Command::VehiclePrognose(args) => flights::run_prognose(&args),
         Command::Serve(args) => serve(args),
         Command::Token(args) => token::run(args),
         Command::Healthcheck(args) => healthcheck::run(&args),
@@ -124,9 +133,9 @@ pub fn read_motor(path: &std::path::Path) -> Result<MotorSpec> {
 /// # Errors
 /// I/O or [`csv::CsvError`] with the file name and line.
 pub fn read_cycles(path: &std::path::Path) -> Result<Vec<(u32, CycleData)>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    csv::parse_cycles_csv(&text).with_context(|| format!("invalid cycles CSV {}", path.display()))
+    let file = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+    csv::read_cycles_csv(std::io::BufReader::with_capacity(1 << 16, file))
+        .with_context(|| format!("invalid cycles CSV {}", path.display()))
 }
 
 fn serve(args: crate::server::ServeArgs) -> Result<()> {
@@ -156,6 +165,9 @@ fn simulate(
 ) -> Result<()> {
     let text = std::fs::read_to_string(scenario)
         .with_context(|| format!("reading {}", scenario.display()))?;
+    if serde_json::from_str::<serde_json::Value>(&text).is_ok_and(|v| v.get("vehicle").is_some()) {
+        return simulate_vehicle(&text, scenario, out, truth);
+    }
     let s = ScenarioSpec::from_json(&text)
         .with_context(|| format!("invalid scenario {}", scenario.display()))?;
     let m = &s.motor;
@@ -182,6 +194,25 @@ fn simulate(
     write_truth(truth, &text)
 }
 
+/// A vehicle scenario (a document with a `vehicle`): hover-flight logs as CSV, the truth per
+/// rotor and for the vehicle.
+fn simulate_vehicle(
+    text: &str,
+    scenario: &std::path::Path,
+    out: &std::path::Path,
+    truth: Option<&std::path::Path>,
+) -> Result<()> {
+    use crate::core::vehicle::{VehicleScenario, simulate_flight, vehicle_truth};
+    let s = VehicleScenario::from_json(text)
+        .with_context(|| format!("invalid vehicle scenario {}", scenario.display()))?;
+    let flights: Vec<_> = (0..s.flights).map(|t| simulate_flight(&s, t)).collect();
+    std::fs::write(out, flights::write_flights_csv(&flights))
+        .with_context(|| format!("writing {}", out.display()))?;
+    let t = vehicle_truth(&s, s.flights.saturating_mul(20).max(1000));
+    let text = serde_json::to_string_pretty(&serde_json::json!({"kind": "vehicle", "vehicle": t}))?;
+    write_truth(truth, &text)
+}
+
 /// Writes the truth document to `path`, or to stderr as one line.
 fn write_truth(path: Option<&std::path::Path>, text: &str) -> Result<()> {
     match path {
@@ -198,17 +229,31 @@ fn write_truth(path: Option<&std::path::Path>, text: &str) -> Result<()> {
 fn estimate(motor: &std::path::Path, cycles: &std::path::Path) -> Result<()> {
     let spec = read_motor(motor)?;
     let cycles = read_cycles(cycles)?;
+    /// One output line (keys in the order the JSON object always had: alphabetical).
+    #[derive(serde::Serialize)]
+    struct Line<'a> {
+        cycle: u32,
+        health: &'a std::collections::BTreeMap<
+            crate::core::physics::HealthParameter,
+            crate::core::estimate::MeanStd,
+        >,
+        integrator: crate::core::physics::Integrator,
+        performance: f64,
+    }
     let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mut out = std::io::BufWriter::with_capacity(1 << 16, stdout.lock());
     for (cycle, data) in &cycles {
         let e = estimate_cycle(&spec, data).with_context(|| format!("cycle {cycle}"))?;
-        let line = serde_json::json!({
-            "cycle": cycle,
-            "health": e.health,
-            "performance": e.performance,
-            "integrator": spec.integrator,
-        });
-        writeln!(out, "{line}")?;
+        serde_json::to_writer(
+            &mut out,
+            &Line {
+                cycle: *cycle,
+                health: &e.health,
+                integrator: spec.integrator,
+                performance: e.performance,
+            },
+        )?;
+        out.write_all(b"\n")?;
     }
     out.flush()?;
     Ok(())
