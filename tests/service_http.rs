@@ -171,6 +171,57 @@ async fn etag_gzip_events_history_and_plots() {
     assert_error(s, &b, 400, "invalid_input", Some("file"));
     let (s, b) = h.get(&format!("/v1/motors/{m}/plots/decision.svg")).await;
     assert_error(s, &b, 422, "infeasible", None);
+    let (s, b) = h
+        .get(&format!("/v1/motors/{m}/plots/characteristic.svg"))
+        .await;
+    assert_error(s, &b, 422, "infeasible", None);
+
+    // The characteristic applies to a torque_at_speed motor (the reaction wheel, Fig. 9a).
+    let rw_text = include_str!("../examples/reaction_wheel_motor.json");
+    let rw_doc: Value = serde_json::from_str(rw_text).unwrap();
+    let (s, b) = h.post("/v1/motors", &rw_doc).await;
+    assert_eq!(s, 201, "{b}");
+    let rw = b["motor_id"].as_i64().unwrap();
+    let spec = motor_phm::core::spec::MotorSpec::from_json(rw_text).unwrap();
+    let sim = motor_phm::core::physics::simulate::simulate_cycles(
+        &spec.model,
+        &std::collections::BTreeMap::new(),
+        &spec.cycle,
+        spec.integrator,
+        spec.measurement_noise_std,
+        2,
+        3,
+    );
+    let body: Vec<Value> = sim
+        .iter()
+        .map(|c| {
+            cycle_json(
+                c.cycle,
+                &motor_phm::core::estimate::CycleData::from_trajectory(&c.data),
+            )
+        })
+        .collect();
+    let (s, b) = h
+        .post(&format!("/v1/motors/{rw}/cycles"), &json!(body))
+        .await;
+    assert_eq!(s, 201, "{b}");
+    let r = h
+        .http
+        .get(h.url(&format!("/v1/motors/{rw}/plots/characteristic.svg")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let svg = r.text().await.unwrap();
+    roxmltree::Document::parse(&svg).unwrap();
+    for want in [
+        "output torque (N·m)",
+        "operating speed ω*",
+        "cycle 0 (model",
+        "cycle 2 (model",
+    ] {
+        assert!(svg.contains(want), "{want}");
+    }
     h.server.shutdown().await.unwrap();
 }
 

@@ -4,10 +4,12 @@
 
 use super::overview::MotorOverview;
 use super::{App, AppError, numerics};
+use crate::core::characteristic::torque_speed_characteristic;
 use crate::core::degradation::HealthPosterior;
 use crate::core::estimate::estimate_cycle_trace;
+use crate::core::physics::performance::PerformanceModel;
 use crate::core::prognosis::{PrognosisReport, health_bands, system_eol_samples};
-use crate::plots::{self, PlotError, PlotKind, RulHistoryPoint};
+use crate::plots::{self, PlotError, PlotKind, RulHistoryPoint, TorqueSpeedCurve};
 
 /// Posterior samples used for the health bands and the EOL histogram of a chart: enough for
 /// smooth 95 % quantiles, cheap enough to draw on request.
@@ -216,9 +218,50 @@ impl App {
                     &points,
                 )?)
             }
-            PlotKind::Characteristic => Err(AppError::infeasible(
-                "nothing to plot: the torque-speed characteristic applies to torque_at_speed motors (reaction wheels)",
-            )),
+            PlotKind::Characteristic => {
+                let PerformanceModel::TorqueAtSpeed { speed } = spec.performance else {
+                    return Err(AppError::infeasible(
+                        "nothing to plot: the torque-speed characteristic applies to torque_at_speed motors (reaction wheels)",
+                    ));
+                };
+                // Up to six cycles spread over the history, the last one included (Fig. 9a).
+                let estimates = self.all_estimates(motor_id, None).await?;
+                if estimates.is_empty() {
+                    return Err(AppError::infeasible("nothing to plot: no cycles yet"));
+                }
+                let n = estimates.len();
+                let mut picks: Vec<usize> = (0..6).map(|i| i * (n - 1) / 5).collect();
+                picks.dedup();
+                let mut chosen = Vec::new();
+                for i in picks {
+                    let (cycle, est) = &estimates[i];
+                    if let Some((_, data)) = self.store().cycle_data(motor_id, Some(*cycle)).await?
+                    {
+                        chosen.push((*cycle, est.clone(), data));
+                    }
+                }
+                let (_, threshold) = spec.initial_performance_and_threshold();
+                tokio::task::spawn_blocking(move || {
+                    let curves: Vec<TorqueSpeedCurve> = chosen
+                        .iter()
+                        .map(|(cycle, est, data)| TorqueSpeedCurve {
+                            label: format!("cycle {cycle} (model at its estimated health)"),
+                            points: torque_speed_characteristic(&spec, data, est)
+                                .model_continuous
+                                .iter()
+                                .map(|p| (p.speed, p.torque))
+                                .collect(),
+                        })
+                        .collect();
+                    Ok(plots::characteristic(
+                        &format!("Torque-speed characteristic — {name}"),
+                        &curves,
+                        Some(speed),
+                        Some(threshold),
+                    )?)
+                })
+                .await?
+            }
         }
     }
 }

@@ -378,6 +378,13 @@ pub async fn motor_page(
     let mut charts: Vec<PlotKind> = Vec::new();
     if m.cycles > 0 {
         charts.extend([PlotKind::EkfTrace, PlotKind::Health, PlotKind::Performance]);
+        let entry = app.motor_entry(motor_id).await?;
+        if matches!(
+            entry.spec.performance,
+            crate::core::physics::performance::PerformanceModel::TorqueAtSpeed { .. }
+        ) {
+            charts.push(PlotKind::Characteristic);
+        }
     }
     if let Some(p) = &m.prognosis {
         let r = &p.report;
