@@ -12,7 +12,7 @@ use crate::app::{App, AppConfig};
 use crate::grpc::{MotorPhmServer, MotorPhmService, pb};
 use crate::http::auth::BrowserPolicy;
 use crate::http::{HttpLimits, RestSecurity, router};
-use crate::store::Store;
+use crate::store::{Durability, Store};
 use anyhow::Context;
 use std::net::SocketAddr;
 use std::time::Duration;
@@ -35,6 +35,12 @@ pub struct ServeArgs {
     /// Database connections in the pool.
     #[arg(long, env = "DB_MAX_CONNECTIONS", default_value_t = 8)]
     pub db_max_connections: u32,
+    /// What an acknowledged write survives. `normal`: a crash or kill of the process (WAL,
+    /// synchronous=NORMAL; a power cut may lose the last commits). `full`: also a power cut
+    /// or kernel crash (synchronous=FULL, an fsync per commit; concurrent uploads share one
+    /// commit).
+    #[arg(long, env = "DURABILITY", value_enum, default_value_t = Durability::Normal)]
+    pub durability: Durability,
     /// Prognosis jobs running at once.
     #[arg(long, env = "MAX_CONCURRENT_JOBS", default_value_t = 2)]
     pub workers: usize,
@@ -65,9 +71,22 @@ pub struct ServeArgs {
     /// job fails with the reason instead of being re-queued.
     #[arg(long, env = "JOB_MAX_ATTEMPTS", default_value_t = 5)]
     pub job_max_attempts: u32,
-    /// Longest REST request (s).
+    /// Longest REST request (s); over it: 408 with a JSON body.
     #[arg(long, env = "REQUEST_TIMEOUT_SECS", default_value_t = 120)]
     pub request_timeout_secs: u64,
+    /// Longest wait for a REST request's body (s); a client that sends it slower gets 408.
+    #[arg(long, env = "BODY_READ_TIMEOUT_SECS", default_value_t = 30)]
+    pub body_read_timeout_secs: u64,
+    /// How long a REST connection may wait for a complete request header (s): covers idle
+    /// keep-alive connections and clients that drip header bytes (slowloris); then it is
+    /// closed. HTTP/2 connections are pinged at this interval and closed when a ping is not
+    /// answered within it.
+    #[arg(long, env = "HEADER_READ_TIMEOUT_SECS", default_value_t = 10)]
+    pub header_read_timeout_secs: u64,
+    /// Open REST connections at most; further connections wait in the listen backlog until
+    /// one closes.
+    #[arg(long, env = "MAX_CONNECTIONS", default_value_t = 512)]
+    pub max_connections: usize,
     /// How long shutdown waits for running jobs to stop (s).
     #[arg(long, env = "SHUTDOWN_GRACE_SECS", default_value_t = 10)]
     pub shutdown_grace_secs: u64,
@@ -101,6 +120,7 @@ impl ServeArgs {
             grpc_addr: SocketAddr::from(([127, 0, 0, 1], 0)),
             database_url: database_url.into(),
             db_max_connections: 8,
+            durability: Durability::Normal,
             workers: 2,
             queue_capacity: 64,
             body_limit: 16 * 1024 * 1024,
@@ -111,6 +131,9 @@ impl ServeArgs {
             job_timeout_secs: 600,
             job_max_attempts: 5,
             request_timeout_secs: 120,
+            body_read_timeout_secs: 30,
+            header_read_timeout_secs: 10,
+            max_connections: 512,
             shutdown_grace_secs: 10,
             insecure_no_auth: false,
             rate_limit_per_second: 200,
@@ -193,7 +216,7 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
             args.grpc_addr
         );
     }
-    let store = Store::open(&args.database_url, args.db_max_connections)
+    let store = Store::open_with(&args.database_url, args.db_max_connections, args.durability)
         .await
         .with_context(|| format!("opening the database {}", args.database_url))?;
     let config = AppConfig {
@@ -255,6 +278,11 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
     let limits = HttpLimits {
         body_limit: args.body_limit,
         request_timeout: Duration::from_secs(args.request_timeout_secs),
+        body_read_timeout: Duration::from_secs(args.body_read_timeout_secs.max(1)),
+    };
+    let conn_limits = ConnLimits {
+        header_read_timeout: Duration::from_secs(args.header_read_timeout_secs.max(1)),
+        max_connections: args.max_connections.max(1),
     };
     let rest = router(
         app.clone(),
@@ -311,6 +339,9 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
         let reporter = health_reporter.clone();
         let t_grpc = t.clone();
         let grpc = tonic::transport::Server::builder()
+            .layer(tower::util::MapResponseLayer::new(
+                crate::grpc::error::oversize_is_resource_exhausted,
+            ))
             .add_service(health_service)
             .add_service(reflection)
             .add_service(service)
@@ -323,8 +354,7 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
                         .await;
                 },
             );
-        let http =
-            axum::serve(http_listener, rest).with_graceful_shutdown(t.clone().cancelled_owned());
+        let http = serve_rest(http_listener, rest, conn_limits, t.clone());
         let result = tokio::try_join!(async { http.await.context("REST listener") }, async {
             grpc.await.context("gRPC listener")
         });
@@ -343,6 +373,74 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
         token,
         task,
     })
+}
+
+/// Connection limits of the REST listener.
+#[derive(Clone, Copy, Debug)]
+struct ConnLimits {
+    header_read_timeout: Duration,
+    max_connections: usize,
+}
+
+/// The REST accept loop: hyper's auto (HTTP/1.1 + h2c) connection builder with a timer, so
+/// the header-read timeout works (axum::serve sets none: idle and slowloris connections
+/// stayed open forever), a semaphore capping open connections, and graceful shutdown that
+/// stops accepting and lets in-flight requests finish.
+async fn serve_rest(
+    listener: TcpListener,
+    router: axum::Router,
+    limits: ConnLimits,
+    shutdown: CancellationToken,
+) -> std::io::Result<()> {
+    use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
+    use hyper_util::server::conn::auto::Builder;
+    use hyper_util::service::TowerToHyperService;
+    let mut builder = Builder::new(TokioExecutor::new());
+    builder
+        .http1()
+        .timer(TokioTimer::new())
+        .header_read_timeout(limits.header_read_timeout)
+        .keep_alive(true);
+    builder
+        .http2()
+        .timer(TokioTimer::new())
+        .keep_alive_interval(limits.header_read_timeout)
+        .keep_alive_timeout(limits.header_read_timeout);
+    let graceful = hyper_util::server::graceful::GracefulShutdown::new();
+    let permits = std::sync::Arc::new(tokio::sync::Semaphore::new(limits.max_connections));
+    loop {
+        let permit = tokio::select! {
+            () = shutdown.cancelled() => break,
+            p = permits.clone().acquire_owned() => p.expect("the semaphore is never closed"),
+        };
+        let (stream, peer) = tokio::select! {
+            () = shutdown.cancelled() => break,
+            r = listener.accept() => match r {
+                Ok(x) => x,
+                Err(e) => {
+                    // Out of file descriptors and the like: back off instead of spinning.
+                    tracing::warn!(error = %e, "accepting a REST connection failed");
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                    continue;
+                }
+            },
+        };
+        let _ = stream.set_nodelay(true);
+        let service = TowerToHyperService::new(router.clone());
+        let conn = builder
+            .serve_connection_with_upgrades(TokioIo::new(stream), service)
+            .into_owned();
+        let conn = graceful.watch(conn);
+        tokio::spawn(async move {
+            if let Err(e) = conn.await {
+                tracing::debug!(%peer, error = %e, "REST connection ended with an error");
+            }
+            drop(permit);
+        });
+    }
+    drop(listener);
+    graceful.shutdown().await;
+    Ok(())
 }
 
 /// Runs the server until SIGINT or SIGTERM, then shuts down gracefully.

@@ -139,7 +139,11 @@ fn trace_equals_the_cycle_estimate_at_the_estimate_time() {
     let d = &s.data[40];
     let trace = estimate_cycle_trace(&s.spec, d).unwrap();
     let e = estimate_cycle(&s.spec, d).unwrap();
-    assert_eq!(trace.speed.len(), d.speed.len(), "the whole cycle is traced");
+    assert_eq!(
+        trace.speed.len(),
+        d.speed.len(),
+        "the whole cycle is traced"
+    );
     let k = trace.estimate_index;
     assert_eq!(k, 300, "1.5 s at dt = 5 ms");
     for (j, p) in trace.parameters.iter().enumerate() {
@@ -187,7 +191,10 @@ fn health_chart() {
     let kt = &bands[0].points;
     assert!(kt.last().unwrap().median < kt[0].median);
     assert!(bands[1].points.last().unwrap().median > bands[1].points[0].median);
-    assert!(kt.iter().all(|p| p.lower <= p.median && p.median <= p.upper));
+    assert!(
+        kt.iter()
+            .all(|p| p.lower <= p.median && p.median <= p.upper)
+    );
     let title = "Health <of> \"M&1\"";
     let svg = Svg::parse(plots::health(title, &s.estimates, &bands, Some(r)).unwrap());
     svg.check(
@@ -213,9 +220,8 @@ fn performance_chart() {
     let r = &s.prognosis.report;
     let eols = system_eol_samples(&s.spec, &s.prognosis.posterior, r.current_cycle, 5000).unwrap();
     let title = "System performance";
-    let svg = Svg::parse(
-        plots::performance(title, &s.estimates, Some(r), Some(&eols), None).unwrap(),
-    );
+    let svg =
+        Svg::parse(plots::performance(title, &s.estimates, Some(r), Some(&eols), None).unwrap());
     svg.check(
         title,
         &[
@@ -314,7 +320,12 @@ fn rul_history_chart_with_truth_cone() {
     let svg = Svg::parse(plots::decision("Decision", &pf.decision).unwrap());
     svg.check(
         "Decision",
-        &["decision function d_k (nats)", "d_k", "anomaly threshold", "anomaly ("],
+        &[
+            "decision function d_k (nats)",
+            "d_k",
+            "anomaly threshold",
+            "anomaly (",
+        ],
     );
     assert!(svg.count("circle") >= s.estimates.len());
     assert!(plots::decision("Decision", &[]).is_err());

@@ -25,6 +25,8 @@ fn every_error_kind_has_one_http_status_and_one_grpc_code() {
         (ErrorKind::Unauthenticated, 401, Code::Unauthenticated),
         (ErrorKind::PermissionDenied, 403, Code::PermissionDenied),
         (ErrorKind::RateLimited, 429, Code::ResourceExhausted),
+        (ErrorKind::MethodNotAllowed, 405, Code::Unimplemented),
+        (ErrorKind::Timeout, 408, Code::DeadlineExceeded),
         (ErrorKind::Internal, 500, Code::Internal),
     ];
     assert_eq!(table.len(), ErrorKind::ALL.len());

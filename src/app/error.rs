@@ -31,13 +31,18 @@ pub enum ErrorKind {
     PermissionDenied,
     /// The token's request rate is over its limit; retry after the given time.
     RateLimited,
+    /// The operation does not exist for this method (REST: a wrong HTTP method on a known
+    /// path).
+    MethodNotAllowed,
+    /// The client did not send its request in time (REST: body-read or request timeout).
+    Timeout,
     /// A bug or an infrastructure failure; details are logged, not returned.
     Internal,
 }
 
 impl ErrorKind {
     /// Every kind, for tests that walk the mappings.
-    pub const ALL: [ErrorKind; 10] = [
+    pub const ALL: [ErrorKind; 12] = [
         Self::InvalidInput,
         Self::NotFound,
         Self::Conflict,
@@ -47,6 +52,8 @@ impl ErrorKind {
         Self::Unauthenticated,
         Self::PermissionDenied,
         Self::RateLimited,
+        Self::MethodNotAllowed,
+        Self::Timeout,
         Self::Internal,
     ];
 
@@ -62,6 +69,8 @@ impl ErrorKind {
             Self::Unauthenticated => "unauthenticated",
             Self::PermissionDenied => "permission_denied",
             Self::RateLimited => "rate_limited",
+            Self::MethodNotAllowed => "method_not_allowed",
+            Self::Timeout => "timeout",
             Self::Internal => "internal",
         }
     }
@@ -135,9 +144,45 @@ pub enum AppError {
         /// Wait before the next request is allowed (s).
         retry_after_secs: u32,
     },
+    /// A method the path does not support.
+    #[error("method {method} is not allowed on this path")]
+    MethodNotAllowed {
+        /// The method used.
+        method: String,
+    },
+    /// The client was too slow.
+    #[error("{what} was not received within the configured time limit")]
+    Timeout {
+        /// What was late (`the request body`, `the request`).
+        what: String,
+    },
     /// Internal failure. The text is for the log only.
     #[error("internal error: {0}")]
     Internal(String),
+}
+
+/// Longest client-visible message or field name (bytes). Errors quote bad input (an unknown
+/// field name, a bad value); a 1 MB field name must not become a 2 MB reply.
+pub const MAX_ECHO: usize = 256;
+
+/// `s` cut to at most [`MAX_ECHO`] bytes at a character boundary.
+pub fn clip(s: &str) -> &str {
+    if s.len() <= MAX_ECHO {
+        return s;
+    }
+    let mut end = MAX_ECHO;
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    &s[..end]
+}
+
+fn clip_owned(s: &str) -> String {
+    if s.len() <= MAX_ECHO {
+        s.to_owned()
+    } else {
+        format!("{}… ({} bytes, cut)", clip(s), s.len())
+    }
 }
 
 impl AppError {
@@ -153,6 +198,8 @@ impl AppError {
             Self::Unauthenticated { .. } => ErrorKind::Unauthenticated,
             Self::PermissionDenied { .. } => ErrorKind::PermissionDenied,
             Self::RateLimited { .. } => ErrorKind::RateLimited,
+            Self::MethodNotAllowed { .. } => ErrorKind::MethodNotAllowed,
+            Self::Timeout { .. } => ErrorKind::Timeout,
             Self::Internal(_) => ErrorKind::Internal,
         }
     }
@@ -218,22 +265,22 @@ impl AppError {
         Self::Internal(cause.to_string())
     }
 
-    /// The field the error is about, if any.
+    /// The field the error is about, if any, cut to [`MAX_ECHO`] bytes.
     pub fn field(&self) -> Option<&str> {
         match self {
-            Self::InvalidInput { field, .. } => Some(field),
-            Self::Conflict { field, .. } => field.as_deref(),
+            Self::InvalidInput { field, .. } => Some(clip(field)),
+            Self::Conflict { field, .. } => field.as_deref().map(clip),
             _ => None,
         }
     }
 
     /// The message a client may see: the reason for client errors, a generic text for
-    /// internal ones.
+    /// internal ones; cut to [`MAX_ECHO`] bytes (plus a note of the original length).
     pub fn public_message(&self) -> String {
         match self {
-            Self::InvalidInput { reason, .. } => reason.clone(),
+            Self::InvalidInput { reason, .. } => clip_owned(reason),
             Self::Internal(_) => "internal error".to_owned(),
-            other => other.to_string(),
+            other => clip_owned(&other.to_string()),
         }
     }
 }

@@ -80,6 +80,8 @@ impl Building {
 /// number of columns, a value that is not a finite number, a cycle index that is not a
 /// non-negative integer, a cycle whose rows are split, or a non-uniform time column.
 pub fn parse_cycles_csv(text: &str) -> Result<Vec<(u32, CycleData)>, CsvError> {
+    // Spreadsheet exports start with a UTF-8 byte-order mark; it is not part of the header.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text
         .lines()
         .enumerate()

@@ -18,6 +18,8 @@ pub fn code_of(kind: ErrorKind) -> Code {
         ErrorKind::Unauthenticated => Code::Unauthenticated,
         ErrorKind::PermissionDenied => Code::PermissionDenied,
         ErrorKind::RateLimited => Code::ResourceExhausted,
+        ErrorKind::MethodNotAllowed => Code::Unimplemented,
+        ErrorKind::Timeout => Code::DeadlineExceeded,
         ErrorKind::Internal => Code::Internal,
     }
 }
@@ -34,10 +36,13 @@ pub fn status_of(e: AppError) -> Status {
         None => e.public_message(),
     };
     match (&e, kind) {
-        (AppError::InvalidInput { field, reason }, _) => Status::with_error_details(
+        (AppError::InvalidInput { .. }, _) => Status::with_error_details(
             code,
             message,
-            ErrorDetails::with_bad_request_violation(field.clone(), reason.clone()),
+            ErrorDetails::with_bad_request_violation(
+                e.field().unwrap_or_default(),
+                e.public_message(),
+            ),
         ),
         (AppError::Busy { .. } | AppError::RateLimited { .. }, _) => Status::with_error_details(
             code,
@@ -49,4 +54,29 @@ pub fn status_of(e: AppError) -> Status {
         ),
         _ => Status::new(code, message),
     }
+}
+
+/// Tonic answers a message over `max_decoding_message_size` with OUT_OF_RANGE; the service's
+/// error table maps `too_large` to RESOURCE_EXHAUSTED (what gRPC's own guidance uses for
+/// size limits), so the response's status is rewritten. Only the size error is touched
+/// (it is the one OUT_OF_RANGE tonic produces; the service itself never answers it).
+pub fn oversize_is_resource_exhausted<B>(
+    mut resp: tonic::codegen::http::Response<B>,
+) -> tonic::codegen::http::Response<B> {
+    let oversize = resp
+        .headers()
+        .get("grpc-status")
+        .is_some_and(|v| v.as_bytes() == b"11")
+        && resp
+            .headers()
+            .get("grpc-message")
+            .and_then(|v| v.to_str().ok())
+            .is_some_and(|m| m.contains("too%20large") || m.contains("too large"));
+    if oversize {
+        resp.headers_mut().insert(
+            "grpc-status",
+            tonic::codegen::http::HeaderValue::from_static("8"),
+        );
+    }
+    resp
 }

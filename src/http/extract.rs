@@ -54,10 +54,27 @@ pub async fn read_body<S: Send + Sync>(req: Request, state: &S) -> Result<Bytes,
                 limit: "the configured body limit".into(),
             }
             .into()
+        } else if is_body_timeout(&rejection) {
+            AppError::Timeout {
+                what: "the request body".into(),
+            }
+            .into()
         } else {
             AppError::invalid("body", "the request body could not be read").into()
         }
     })
+}
+
+/// True when the body failed because the body-read deadline passed.
+fn is_body_timeout(rejection: &axum::extract::rejection::BytesRejection) -> bool {
+    let mut e: Option<&(dyn std::error::Error + 'static)> = Some(rejection);
+    while let Some(err) = e {
+        if err.is::<tower_http::timeout::TimeoutError>() {
+            return true;
+        }
+        e = err.source();
+    }
+    false
 }
 
 /// Parses JSON; errors name the JSON path of the offending value.

@@ -47,6 +47,8 @@ pub struct HttpLimits {
     pub body_limit: usize,
     /// Longest request (what-if fits included).
     pub request_timeout: Duration,
+    /// Longest wait for the whole request body.
+    pub body_read_timeout: Duration,
 }
 
 impl Default for HttpLimits {
@@ -54,6 +56,7 @@ impl Default for HttpLimits {
         Self {
             body_limit: 16 * 1024 * 1024,
             request_timeout: Duration::from_secs(120),
+            body_read_timeout: Duration::from_secs(30),
         }
     }
 }
@@ -144,11 +147,10 @@ pub fn router(app: App, limits: &HttpLimits, security: RestSecurity) -> Router {
             security.auth.clone(),
             auth::require_auth,
         ))
-        .method_not_allowed_fallback(|| async {
-            error::HttpError(AppError::invalid(
-                "method",
-                "this method is not allowed on this path",
-            ))
+        .method_not_allowed_fallback(|method: axum::http::Method| async move {
+            error::HttpError(AppError::MethodNotAllowed {
+                method: error_method(&method),
+            })
         })
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(limits.body_limit))
@@ -159,6 +161,11 @@ pub fn router(app: App, limits: &HttpLimits, security: RestSecurity) -> Router {
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
             limits.request_timeout,
+        ))
+        // A hard deadline on the whole body (a slow body used to hold a request for 120 s);
+        // the body extractor turns its error into 408 `timeout`.
+        .layer(tower_http::timeout::RequestBodyDeadlineLayer::new(
+            limits.body_read_timeout,
         ));
     // Outside the timeout: CORS answers preflights for the allowed origins; the guard refuses
     // foreign Hosts and Origins and non-API content types before any route runs.
@@ -169,5 +176,11 @@ pub fn router(app: App, limits: &HttpLimits, security: RestSecurity) -> Router {
         std::sync::Arc::new(security.browser),
         auth::browser_guard,
     ))
+    .layer(axum::middleware::from_fn(error::json_errors))
     .layer(TraceLayer::new_for_http())
+}
+
+/// A method name as an error may quote it (an extension method can be long).
+fn error_method(m: &axum::http::Method) -> String {
+    crate::app::error::clip(m.as_str()).to_owned()
 }

@@ -353,7 +353,9 @@ pub fn ekf_trace(
                     BLUE.mix(0.2).filled(),
                 )))?
                 .label("95 % band")
-                .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], BLUE.mix(0.2).filled()));
+                .legend(|(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 20, y + 5)], BLUE.mix(0.2).filled())
+                });
             chart
                 .draw_series(LineSeries::new(
                     panel
@@ -561,7 +563,9 @@ pub fn performance(
     truth: Option<&[(u32, f64)]>,
 ) -> Result<String, PlotError> {
     if estimates.is_empty() && report.is_none() {
-        return Err(PlotError::NoData("no estimates and no prognosis yet".into()));
+        return Err(PlotError::NoData(
+            "no estimates and no prognosis yet".into(),
+        ));
     }
     let s_obs: Vec<(f64, f64)> = estimates
         .iter()
@@ -735,7 +739,10 @@ pub fn performance(
             hist.draw_series(density.iter().enumerate().filter(|(_, d)| **d > 0.0).map(
                 |(b, d)| {
                     let x0 = x_start + b as f64 * width;
-                    Rectangle::new([(x0, 0.0), ((x0 + width).min(x_end), *d)], PURPLE.mix(0.6).filled())
+                    Rectangle::new(
+                        [(x0, 0.0), ((x0 + width).min(x_end), *d)],
+                        PURPLE.mix(0.6).filled(),
+                    )
                 },
             ))?
             .label(format!(
@@ -743,7 +750,9 @@ pub fn performance(
                 eols.len(),
                 eol_samples.map_or(0, |s| s.len() - eols.len())
             ))
-            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], PURPLE.mix(0.6).filled()));
+            .legend(|(x, y)| {
+                Rectangle::new([(x, y - 5), (x + 20, y + 5)], PURPLE.mix(0.6).filled())
+            });
         }
         if let Some(r) = report {
             let e = r.system.eol;
@@ -976,9 +985,8 @@ pub fn rul_history(
         x_start,
         history.iter().map(|p| p.cycle).max().unwrap_or(0),
         match true_eol {
-            Some(e) => format!(
-                ", against the true RUL (EOL {e}) and the α-λ cone with α = {alpha}"
-            ),
+            Some(e) =>
+                format!(", against the true RUL (EOL {e}) and the α-λ cone with α = {alpha}"),
             None => String::new(),
         }
     );
@@ -1000,11 +1008,17 @@ pub fn rul_history(
             let line = |k: f64| [(x0, k * (e - x0)), (e.min(x1), k * (e - e.min(x1)))];
             chart
                 .draw_series(std::iter::once(Polygon::new(
-                    vec![line(1.0 + alpha)[0], line(1.0 + alpha)[1], line(1.0 - alpha)[0]],
+                    vec![
+                        line(1.0 + alpha)[0],
+                        line(1.0 + alpha)[1],
+                        line(1.0 - alpha)[0],
+                    ],
                     GREEN.mix(0.12).filled(),
                 )))?
                 .label(format!("α-λ cone, α = {alpha}"))
-                .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], GREEN.mix(0.12).filled()));
+                .legend(|(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 20, y + 5)], GREEN.mix(0.12).filled())
+                });
             chart
                 .draw_series(LineSeries::new(line(1.0), BLACK.stroke_width(2)))?
                 .label("true RUL")
@@ -1112,9 +1126,9 @@ pub fn decision(title: &str, points: &[DecisionPoint]) -> Result<String, PlotErr
         }
         chart
             .draw_series(
-                pts.iter()
-                    .filter(|p| p.anomaly)
-                    .map(|p| TriangleMarker::new((f64::from(p.cycle), p.value), 6, ORANGE.filled())),
+                pts.iter().filter(|p| p.anomaly).map(|p| {
+                    TriangleMarker::new((f64::from(p.cycle), p.value), 6, ORANGE.filled())
+                }),
             )?
             .label(format!("anomaly ({anomalies})"))
             .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, ORANGE.filled()));
@@ -1196,7 +1210,9 @@ pub fn characteristic(
                     color.stroke_width(2),
                 ))?
                 .label(c.label.clone())
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
+                });
         }
         if let Some(w) = operating_speed.filter(|v| v.is_finite()) {
             chart

@@ -7,6 +7,7 @@
 //! the safety net.
 
 mod blob;
+mod group;
 mod tokens;
 
 pub use tokens::TokenRow;
@@ -289,6 +290,22 @@ pub struct MotorFilter {
 pub struct Store {
     pool: SqlitePool,
     writer: SqlitePool,
+    /// Group commit of cycle uploads, in [`Durability::Full`] mode.
+    group: Option<group::GroupCommit>,
+}
+
+/// What an acknowledged write survives (`serve --durability`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Durability {
+    /// WAL with `synchronous = NORMAL`: a commit is written to the WAL without an fsync. An
+    /// acknowledged write survives a crash or kill of the process, but the last commits
+    /// may be lost on a power cut or kernel crash (the database stays consistent).
+    #[default]
+    Normal,
+    /// WAL with `synchronous = FULL`: every commit is fsynced before it is acknowledged, so
+    /// it survives a power cut too. Concurrent uploads are grouped into one commit (one
+    /// fsync) to keep the throughput.
+    Full,
 }
 
 fn json_text(v: &Value) -> String {
@@ -382,10 +399,26 @@ impl Store {
     /// # Errors
     /// A bad URL, an unreadable file or a failed migration.
     pub async fn open(url: &str, max_connections: u32) -> Result<Self, StoreError> {
+        Self::open_with(url, max_connections, Durability::Normal).await
+    }
+
+    /// [`Store::open`] with a durability mode.
+    ///
+    /// # Errors
+    /// The file cannot be opened or created, or a migration fails.
+    pub async fn open_with(
+        url: &str,
+        max_connections: u32,
+        durability: Durability,
+    ) -> Result<Self, StoreError> {
+        let sync = match durability {
+            Durability::Normal => SqliteSynchronous::Normal,
+            Durability::Full => SqliteSynchronous::Full,
+        };
         let options = SqliteConnectOptions::from_str(url)?
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
-            .synchronous(SqliteSynchronous::Normal)
+            .synchronous(sync)
             .busy_timeout(Duration::from_secs(5))
             .foreign_keys(true);
         let writer = SqlitePoolOptions::new()
@@ -402,7 +435,13 @@ impl Store {
             .acquire_timeout(Duration::from_secs(10))
             .connect_with(options)
             .await?;
-        Ok(Self { pool, writer })
+        let group =
+            (durability == Durability::Full).then(|| group::GroupCommit::start(writer.clone()));
+        Ok(Self {
+            pool,
+            writer,
+            group,
+        })
     }
 
     /// Closes the pool (waits for connections to be returned).
@@ -640,6 +679,10 @@ impl Store {
         motor_id: i64,
         cycles: &[NewCycle],
     ) -> Result<Vec<Option<Value>>, StoreError> {
+        // Full durability: every upload waiting for the writer shares one fsynced commit.
+        if let Some(group) = &self.group {
+            return group.store(motor_id, cycles.to_vec()).await;
+        }
         // A single cycle is one INSERT in autocommit mode (atomic by itself): one round trip
         // to the writer, the upload hot path. Batches share one transaction, which sqlx rolls
         // back if it is dropped unfinished.

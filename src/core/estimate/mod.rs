@@ -377,7 +377,10 @@ impl CycleTrace {
 ///
 /// # Errors
 /// As [`estimate_cycle`].
-pub fn estimate_cycle_trace(spec: &MotorSpec, data: &CycleData) -> Result<CycleTrace, EstimateError> {
+pub fn estimate_cycle_trace(
+    spec: &MotorSpec,
+    data: &CycleData,
+) -> Result<CycleTrace, EstimateError> {
     data.validate()?;
     match spec.health_parameters.len() {
         1 => trace::<3>(spec, data),

@@ -378,7 +378,10 @@ mod tests {
         assert!((s0 - 0.94231).abs() < 1e-5, "S0 exact sampled = {s0}");
         let s0 = sect3(Integrator::Exact, PeakMode::Continuous).evaluate(&p);
         assert!((s0 - 0.94392).abs() < 1e-5, "S0 exact continuous = {s0}");
-        assert!(s0 > 0.94231, "the continuous peak is at least the sampled one");
+        assert!(
+            s0 > 0.94231,
+            "the continuous peak is at least the sampled one"
+        );
     }
 
     #[test]
@@ -472,8 +475,7 @@ mod tests {
         // Analytic friction threshold: c ω*² = thr ⇒ ω* = √(thr / c), b* = (k V / ω* − k²) / R.
         let thr = 0.7 * s0;
         let w_star = (thr / c).sqrt();
-        let b_star =
-            (p.torque_constant * v / w_star - p.torque_constant.powi(2)) / p.resistance;
+        let b_star = (p.torque_constant * v / w_star - p.torque_constant.powi(2)) / p.resistance;
         let b = perf
             .component_threshold(&p, HealthParameter::Friction, thr)
             .unwrap();
