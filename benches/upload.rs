@@ -66,6 +66,11 @@ fn main() {
         let mut args = ServeArgs::ephemeral(format!("sqlite://{}", dir.path().join("bench.db").display()));
         args.db_max_connections = 8;
         args.insecure_no_auth = true; // measures the API, not the token check
+        // UPLOAD_BENCH_DURABILITY=full measures fsync per (group) commit.
+        if std::env::var("UPLOAD_BENCH_DURABILITY").is_ok_and(|v| v == "full") {
+            args.durability = motor_phm::store::Durability::Full;
+        }
+        eprintln!("durability: {:?}", args.durability);
         let server = spawn(args).await.unwrap();
         let base = format!("http://{}", server.http_addr);
         let http = reqwest::Client::builder().pool_max_idle_per_host(concurrency).build().unwrap();
