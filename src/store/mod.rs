@@ -8,6 +8,7 @@
 
 mod blob;
 mod group;
+pub mod overview;
 mod tokens;
 
 pub use tokens::TokenRow;
