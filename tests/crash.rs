@@ -31,6 +31,11 @@ impl Drop for Served {
 }
 
 fn serve(db: &Path, max_attempts: &str, extra_env: &[(&str, &str)]) -> Served {
+    try_serve(db, max_attempts, extra_env).expect("the server logs its address within 30 s")
+}
+
+/// `None` when the process died before it logged its address.
+fn try_serve(db: &Path, max_attempts: &str, extra_env: &[(&str, &str)]) -> Option<Served> {
     let mut c = Command::new(env!("CARGO_BIN_EXE_motor-phm"));
     c.env("NO_COLOR", "1")
         .env("RUST_LOG", "motor_phm=info")
@@ -69,13 +74,13 @@ fn serve(db: &Path, max_attempts: &str, extra_env: &[(&str, &str)]) -> Served {
     loop {
         let line = rx
             .recv_timeout(Duration::from_secs(30).saturating_sub(start.elapsed()))
-            .expect("the server logs its address within 30 s");
+            .ok()?;
         if let Some(a) = line
             .split_whitespace()
             .find_map(|w| w.strip_prefix("http_addr="))
         {
             served.http = format!("http://{a}");
-            return served;
+            return Some(served);
         }
     }
 }
@@ -111,7 +116,7 @@ fn essence(item: &Value) -> Value {
 async fn twenty_sigkills_during_uploads_lose_nothing_acknowledged() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("phm.db");
-    let cycles = Arc::new(case3_cycles(60));
+    let cycles = Arc::new(case3_cycles(400));
     let http = reqwest::Client::builder()
         .timeout(Duration::from_secs(20))
         .build()
@@ -144,7 +149,7 @@ async fn twenty_sigkills_during_uploads_lose_nothing_acknowledged() {
         if job_id.is_none() && kill == 3 {
             let r = http
                 .post(format!("{}/v1/motors/{}/prognoses", s.http, motors[0]))
-                .json(&json!({"method": "mcmc", "samples": 10000, "seed": 5}))
+                .json(&json!({"method": "mcmc", "samples": 100000, "seed": 5}))
                 .send()
                 .await
                 .unwrap();
@@ -162,7 +167,7 @@ async fn twenty_sigkills_during_uploads_lose_nothing_acknowledged() {
             clients.push(tokio::spawn(async move {
                 let mut c = start_cycle;
                 for n in batch_sizes {
-                    let batch: Vec<u64> = (c..c + n).filter(|x| *x < 60).collect();
+                    let batch: Vec<u64> = (c..c + n).filter(|x| *x < 400).collect();
                     if batch.is_empty() {
                         break;
                     }
@@ -210,7 +215,7 @@ async fn twenty_sigkills_during_uploads_lose_nothing_acknowledged() {
         drop(s);
         for (k, c) in clients.into_iter().enumerate() {
             // Resume from the first cycle not acknowledged (re-sending what may have landed).
-            next_cycle[k] = c.await.unwrap().min(59);
+            next_cycle[k] = c.await.unwrap().min(399);
         }
     }
 
@@ -336,7 +341,10 @@ async fn a_job_that_keeps_crashing_the_worker_fails_with_a_reason() {
     loop {
         starts += 1;
         assert!(starts < 10, "the job never gave up");
-        let mut s = serve(&db, "3", &[("MOTOR_PHM_FAULT_ABORT_IN_JOB", "crash-me")]);
+        let Some(mut s) = try_serve(&db, "3", &[("MOTOR_PHM_FAULT_ABORT_IN_JOB", "crash-me")])
+        else {
+            continue; // the recovered job was claimed and aborted the process at startup
+        };
         if job_id.is_none() {
             let r = http
                 .post(format!("{}/v1/motors/{m}/prognoses", s.http))
