@@ -100,7 +100,7 @@ impl Rng {
     }
 }
 
-#[derive(Default)]
+#[derive(Clone, Default)]
 struct Ledger {
     /// (motor, cycle) → acknowledged estimate (health and performance).
     acked: BTreeMap<(i64, u64), Value>,
@@ -221,7 +221,7 @@ async fn twenty_sigkills_during_uploads_lose_nothing_acknowledged() {
 
     // Restart and check.
     let s = serve(&db, "1000", &[]);
-    let l = ledger.lock().unwrap();
+    let l = ledger.lock().unwrap().clone();
     let mut stored: BTreeMap<(i64, u64), Value> = BTreeMap::new();
     for &m in &motors {
         let r: Value = http

@@ -8,7 +8,8 @@ use motor_phm::core::degradation::Observation;
 use motor_phm::core::physics::simulate::{health_at, paper_case};
 use motor_phm::core::physics::{HealthParameter, MotorParams};
 use motor_phm::core::prognosis::{
-    Method, PrognosisOptions, PrognosisReport, ReplacementMode, prognose_observations,
+    Method, PrognosisOptions, PrognosisReport, ReplacementMode, TrendChangePolicy,
+    prognose_observations,
 };
 use motor_phm::core::spec::MotorSpec;
 use rand::SeedableRng;
@@ -790,9 +791,12 @@ fn first_prediction_time_starts_the_fit_at_the_onset() {
             }
         })
         .collect();
+    // The trend-change refit is off on both fits: this test isolates the FPT's effect (with
+    // the refit on, the fit "from cycle 0" would itself be cut at the located change).
     let base = PrognosisOptions {
         samples: 3000,
         what_if_samples: 50,
+        trend_change: TrendChangePolicy::Off,
         ..Default::default()
     };
     let auto = prognose_observations(

@@ -102,10 +102,11 @@ async fn job_work_and_wall_time_are_bounded_by_configuration() {
     );
 
     let m = h.create_motor(json!({})).await;
-    let (s, b) = h.upload_csv(m, &case3_cycles(30)).await;
+    let (s, b) = h.upload_csv(m, &case3_cycles(300)).await;
     assert_eq!(s, 201, "{b}");
     let path = format!("/v1/motors/{m}/prognoses");
-    // Within the work limit but not within 1 s of wall time (a debug-build MCMC fit).
+    // Within the work limit but not within 1 s of wall time: 10⁵ MCMC draws over 300 cycles
+    // (the likelihood is linear in the cycles) take several seconds in a debug build.
     let (s, b) = h
         .post(
             &path,

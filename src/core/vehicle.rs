@@ -188,7 +188,7 @@ impl VehicleSpec {
             ));
         }
         let w = self.motor.steady_state(self.max_voltage)[0];
-        if !(w > self.airframe.hover_speed()) {
+        if w.partial_cmp(&self.airframe.hover_speed()) != Some(std::cmp::Ordering::Greater) {
             return Err(SpecError::new(
                 "max_voltage",
                 format!(

@@ -155,8 +155,14 @@ fn host_name(host: &str) -> &str {
     host.rsplit_once(':').map_or(host, |(h, _)| h)
 }
 
+/// Methods whose body a route reads: these need an API content type. A browser can send a
+/// cross-origin POST without a preflight only as a "simple" request (text/plain, form
+/// encodings), which this refuses; every other method (PUT, DELETE, PATCH, …) triggers a
+/// preflight, and the Origin check above covers it. No route takes a body-less state change
+/// other than through POST, so a body-less DELETE or TRACE falls through to the method
+/// fallback (405) rather than to a content-type error.
 fn is_state_changing(m: &Method) -> bool {
-    !matches!(*m, Method::GET | Method::HEAD | Method::OPTIONS)
+    matches!(*m, Method::POST | Method::PUT | Method::PATCH)
 }
 
 /// `application/json`, `application/*+json` or `text/csv` (parameters ignored).

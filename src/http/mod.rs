@@ -89,6 +89,10 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("get", "/v1/motors/{motor_id}/plots/{file}"),
     ("get", "/v1/motors/{motor_id}/rul/history"),
     ("get", "/v1/jobs/{job_id}/events"),
+    // The dashboard pages and the Prometheus scrape (not part of the JSON API document).
+    ("get", "/"),
+    ("get", "/motors/{motor_id}"),
+    ("get", "/metrics"),
 ];
 
 async fn not_found() -> error::HttpError {

@@ -228,6 +228,7 @@ impl<const N: usize> MotorFilter<N> {
     /// # Errors
     /// [`FilterError`] if S is not positive definite or the state becomes non-finite.
     #[inline(always)]
+    #[allow(clippy::eq_op)] // v − v below is the finiteness test, not a mistake
     pub fn step(
         &self,
         s: &mut FilterState<N>,
