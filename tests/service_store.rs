@@ -15,6 +15,7 @@ async fn store() -> (tempfile::TempDir, Store) {
 
 async fn motor(s: &Store) -> i64 {
     s.insert_motor(&NewMotor {
+        tenant: "default".into(),
         fleet_id: Some("f".into()),
         name: "m".into(),
         spec: json!({}),

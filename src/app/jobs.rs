@@ -10,7 +10,7 @@
 //! requires `status = 'running'`).
 
 use super::numerics::{self, METHODS, PrognosisOutcome, PrognosisParams, ReportSummary};
-use super::{App, AppError};
+use super::{App, AppError, Principal};
 use crate::store::{Job, JobStatus};
 use serde::Deserialize;
 use std::collections::HashMap;
@@ -183,10 +183,11 @@ impl App {
     /// motor), [`AppError::Infeasible`] (no cycles yet), [`AppError::Busy`] (queue full).
     pub async fn start_prognosis(
         &self,
+        caller: &Principal,
         motor_id: i64,
         request: PrognosisRequest,
     ) -> Result<Job, AppError> {
-        let entry = self.motor_entry(motor_id).await?;
+        let entry = self.motor_of(caller, motor_id).await?;
         if entry.row.retired_at.is_some() {
             return Err(AppError::conflict(
                 None,
@@ -213,20 +214,31 @@ impl App {
     ///
     /// # Errors
     /// [`AppError::NotFound`].
-    pub async fn get_job(&self, job_id: i64) -> Result<Job, AppError> {
-        self.store()
+    pub async fn get_job(&self, caller: &Principal, job_id: i64) -> Result<Job, AppError> {
+        let job = self
+            .store()
             .get_job(job_id)
             .await?
-            .ok_or_else(|| AppError::not_found("job", job_id))
+            .ok_or_else(|| AppError::not_found("job", job_id))?;
+        // A job belongs to its motor's tenant; another tenant's job is not found.
+        self.motor_of(caller, job.motor_id)
+            .await
+            .map_err(|_| AppError::not_found("job", job_id))?;
+        Ok(job)
     }
 
     /// Jobs of a motor, newest first.
     ///
     /// # Errors
     /// [`AppError::NotFound`].
-    pub async fn list_jobs(&self, motor_id: i64, limit: u32) -> Result<Vec<Job>, AppError> {
+    pub async fn list_jobs(
+        &self,
+        caller: &Principal,
+        motor_id: i64,
+        limit: u32,
+    ) -> Result<Vec<Job>, AppError> {
         super::motors::check_limit(limit)?;
-        self.motor_entry(motor_id).await?;
+        self.motor_of(caller, motor_id).await?;
         Ok(self.store().list_jobs(motor_id, limit).await?)
     }
 
@@ -234,8 +246,8 @@ impl App {
     ///
     /// # Errors
     /// [`AppError::NotFound`]; [`AppError::Conflict`] if the job already finished.
-    pub async fn cancel_job(&self, job_id: i64) -> Result<Job, AppError> {
-        let job = self.get_job(job_id).await?;
+    pub async fn cancel_job(&self, caller: &Principal, job_id: i64) -> Result<Job, AppError> {
+        let job = self.get_job(caller, job_id).await?;
         if job.status.is_terminal() {
             return Err(AppError::conflict(
                 None,

@@ -14,6 +14,7 @@ pub mod planning;
 pub mod rul;
 pub mod uploads;
 
+pub use auth::Principal;
 pub use error::{AppError, ErrorKind};
 
 use crate::core::spec::MotorSpec;
@@ -194,6 +195,23 @@ impl App {
             .unwrap_or_else(|p| p.into_inner())
             .insert(motor_id, entry.clone());
         Ok(entry)
+    }
+
+    /// The motor, if it belongs to the caller's tenant: another tenant's motor answers
+    /// [`AppError::NotFound`], exactly like an id that does not exist.
+    ///
+    /// # Errors
+    /// [`AppError::NotFound`].
+    pub async fn motor_of(
+        &self,
+        caller: &Principal,
+        motor_id: i64,
+    ) -> Result<Arc<MotorEntry>, AppError> {
+        let e = self.motor_entry(motor_id).await?;
+        if e.row.tenant != caller.tenant {
+            return Err(AppError::not_found("motor", motor_id));
+        }
+        Ok(e)
     }
 
     fn forget_motor(&self, motor_id: i64) {

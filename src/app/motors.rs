@@ -1,6 +1,6 @@
 //! Fleets and motors: create, read, list, retire.
 
-use super::{App, AppError, AutoPrognosis, MotorEntry, entry_of};
+use super::{App, AppError, AutoPrognosis, MotorEntry, Principal, entry_of};
 use crate::core::spec::MotorSpec;
 use crate::store::{Fleet, Labels, MotorFilter, NewMotor};
 use serde_json::Value;
@@ -124,7 +124,11 @@ impl App {
     ///
     /// # Errors
     /// [`AppError::InvalidInput`] naming the field.
-    pub async fn create_motor(&self, mut document: Value) -> Result<Arc<MotorEntry>, AppError> {
+    pub async fn create_motor(
+        &self,
+        caller: &Principal,
+        mut document: Value,
+    ) -> Result<Arc<MotorEntry>, AppError> {
         let obj = document
             .as_object_mut()
             .ok_or_else(|| AppError::invalid(".", "the motor document must be a JSON object"))?;
@@ -148,6 +152,7 @@ impl App {
         let row = self
             .store()
             .insert_motor(&NewMotor {
+                tenant: caller.tenant.clone(),
                 fleet_id: fleet,
                 name: spec.name.clone(),
                 spec: document,
@@ -165,8 +170,12 @@ impl App {
     ///
     /// # Errors
     /// [`AppError::NotFound`].
-    pub async fn get_motor(&self, motor_id: i64) -> Result<Arc<MotorEntry>, AppError> {
-        self.motor_entry(motor_id).await
+    pub async fn get_motor(
+        &self,
+        caller: &Principal,
+        motor_id: i64,
+    ) -> Result<Arc<MotorEntry>, AppError> {
+        self.motor_of(caller, motor_id).await
     }
 
     /// Motors matching `filter`, after id `after`, at most `limit` (≤ [`MAX_PAGE`]).
@@ -175,6 +184,7 @@ impl App {
     /// [`AppError::InvalidInput`] for a bad limit or fleet id.
     pub async fn list_motors(
         &self,
+        caller: &Principal,
         filter: &MotorFilter,
         after: i64,
         limit: u32,
@@ -183,15 +193,23 @@ impl App {
         if let Some(f) = &filter.fleet_id {
             validate_fleet_id("fleet", f)?;
         }
-        Ok(self.store().list_motors(filter, after, limit).await?)
+        let filter = MotorFilter {
+            tenant: caller.tenant.clone(),
+            ..filter.clone()
+        };
+        Ok(self.store().list_motors(&filter, after, limit).await?)
     }
 
     /// Retires a motor: it keeps its history and stops accepting cycles and jobs.
     ///
     /// # Errors
     /// [`AppError::NotFound`]; [`AppError::Conflict`] if already retired.
-    pub async fn retire_motor(&self, motor_id: i64) -> Result<Arc<MotorEntry>, AppError> {
-        self.motor_entry(motor_id).await?;
+    pub async fn retire_motor(
+        &self,
+        caller: &Principal,
+        motor_id: i64,
+    ) -> Result<Arc<MotorEntry>, AppError> {
+        self.motor_of(caller, motor_id).await?;
         let changed = self.store().retire_motor(motor_id).await?;
         self.forget_motor(motor_id);
         if !changed {
@@ -207,28 +225,36 @@ impl App {
     ///
     /// # Errors
     /// [`AppError::InvalidInput`] for a bad id.
-    pub async fn put_fleet(&self, fleet_id: &str, labels: &Labels) -> Result<Fleet, AppError> {
+    pub async fn put_fleet(
+        &self,
+        caller: &Principal,
+        fleet_id: &str,
+        labels: &Labels,
+    ) -> Result<Fleet, AppError> {
         validate_fleet_id("fleet_id", fleet_id)?;
-        Ok(self.store().put_fleet(fleet_id, labels).await?)
+        Ok(self
+            .store()
+            .put_fleet(&caller.tenant, fleet_id, labels)
+            .await?)
     }
 
     /// One fleet.
     ///
     /// # Errors
     /// [`AppError::NotFound`].
-    pub async fn get_fleet(&self, fleet_id: &str) -> Result<Fleet, AppError> {
+    pub async fn get_fleet(&self, caller: &Principal, fleet_id: &str) -> Result<Fleet, AppError> {
         self.store()
-            .get_fleet(fleet_id)
+            .get_fleet(&caller.tenant, fleet_id)
             .await?
             .ok_or_else(|| AppError::not_found("fleet", fleet_id))
     }
 
-    /// All fleets.
+    /// The caller's tenant's fleets.
     ///
     /// # Errors
     /// Database errors.
-    pub async fn list_fleets(&self) -> Result<Vec<Fleet>, AppError> {
-        Ok(self.store().list_fleets().await?)
+    pub async fn list_fleets(&self, caller: &Principal) -> Result<Vec<Fleet>, AppError> {
+        Ok(self.store().list_fleets(&caller.tenant).await?)
     }
 }
 

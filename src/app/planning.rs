@@ -19,7 +19,7 @@
 //! what-if system EOL falls within the horizon.
 
 use super::numerics::{Quantiles, ReportSummary};
-use super::{App, AppError};
+use super::{App, AppError, Principal};
 use crate::store::MotorFilter;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -255,6 +255,7 @@ impl App {
     /// field for a zero horizon, capacity or window, or a tolerance outside (0, 1).
     pub async fn plan_maintenance(
         &self,
+        caller: &Principal,
         fleet_id: &str,
         req: PlanRequest,
     ) -> Result<MaintenancePlan, AppError> {
@@ -283,9 +284,10 @@ impl App {
                 "must be within 1..=horizon cycles",
             ));
         }
-        self.get_fleet(fleet_id).await?;
+        self.get_fleet(caller, fleet_id).await?;
         let windows = req.horizon.div_ceil(window);
         let filter = MotorFilter {
+            tenant: caller.tenant.clone(),
             fleet_id: Some(fleet_id.to_owned()),
             ..MotorFilter::default()
         };

@@ -1,7 +1,7 @@
 //! Latest RUL per motor (from jobs and the live particle filter), fleet RUL lists, what-if.
 
 use super::numerics::{self, CycleEstimate, PrognosisParams, ReportSummary, WhatIf};
-use super::{App, AppError, AutoPrognosis, MotorEntry, motors::check_limit};
+use super::{App, AppError, AutoPrognosis, MotorEntry, Principal, motors::check_limit};
 use crate::core::physics::HealthParameter;
 use crate::store::{MotorFilter, RulRecord};
 use serde::{Deserialize, Serialize};
@@ -132,8 +132,8 @@ impl App {
     ///
     /// # Errors
     /// [`AppError::NotFound`] for an unknown motor or one without any prognosis yet.
-    pub async fn get_rul(&self, motor_id: i64) -> Result<RulView, AppError> {
-        self.motor_entry(motor_id).await?;
+    pub async fn get_rul(&self, caller: &Principal, motor_id: i64) -> Result<RulView, AppError> {
+        self.motor_of(caller, motor_id).await?;
         let r = self
             .store()
             .get_rul(motor_id)
@@ -149,15 +149,20 @@ impl App {
     /// [`AppError::NotFound`] for an unknown fleet; [`AppError::InvalidInput`] for a bad limit.
     pub async fn list_rul(
         &self,
+        caller: &Principal,
         filter: &MotorFilter,
         limit: u32,
     ) -> Result<Vec<RulView>, AppError> {
         check_limit(limit)?;
         if let Some(f) = &filter.fleet_id {
-            self.get_fleet(f).await?;
+            self.get_fleet(caller, f).await?;
         }
+        let filter = MotorFilter {
+            tenant: caller.tenant.clone(),
+            ..filter.clone()
+        };
         self.store()
-            .list_rul(filter, limit)
+            .list_rul(&filter, limit)
             .await?
             .into_iter()
             .map(RulView::of)
@@ -169,8 +174,13 @@ impl App {
     /// # Errors
     /// [`AppError::InvalidInput`] for an unknown health parameter or mode;
     /// [`AppError::Infeasible`] if the motor has no finished prognosis.
-    pub async fn what_if(&self, motor_id: i64, request: WhatIfRequest) -> Result<Value, AppError> {
-        let entry = self.motor_entry(motor_id).await?;
+    pub async fn what_if(
+        &self,
+        caller: &Principal,
+        motor_id: i64,
+        request: WhatIfRequest,
+    ) -> Result<Value, AppError> {
+        let entry = self.motor_of(caller, motor_id).await?;
         if request.replace.is_empty() {
             return Err(AppError::invalid(
                 "replace",

@@ -1,7 +1,7 @@
 //! Cycle upload (EKF on every new cycle before the answer) and the health history.
 
 use super::numerics::{self, CycleData, CycleEstimate};
-use super::{App, AppError, motors::check_limit};
+use super::{App, AppError, Principal, motors::check_limit};
 use crate::store::{CycleSamples, NewCycle, StoreError, encode_f64s};
 use serde::Serialize;
 use serde_json::Value;
@@ -86,10 +86,12 @@ impl App {
     /// [`AppError::NotFound`], [`AppError::InvalidInput`] (field named), [`AppError::Conflict`].
     pub async fn upload_cycles(
         &self,
+        caller: &Principal,
         motor_id: i64,
         inputs: Vec<CycleInput>,
         prefix: FieldPrefix,
     ) -> Result<UploadOutcome, AppError> {
+        self.motor_of(caller, motor_id).await?;
         // Run to completion even if the client goes away mid-request: a stored cycle always
         // gets its live-filter step.
         let app = self.clone();
@@ -235,12 +237,13 @@ impl App {
     /// [`AppError::NotFound`], [`AppError::InvalidInput`] for a bad limit.
     pub async fn list_estimates(
         &self,
+        caller: &Principal,
         motor_id: i64,
         after: Option<u32>,
         limit: u32,
     ) -> Result<EstimatesPage, AppError> {
         check_limit(limit)?;
-        self.motor_entry(motor_id).await?;
+        self.motor_of(caller, motor_id).await?;
         let rows = self.store().list_estimates(motor_id, after, limit).await?;
         let next_after = (rows.len() == limit as usize)
             .then(|| rows.last().map(|e| e.cycle))

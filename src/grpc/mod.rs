@@ -10,7 +10,7 @@ use crate::app::numerics::{CycleData, Quantiles, ReportSummary};
 use crate::app::planning::PlanRequest;
 use crate::app::rul::{RulView, WhatIfRequest};
 use crate::app::uploads::{CycleInput, FieldPrefix};
-use crate::app::{App, AppError, AutoPrognosis};
+use crate::app::{App, AppError, AutoPrognosis, Principal};
 use crate::store::{Fleet, Job, JobStatus, Labels, MotorFilter};
 use error::status_of;
 use serde_json::Value;
@@ -44,6 +44,15 @@ impl MotorPhmService {
     pub fn new(app: App) -> Self {
         Self { app }
     }
+}
+
+/// The caller the auth layer put into the request (every `MotorPhm` method runs behind it).
+fn principal<T>(req: &Request<T>) -> Result<Principal, Status> {
+    req.extensions().get::<Principal>().cloned().ok_or_else(|| {
+        status_of(AppError::internal(
+            "no principal: the auth layer is missing",
+        ))
+    })
 }
 
 fn id(field: &str, v: i64) -> Result<i64, Status> {
@@ -198,20 +207,22 @@ fn limit_of(v: u32, default: u32) -> u32 {
 #[tonic::async_trait]
 impl pb::motor_phm_server::MotorPhm for MotorPhmService {
     async fn put_fleet(&self, req: Request<pb::PutFleetRequest>) -> RpcResult<pb::Fleet> {
+        let caller = principal(&req)?;
         let r = req.into_inner();
         let labels = labels_of(r.labels).map_err(status_of)?;
         let f = self
             .app
-            .put_fleet(&r.fleet_id, &labels)
+            .put_fleet(&caller, &r.fleet_id, &labels)
             .await
             .map_err(status_of)?;
         Ok(Response::new(fleet_pb(f)))
     }
 
     async fn get_fleet(&self, req: Request<pb::GetFleetRequest>) -> RpcResult<pb::Fleet> {
+        let caller = principal(&req)?;
         let f = self
             .app
-            .get_fleet(&req.into_inner().fleet_id)
+            .get_fleet(&caller, &req.into_inner().fleet_id)
             .await
             .map_err(status_of)?;
         Ok(Response::new(fleet_pb(f)))
@@ -219,15 +230,17 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
 
     async fn list_fleets(
         &self,
-        _req: Request<pb::ListFleetsRequest>,
+        req: Request<pb::ListFleetsRequest>,
     ) -> RpcResult<pb::ListFleetsResponse> {
-        let fleets = self.app.list_fleets().await.map_err(status_of)?;
+        let caller = principal(&req)?;
+        let fleets = self.app.list_fleets(&caller).await.map_err(status_of)?;
         Ok(Response::new(pb::ListFleetsResponse {
             fleets: fleets.into_iter().map(fleet_pb).collect(),
         }))
     }
 
     async fn create_motor(&self, req: Request<pb::CreateMotorRequest>) -> RpcResult<pb::Motor> {
+        let caller = principal(&req)?;
         let r = req.into_inner();
         let mut doc: Value =
             crate::http::extract::parse_json(r.spec_json.as_bytes()).map_err(|e| match e {
@@ -278,14 +291,19 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
             }
             obj.insert("auto_prognosis".into(), Value::Object(m));
         }
-        let m = self.app.create_motor(doc).await.map_err(status_of)?;
+        let m = self
+            .app
+            .create_motor(&caller, doc)
+            .await
+            .map_err(status_of)?;
         Ok(Response::new(motor_pb(&m.row)))
     }
 
     async fn get_motor(&self, req: Request<pb::GetMotorRequest>) -> RpcResult<pb::Motor> {
+        let caller = principal(&req)?;
         let m = self
             .app
-            .get_motor(id("motor_id", req.into_inner().motor_id)?)
+            .get_motor(&caller, id("motor_id", req.into_inner().motor_id)?)
             .await
             .map_err(status_of)?;
         Ok(Response::new(motor_pb(&m.row)))
@@ -295,12 +313,13 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
         &self,
         req: Request<pb::ListMotorsRequest>,
     ) -> RpcResult<pb::ListMotorsResponse> {
+        let caller = principal(&req)?;
         let r = req.into_inner();
         let filter = filter_of(r.fleet, &r.label, r.include_retired).map_err(status_of)?;
         let limit = limit_of(r.limit, 100);
         let motors = self
             .app
-            .list_motors(&filter, r.after, limit)
+            .list_motors(&caller, &filter, r.after, limit)
             .await
             .map_err(status_of)?;
         let next_after = (motors.len() == limit as usize)
@@ -313,9 +332,10 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
     }
 
     async fn retire_motor(&self, req: Request<pb::RetireMotorRequest>) -> RpcResult<pb::Motor> {
+        let caller = principal(&req)?;
         let m = self
             .app
-            .retire_motor(id("motor_id", req.into_inner().motor_id)?)
+            .retire_motor(&caller, id("motor_id", req.into_inner().motor_id)?)
             .await
             .map_err(status_of)?;
         Ok(Response::new(motor_pb(&m.row)))
@@ -325,6 +345,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
         &self,
         req: Request<Streaming<pb::UploadCyclesRequest>>,
     ) -> RpcResult<pb::UploadCyclesResponse> {
+        let caller = principal(&req)?;
         let mut stream = req.into_inner();
         let max = self.app.config().max_cycles_per_upload;
         let mut motor_id = None;
@@ -369,7 +390,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
         };
         let out = self
             .app
-            .upload_cycles(motor_id, inputs, FieldPrefix::Batch)
+            .upload_cycles(&caller, motor_id, inputs, FieldPrefix::Batch)
             .await
             .map_err(status_of)?;
         let created = out.cycles.iter().filter(|c| c.created).count() as u32;
@@ -394,11 +415,12 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
         &self,
         req: Request<pb::ListEstimatesRequest>,
     ) -> RpcResult<pb::ListEstimatesResponse> {
+        let caller = principal(&req)?;
         let r = req.into_inner();
         let limit = limit_of(r.limit, 100);
         let page = self
             .app
-            .list_estimates(id("motor_id", r.motor_id)?, r.after, limit)
+            .list_estimates(&caller, id("motor_id", r.motor_id)?, r.after, limit)
             .await
             .map_err(status_of)?;
         let estimates = page
@@ -413,6 +435,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
     }
 
     async fn start_prognosis(&self, req: Request<pb::StartPrognosisRequest>) -> RpcResult<pb::Job> {
+        let caller = principal(&req)?;
         let r = req.into_inner();
         let request = PrognosisRequest {
             method: r.method,
@@ -423,25 +446,27 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
         };
         let job = self
             .app
-            .start_prognosis(id("motor_id", r.motor_id)?, request)
+            .start_prognosis(&caller, id("motor_id", r.motor_id)?, request)
             .await
             .map_err(status_of)?;
         Ok(Response::new(job_pb(job)))
     }
 
     async fn get_job(&self, req: Request<pb::GetJobRequest>) -> RpcResult<pb::Job> {
+        let caller = principal(&req)?;
         let job = self
             .app
-            .get_job(id("job_id", req.into_inner().job_id)?)
+            .get_job(&caller, id("job_id", req.into_inner().job_id)?)
             .await
             .map_err(status_of)?;
         Ok(Response::new(job_pb(job)))
     }
 
     async fn cancel_job(&self, req: Request<pb::CancelJobRequest>) -> RpcResult<pb::Job> {
+        let caller = principal(&req)?;
         let job = self
             .app
-            .cancel_job(id("job_id", req.into_inner().job_id)?)
+            .cancel_job(&caller, id("job_id", req.into_inner().job_id)?)
             .await
             .map_err(status_of)?;
         Ok(Response::new(job_pb(job)))
@@ -453,9 +478,10 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
         &self,
         req: Request<pb::WatchJobRequest>,
     ) -> RpcResult<Self::WatchJobStream> {
+        let caller = principal(&req)?;
         let job_id = id("job_id", req.into_inner().job_id)?;
         // Fail fast on an unknown job, before the stream starts.
-        let first = self.app.get_job(job_id).await.map_err(status_of)?;
+        let first = self.app.get_job(&caller, job_id).await.map_err(status_of)?;
         let app = self.app.clone();
         let (tx, rx) = tokio::sync::mpsc::channel(16);
         tokio::spawn(async move {
@@ -495,7 +521,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
                         }
                     }
                 }
-                job = match app.get_job(job_id).await {
+                job = match app.get_job(&caller, job_id).await {
                     Ok(j) => j,
                     Err(e) => {
                         let _ = tx.send(Err(status_of(e))).await;
@@ -510,20 +536,22 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
     }
 
     async fn get_motor_rul(&self, req: Request<pb::GetMotorRulRequest>) -> RpcResult<pb::Rul> {
+        let caller = principal(&req)?;
         let r = self
             .app
-            .get_rul(id("motor_id", req.into_inner().motor_id)?)
+            .get_rul(&caller, id("motor_id", req.into_inner().motor_id)?)
             .await
             .map_err(status_of)?;
         Ok(Response::new(rul_pb(r)))
     }
 
     async fn list_rul(&self, req: Request<pb::ListRulRequest>) -> RpcResult<pb::ListRulResponse> {
+        let caller = principal(&req)?;
         let r = req.into_inner();
         let filter = filter_of(r.fleet, &r.label, r.include_retired).map_err(status_of)?;
         let items = self
             .app
-            .list_rul(&filter, limit_of(r.limit, 100))
+            .list_rul(&caller, &filter, limit_of(r.limit, 100))
             .await
             .map_err(status_of)?;
         Ok(Response::new(pb::ListRulResponse {
@@ -532,6 +560,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
     }
 
     async fn what_if(&self, req: Request<pb::WhatIfRequest>) -> RpcResult<pb::WhatIfResponse> {
+        let caller = principal(&req)?;
         let r = req.into_inner();
         let request = WhatIfRequest {
             replace: r.replace,
@@ -540,7 +569,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
         };
         let out = self
             .app
-            .what_if(id("motor_id", r.motor_id)?, request)
+            .what_if(&caller, id("motor_id", r.motor_id)?, request)
             .await
             .map_err(status_of)?;
         Ok(Response::new(pb::WhatIfResponse {
@@ -552,11 +581,13 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
         &self,
         req: Request<pb::PlanMaintenanceRequest>,
     ) -> RpcResult<pb::MaintenancePlan> {
+        let caller = principal(&req)?;
         let r = req.into_inner();
         validate_fleet_id("fleet", &r.fleet).map_err(status_of)?;
         let plan = self
             .app
             .plan_maintenance(
+                &caller,
                 &r.fleet,
                 PlanRequest {
                     horizon: r.horizon,
@@ -619,6 +650,8 @@ fn filter_of(
         validate_fleet_id("fleet", f)?;
     }
     Ok(MotorFilter {
+        // The app scopes every list to the caller's tenant.
+        tenant: String::new(),
         fleet_id: fleet,
         labels: parse_selector(labels)?,
         include_retired,

@@ -3,6 +3,7 @@
 use super::error::{HttpError, HttpResult};
 use super::extract::{JsonBody, Query, is_json, parse_id, parse_json, read_body};
 use super::views::*;
+use crate::app::Principal;
 use crate::app::jobs::PrognosisRequest;
 use crate::app::motors::{parse_selector, validate_fleet_id};
 use crate::app::numerics::{self, CycleData};
@@ -11,10 +12,10 @@ use crate::app::rul::WhatIfRequest;
 use crate::app::uploads::{CycleInput, FieldPrefix, UploadOutcome};
 use crate::app::{App, AppError};
 use crate::store::MotorFilter;
-use axum::Json;
 use axum::extract::{Path, RawQuery, Request, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
+use axum::{Extension, Json};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 
@@ -32,9 +33,12 @@ pub async fn healthz(State(app): State<App>) -> HttpResult<Json<Value>> {
 
 /// Lists fleets.
 #[utoipa::path(get, path = "/v1/fleets", tag = "fleets", responses((status = 200, description = "Fleets by id", body = Vec<FleetView>)))]
-pub async fn list_fleets(State(app): State<App>) -> HttpResult<Json<Value>> {
+pub async fn list_fleets(
+    State(app): State<App>,
+    Extension(caller): Extension<Principal>,
+) -> HttpResult<Json<Value>> {
     let items: Vec<FleetView> = app
-        .list_fleets()
+        .list_fleets(&caller)
         .await?
         .into_iter()
         .map(FleetView::from)
@@ -48,6 +52,7 @@ pub async fn list_fleets(State(app): State<App>) -> HttpResult<Json<Value>> {
     responses((status = 200, description = "The fleet", body = FleetView), (status = 400, description = "Bad id or labels", body = super::error::ErrorBody)))]
 pub async fn put_fleet(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(fleet_id): Path<String>,
     req: Request,
 ) -> HttpResult<Json<FleetView>> {
@@ -57,7 +62,11 @@ pub async fn put_fleet(
     } else {
         parse_json(&bytes)?
     };
-    Ok(Json(app.put_fleet(&fleet_id, &body.labels).await?.into()))
+    Ok(Json(
+        app.put_fleet(&caller, &fleet_id, &body.labels)
+            .await?
+            .into(),
+    ))
 }
 
 /// Reads a fleet.
@@ -65,9 +74,10 @@ pub async fn put_fleet(
     responses((status = 200, description = "The fleet", body = FleetView), (status = 404, description = "Unknown fleet", body = super::error::ErrorBody)))]
 pub async fn get_fleet(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(fleet_id): Path<String>,
 ) -> HttpResult<Json<FleetView>> {
-    Ok(Json(app.get_fleet(&fleet_id).await?.into()))
+    Ok(Json(app.get_fleet(&caller, &fleet_id).await?.into()))
 }
 
 // ------------------------------------------------------------------ motors
@@ -78,9 +88,10 @@ pub async fn get_fleet(
     responses((status = 201, description = "Created", body = MotorView), (status = 400, description = "Bad document; `field` names the path", body = super::error::ErrorBody)))]
 pub async fn create_motor(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     JsonBody(doc): JsonBody<Value>,
 ) -> HttpResult<Response> {
-    let m = app.create_motor(doc).await?;
+    let m = app.create_motor(&caller, doc).await?;
     let location = format!("/v1/motors/{}", m.row.motor_id);
     Ok((
         StatusCode::CREATED,
@@ -96,6 +107,8 @@ fn motor_filter(q: &Query, fleet: Option<String>) -> Result<MotorFilter, AppErro
         validate_fleet_id("fleet", f)?;
     }
     Ok(MotorFilter {
+        // The app scopes every list to the caller's tenant.
+        tenant: String::new(),
         fleet_id,
         labels: parse_selector(&q.all("label"))?,
         include_retired: q.parse("include_retired", false)?,
@@ -111,6 +124,7 @@ fn motor_filter(q: &Query, fleet: Option<String>) -> Result<MotorFilter, AppErro
     responses((status = 200, description = "A page", body = MotorPage), (status = 400, description = "Bad parameter", body = super::error::ErrorBody)))]
 pub async fn list_motors(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     RawQuery(raw): RawQuery,
 ) -> HttpResult<Json<MotorPage>> {
     let q = Query::new(raw.as_deref());
@@ -118,7 +132,7 @@ pub async fn list_motors(
     let filter = motor_filter(&q, None)?;
     let limit = q.parse("limit", 100u32)?;
     let motors = app
-        .list_motors(&filter, q.parse("after", 0i64)?, limit)
+        .list_motors(&caller, &filter, q.parse("after", 0i64)?, limit)
         .await?;
     let next_after = (motors.len() == limit as usize)
         .then(|| motors.last().map(|m| m.motor_id))
@@ -134,9 +148,10 @@ pub async fn list_motors(
     responses((status = 200, description = "The motor", body = MotorView), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
 pub async fn get_motor(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
 ) -> HttpResult<Json<MotorView>> {
-    let m = app.get_motor(parse_id("motor_id", &id)?).await?;
+    let m = app.get_motor(&caller, parse_id("motor_id", &id)?).await?;
     Ok(Json(MotorView::from(&*m)))
 }
 
@@ -146,9 +161,12 @@ pub async fn get_motor(
               (status = 409, description = "Already retired", body = super::error::ErrorBody)))]
 pub async fn retire_motor(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
 ) -> HttpResult<Json<MotorView>> {
-    let m = app.retire_motor(parse_id("motor_id", &id)?).await?;
+    let m = app
+        .retire_motor(&caller, parse_id("motor_id", &id)?)
+        .await?;
     Ok(Json(MotorView::from(&*m)))
 }
 
@@ -210,6 +228,7 @@ fn batch_response(out: &UploadOutcome) -> Response {
               (status = 413, description = "Body over the limit", body = super::error::ErrorBody)))]
 pub async fn upload_cycles(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
     headers: HeaderMap,
     req: Request,
@@ -236,7 +255,7 @@ pub async fn upload_cycles(
             .map(|(cycle, data)| CycleInput { cycle, data })
             .collect();
         let out = app
-            .upload_cycles(motor_id, inputs, FieldPrefix::Batch)
+            .upload_cycles(&caller, motor_id, inputs, FieldPrefix::Batch)
             .await?;
         return Ok(batch_response(&out));
     }
@@ -251,6 +270,7 @@ pub async fn upload_cycles(
         let bodies: Vec<CycleBody> = parse_json(&bytes)?;
         let out = app
             .upload_cycles(
+                &caller,
                 motor_id,
                 bodies.into_iter().map(input_of).collect(),
                 FieldPrefix::Batch,
@@ -260,7 +280,7 @@ pub async fn upload_cycles(
     }
     let body: CycleBody = parse_json(&bytes)?;
     let out = app
-        .upload_cycles(motor_id, vec![input_of(body)], FieldPrefix::None)
+        .upload_cycles(&caller, motor_id, vec![input_of(body)], FieldPrefix::None)
         .await?;
     let cycle = out
         .cycles
@@ -282,8 +302,12 @@ pub async fn upload_cycles(
 }
 
 /// Components (initial, threshold) of the latest prognosis, for health indices.
-async fn components_of(app: &App, motor_id: i64) -> Option<BTreeMap<String, (f64, f64)>> {
-    let rul = app.get_rul(motor_id).await.ok()?;
+async fn components_of(
+    app: &App,
+    caller: &Principal,
+    motor_id: i64,
+) -> Option<BTreeMap<String, (f64, f64)>> {
+    let rul = app.get_rul(caller, motor_id).await.ok()?;
     let list = rul.result.get("components")?.as_array()?;
     Some(
         list.iter()
@@ -304,6 +328,7 @@ async fn components_of(app: &App, motor_id: i64) -> Option<BTreeMap<String, (f64
     responses((status = 200, description = "A page, by cycle", body = EstimatePage), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
 pub async fn list_estimates(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
     RawQuery(raw): RawQuery,
 ) -> HttpResult<Json<EstimatePage>> {
@@ -312,9 +337,9 @@ pub async fn list_estimates(
     q.only(&["after", "limit"])?;
     let limit = q.parse("limit", 100u32)?;
     let page = app
-        .list_estimates(motor_id, q.parse_opt("after")?, limit)
+        .list_estimates(&caller, motor_id, q.parse_opt("after")?, limit)
         .await?;
-    let components = components_of(&app, motor_id).await;
+    let components = components_of(&app, &caller, motor_id).await;
     let items = page
         .items
         .iter()
@@ -337,6 +362,7 @@ pub async fn list_estimates(
               (status = 503, description = "Queue full (Retry-After)", body = super::error::ErrorBody)))]
 pub async fn start_prognosis(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
     req: Request,
 ) -> HttpResult<Response> {
@@ -347,7 +373,7 @@ pub async fn start_prognosis(
     } else {
         parse_json(&bytes)?
     };
-    let job = app.start_prognosis(motor_id, body).await?;
+    let job = app.start_prognosis(&caller, motor_id, body).await?;
     let location = format!("/v1/jobs/{}", job.job_id);
     Ok((
         StatusCode::ACCEPTED,
@@ -366,13 +392,18 @@ pub async fn start_prognosis(
     responses((status = 200, description = "Jobs", body = JobList), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
 pub async fn list_jobs(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
     RawQuery(raw): RawQuery,
 ) -> HttpResult<Json<JobList>> {
     let q = Query::new(raw.as_deref());
     q.only(&["limit"])?;
     let jobs = app
-        .list_jobs(parse_id("motor_id", &id)?, q.parse("limit", 20u32)?)
+        .list_jobs(
+            &caller,
+            parse_id("motor_id", &id)?,
+            q.parse("limit", 20u32)?,
+        )
         .await?;
     Ok(Json(JobList {
         items: jobs.into_iter().map(JobView::from).collect(),
@@ -382,8 +413,14 @@ pub async fn list_jobs(
 /// Reads a job: status, progress, and the prognosis document once succeeded.
 #[utoipa::path(get, path = "/v1/jobs/{job_id}", tag = "prognosis", params(("job_id" = i64, Path, description = "Job id")),
     responses((status = 200, description = "The job", body = JobView), (status = 404, description = "Unknown job", body = super::error::ErrorBody)))]
-pub async fn get_job(State(app): State<App>, Path(id): Path<String>) -> HttpResult<Json<JobView>> {
-    Ok(Json(app.get_job(parse_id("job_id", &id)?).await?.into()))
+pub async fn get_job(
+    State(app): State<App>,
+    Extension(caller): Extension<Principal>,
+    Path(id): Path<String>,
+) -> HttpResult<Json<JobView>> {
+    Ok(Json(
+        app.get_job(&caller, parse_id("job_id", &id)?).await?.into(),
+    ))
 }
 
 /// Cancels a queued or running job.
@@ -392,9 +429,14 @@ pub async fn get_job(State(app): State<App>, Path(id): Path<String>) -> HttpResu
               (status = 409, description = "Already finished", body = super::error::ErrorBody)))]
 pub async fn cancel_job(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
 ) -> HttpResult<Json<JobView>> {
-    Ok(Json(app.cancel_job(parse_id("job_id", &id)?).await?.into()))
+    Ok(Json(
+        app.cancel_job(&caller, parse_id("job_id", &id)?)
+            .await?
+            .into(),
+    ))
 }
 
 // ------------------------------------------------------------------ RUL, what-if, planning
@@ -402,12 +444,21 @@ pub async fn cancel_job(
 /// A motor's latest prognosis and its age in cycles.
 #[utoipa::path(get, path = "/v1/motors/{motor_id}/rul", tag = "rul", params(("motor_id" = i64, Path, description = "Motor id")),
     responses((status = 200, description = "Latest prognosis", body = RulDoc), (status = 404, description = "Unknown motor or no prognosis yet", body = super::error::ErrorBody)))]
-pub async fn get_rul(State(app): State<App>, Path(id): Path<String>) -> HttpResult<Json<Value>> {
-    let v = app.get_rul(parse_id("motor_id", &id)?).await?;
+pub async fn get_rul(
+    State(app): State<App>,
+    Extension(caller): Extension<Principal>,
+    Path(id): Path<String>,
+) -> HttpResult<Json<Value>> {
+    let v = app.get_rul(&caller, parse_id("motor_id", &id)?).await?;
     Ok(Json(serde_json::to_value(v).map_err(AppError::internal)?))
 }
 
-async fn rul_list(app: &App, raw: Option<&str>, fleet: Option<String>) -> HttpResult<Json<Value>> {
+async fn rul_list(
+    app: &App,
+    caller: &Principal,
+    raw: Option<&str>,
+    fleet: Option<String>,
+) -> HttpResult<Json<Value>> {
     let q = Query::new(raw);
     q.only(&if fleet.is_some() {
         vec!["label", "include_retired", "limit"]
@@ -415,7 +466,9 @@ async fn rul_list(app: &App, raw: Option<&str>, fleet: Option<String>) -> HttpRe
         vec!["fleet", "label", "include_retired", "limit"]
     })?;
     let filter = motor_filter(&q, fleet)?;
-    let items = app.list_rul(&filter, q.parse("limit", 100u32)?).await?;
+    let items = app
+        .list_rul(caller, &filter, q.parse("limit", 100u32)?)
+        .await?;
     Ok(Json(json!({"items": items})))
 }
 
@@ -424,8 +477,12 @@ async fn rul_list(app: &App, raw: Option<&str>, fleet: Option<String>) -> HttpRe
     params(("fleet" = Option<String>, Query, description = "Only this fleet"), ("label" = Option<String>, Query, description = "key=value; repeat to AND"),
            ("include_retired" = Option<bool>, Query, description = "Default false"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100")),
     responses((status = 200, description = "Ordered by system RUL lower bound", body = RulList), (status = 400, description = "Bad parameter", body = super::error::ErrorBody)))]
-pub async fn list_rul(State(app): State<App>, RawQuery(raw): RawQuery) -> HttpResult<Json<Value>> {
-    rul_list(&app, raw.as_deref(), None).await
+pub async fn list_rul(
+    State(app): State<App>,
+    Extension(caller): Extension<Principal>,
+    RawQuery(raw): RawQuery,
+) -> HttpResult<Json<Value>> {
+    rul_list(&app, &caller, raw.as_deref(), None).await
 }
 
 /// Latest prognoses of a fleet's motors, most urgent first.
@@ -435,10 +492,11 @@ pub async fn list_rul(State(app): State<App>, RawQuery(raw): RawQuery) -> HttpRe
     responses((status = 200, description = "Ordered by system RUL lower bound", body = RulList), (status = 404, description = "Unknown fleet", body = super::error::ErrorBody)))]
 pub async fn fleet_rul(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(fleet_id): Path<String>,
     RawQuery(raw): RawQuery,
 ) -> HttpResult<Json<Value>> {
-    rul_list(&app, raw.as_deref(), Some(fleet_id)).await
+    rul_list(&app, &caller, raw.as_deref(), Some(fleet_id)).await
 }
 
 /// What-if replacement on the latest fit.
@@ -450,10 +508,14 @@ pub async fn fleet_rul(
               (status = 422, description = "No finished prognosis", body = super::error::ErrorBody)))]
 pub async fn what_if(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
     JsonBody(body): JsonBody<WhatIfRequest>,
 ) -> HttpResult<Json<Value>> {
-    Ok(Json(app.what_if(parse_id("motor_id", &id)?, body).await?))
+    Ok(Json(
+        app.what_if(&caller, parse_id("motor_id", &id)?, body)
+            .await?,
+    ))
 }
 
 /// Plans component replacements for a fleet (algorithm: see `app::planning`).
@@ -464,8 +526,9 @@ pub async fn what_if(
               (status = 404, description = "Unknown fleet", body = super::error::ErrorBody)))]
 pub async fn plan_maintenance(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(fleet_id): Path<String>,
     JsonBody(body): JsonBody<PlanRequest>,
 ) -> HttpResult<Json<MaintenancePlan>> {
-    Ok(Json(app.plan_maintenance(&fleet_id, body).await?))
+    Ok(Json(app.plan_maintenance(&caller, &fleet_id, body).await?))
 }

@@ -76,6 +76,8 @@ pub struct Fleet {
 pub struct Motor {
     /// Id.
     pub motor_id: i64,
+    /// Tenant the motor belongs to.
+    pub tenant: String,
     /// Fleet, if any.
     pub fleet_id: Option<String>,
     /// The spec's name.
@@ -95,7 +97,9 @@ pub struct Motor {
 /// What a new motor row holds.
 #[derive(Clone, Debug)]
 pub struct NewMotor {
-    /// Fleet (created if missing).
+    /// Tenant.
+    pub tenant: String,
+    /// Fleet of the tenant (created if missing).
     pub fleet_id: Option<String>,
     /// Name.
     pub name: String,
@@ -271,6 +275,8 @@ pub struct RulRecord {
 /// Filter of the RUL and motor lists.
 #[derive(Clone, Debug, Default)]
 pub struct MotorFilter {
+    /// Only motors of this tenant (always applied; empty matches nothing).
+    pub tenant: String,
     /// Only motors of this fleet.
     pub fleet_id: Option<String>,
     /// Only motors whose own or fleet labels contain every pair.
@@ -330,6 +336,7 @@ fn unique_to_duplicate(what: &'static str) -> impl Fn(sqlx::Error) -> StoreError
 fn motor_from_row(r: &SqliteRow) -> Result<Motor, StoreError> {
     Ok(Motor {
         motor_id: r.try_get("motor_id")?,
+        tenant: r.try_get("tenant")?,
         fleet_id: r.try_get("fleet_id")?,
         name: r.try_get("name")?,
         spec: parse_json("motor.spec", &r.try_get::<String, _>("spec")?)?,
@@ -426,13 +433,19 @@ impl Store {
     ///
     /// # Errors
     /// Database errors.
-    pub async fn put_fleet(&self, fleet_id: &str, labels: &Labels) -> Result<Fleet, StoreError> {
-        sqlx::query("insert into fleet (fleet_id, labels) values (?1, ?2) on conflict (fleet_id) do update set labels = excluded.labels")
+    pub async fn put_fleet(
+        &self,
+        tenant: &str,
+        fleet_id: &str,
+        labels: &Labels,
+    ) -> Result<Fleet, StoreError> {
+        sqlx::query("insert into fleet (tenant, fleet_id, labels) values (?1, ?2, ?3) on conflict (tenant, fleet_id) do update set labels = excluded.labels")
+            .bind(tenant)
             .bind(fleet_id)
             .bind(labels_text(labels))
             .execute(&self.writer)
             .await?;
-        self.get_fleet(fleet_id)
+        self.get_fleet(tenant, fleet_id)
             .await?
             .ok_or(StoreError::Sqlx(sqlx::Error::RowNotFound))
     }
@@ -441,26 +454,34 @@ impl Store {
     ///
     /// # Errors
     /// Database errors.
-    pub async fn get_fleet(&self, fleet_id: &str) -> Result<Option<Fleet>, StoreError> {
+    pub async fn get_fleet(
+        &self,
+        tenant: &str,
+        fleet_id: &str,
+    ) -> Result<Option<Fleet>, StoreError> {
         let row = sqlx::query(
-            "select fleet_id, labels, created_at, (select count(*) from motor m where m.fleet_id = f.fleet_id) as motors \
-             from fleet f where fleet_id = ?1",
+            "select fleet_id, labels, created_at, \
+             (select count(*) from motor m where m.tenant = f.tenant and m.fleet_id = f.fleet_id) as motors \
+             from fleet f where tenant = ?1 and fleet_id = ?2",
         )
+        .bind(tenant)
         .bind(fleet_id)
         .fetch_optional(&self.pool)
         .await?;
         row.map(|r| fleet_from_row(&r)).transpose()
     }
 
-    /// All fleets, by id.
+    /// The tenant's fleets, by id.
     ///
     /// # Errors
     /// Database errors.
-    pub async fn list_fleets(&self) -> Result<Vec<Fleet>, StoreError> {
+    pub async fn list_fleets(&self, tenant: &str) -> Result<Vec<Fleet>, StoreError> {
         let rows = sqlx::query(
-            "select fleet_id, labels, created_at, (select count(*) from motor m where m.fleet_id = f.fleet_id) as motors \
-             from fleet f order by fleet_id",
+            "select fleet_id, labels, created_at, \
+             (select count(*) from motor m where m.tenant = f.tenant and m.fleet_id = f.fleet_id) as motors \
+             from fleet f where tenant = ?1 order by fleet_id",
         )
+        .bind(tenant)
         .fetch_all(&self.pool)
         .await?;
         rows.iter().map(fleet_from_row).collect()
@@ -476,16 +497,18 @@ impl Store {
         let mut tx = self.writer.begin().await?;
         if let Some(f) = &m.fleet_id {
             sqlx::query(
-                "insert into fleet (fleet_id) values (?1) on conflict (fleet_id) do nothing",
+                "insert into fleet (tenant, fleet_id) values (?1, ?2) on conflict (tenant, fleet_id) do nothing",
             )
+            .bind(&m.tenant)
             .bind(f)
             .execute(&mut *tx)
             .await?;
         }
         let row = sqlx::query(
-            "insert into motor (fleet_id, name, spec, labels, auto_prognosis) values (?1, ?2, ?3, ?4, ?5) \
-             returning motor_id, fleet_id, name, spec, labels, auto_prognosis, created_at, retired_at",
+            "insert into motor (tenant, fleet_id, name, spec, labels, auto_prognosis) values (?1, ?2, ?3, ?4, ?5, ?6) \
+             returning motor_id, tenant, fleet_id, name, spec, labels, auto_prognosis, created_at, retired_at",
         )
+        .bind(&m.tenant)
         .bind(&m.fleet_id)
         .bind(&m.name)
         .bind(json_text(&m.spec))
@@ -504,7 +527,7 @@ impl Store {
     /// Database errors.
     pub async fn get_motor(&self, motor_id: i64) -> Result<Option<Motor>, StoreError> {
         let row = sqlx::query(
-            "select motor_id, fleet_id, name, spec, labels, auto_prognosis, created_at, retired_at from motor where motor_id = ?1",
+            "select motor_id, tenant, fleet_id, name, spec, labels, auto_prognosis, created_at, retired_at from motor where motor_id = ?1",
         ).bind(motor_id).fetch_optional(&self.pool).await?;
         row.map(|r| motor_from_row(&r)).transpose()
     }
@@ -523,20 +546,21 @@ impl Store {
         let mut out = Vec::new();
         let mut cursor = after;
         let fleets: BTreeMap<String, Labels> = self
-            .list_fleets()
+            .list_fleets(&filter.tenant)
             .await?
             .into_iter()
             .map(|f| (f.fleet_id, f.labels))
             .collect();
         loop {
             let rows = sqlx::query(
-                "select motor_id, fleet_id, name, spec, labels, auto_prognosis, created_at, retired_at from motor \
-                 where motor_id > ?1 and (?2 is null or fleet_id = ?2) and (?3 or retired_at is null) \
+                "select motor_id, tenant, fleet_id, name, spec, labels, auto_prognosis, created_at, retired_at from motor \
+                 where tenant = ?4 and motor_id > ?1 and (?2 is null or fleet_id = ?2) and (?3 or retired_at is null) \
                  order by motor_id limit 200",
             )
             .bind(cursor)
             .bind(&filter.fleet_id)
             .bind(filter.include_retired)
+            .bind(&filter.tenant)
             .fetch_all(&self.pool)
             .await?;
             if rows.is_empty() {
@@ -1132,12 +1156,13 @@ impl Store {
             "select r.motor_id, m.fleet_id, m.name, m.labels, coalesce(f.labels, '{}') as fleet_labels, r.source, r.job_id, \
              r.current_cycle, r.system_rul_lower, r.result, r.updated_at, \
              (select max(cycle) from cycle c where c.motor_id = r.motor_id) as last_cycle \
-             from rul r join motor m using (motor_id) left join fleet f on f.fleet_id = m.fleet_id \
-             where (?1 is null or m.fleet_id = ?1) and (?2 or m.retired_at is null) \
+             from rul r join motor m using (motor_id) left join fleet f on f.tenant = m.tenant and f.fleet_id = m.fleet_id \
+             where m.tenant = ?3 and (?1 is null or m.fleet_id = ?1) and (?2 or m.retired_at is null) \
              order by r.system_rul_lower, r.motor_id",
         )
         .bind(&filter.fleet_id)
         .bind(filter.include_retired)
+        .bind(&filter.tenant)
         .fetch_all(&self.pool)
         .await?;
         let mut out = Vec::new();
