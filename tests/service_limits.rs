@@ -138,6 +138,7 @@ async fn an_accepted_cancel_always_ends_cancelled() {
     .unwrap();
     let m = s
         .insert_motor(&NewMotor {
+            tenant: "default".into(),
             fleet_id: None,
             name: "m".into(),
             spec: json!({}),
