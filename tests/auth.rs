@@ -168,7 +168,8 @@ async fn auth_matrix_every_route_and_method_by_every_caller() {
         let concrete = path
             .replace("{motor_id}", &m.to_string())
             .replace("{job_id}", "999")
-            .replace("{fleet_id}", "f1");
+            .replace("{fleet_id}", "f1")
+            .replace("{file}", "rul.svg");
         for caller in &callers {
             let mut req = match *method {
                 "get" => h.http.get(h.url(&concrete)),
@@ -182,12 +183,17 @@ async fn auth_matrix_every_route_and_method_by_every_caller() {
             if let Some(v) = caller.header() {
                 req = req.header("authorization", v);
             }
-            let (status, body) = h.send(req).await;
+            // Allowed answers may be HTML (dashboard), SVG or an event stream: only
+            // refusals are read as the JSON error body.
+            let resp = req.send().await.unwrap();
+            let status = resp.status().as_u16();
+            let text = resp.text().await.unwrap();
+            let body: Value = serde_json::from_str(&text).unwrap_or(Value::Null);
             match expected(op, caller) {
                 None => {
                     assert!(
                         status != 401 && status != 403,
-                        "{method} {path} by {caller:?}: expected allowed, got {status} {body}"
+                        "{method} {path} by {caller:?}: expected allowed, got {status} {text}"
                     );
                     *counts.entry("allowed").or_default() += 1;
                 }
