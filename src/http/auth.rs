@@ -155,8 +155,10 @@ fn host_name(host: &str) -> &str {
     host.rsplit_once(':').map_or(host, |(h, _)| h)
 }
 
+/// The methods the API changes state with. DELETE and the rest are no route's (they answer
+/// "method not allowed"), and a browser preflights them cross-origin anyway.
 fn is_state_changing(m: &Method) -> bool {
-    !matches!(*m, Method::GET | Method::HEAD | Method::OPTIONS)
+    matches!(*m, Method::POST | Method::PUT | Method::PATCH)
 }
 
 /// `application/json`, `application/*+json` or `text/csv` (parameters ignored).
