@@ -259,9 +259,11 @@ async fn two_tenants_see_only_their_own_objects() {
     let (_, ra) = h.get_as(&a.read, "/v1/rul").await;
     assert_eq!(ids(&ra, "motor_id"), vec![ma]);
     let (_, rb) = h.get_as(&b.read, "/v1/rul").await;
-    assert!(ids(&rb, "motor_id").is_empty(), "{rb}");
+    // The summary view lists every motor of the tenant, with or without a prognosis.
+    assert_eq!(ids(&rb, "motor_id"), vec![mb], "{rb}");
     let (_, rb) = h.get_as(&b.read, "/v1/fleets/quad/rul").await;
-    assert!(ids(&rb, "motor_id").is_empty(), "{rb}");
+    // The summary view lists every motor of the tenant, with or without a prognosis.
+    assert_eq!(ids(&rb, "motor_id"), vec![mb], "{rb}");
     let (s, body) = h
         .post_as(
             &b.plan,
