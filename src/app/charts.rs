@@ -3,7 +3,7 @@
 //! history) and draws it with [`crate::plots`] on a blocking thread.
 
 use super::overview::MotorOverview;
-use super::{App, AppError, numerics};
+use super::{App, AppError, Principal, numerics};
 use crate::core::characteristic::torque_speed_characteristic;
 use crate::core::degradation::HealthPosterior;
 use crate::core::estimate::estimate_cycle_trace;
@@ -45,8 +45,12 @@ impl App {
     ///
     /// # Errors
     /// [`AppError::NotFound`]; database errors.
-    pub async fn rul_history(&self, motor_id: i64) -> Result<Vec<RulHistoryEntry>, AppError> {
-        let overview = self.motor_overview(motor_id).await?;
+    pub async fn rul_history(
+        &self,
+        caller: &Principal,
+        motor_id: i64,
+    ) -> Result<Vec<RulHistoryEntry>, AppError> {
+        let overview = self.motor_overview(caller, motor_id).await?;
         let mut out = Vec::new();
         for job in self.store().succeeded_jobs(motor_id, 10_000).await? {
             let Some(result) = job.result else { continue };
@@ -114,9 +118,14 @@ impl App {
     /// [`AppError::NotFound`] for an unknown motor; [`AppError::Infeasible`] when there is
     /// nothing to draw yet (no cycles, no prognosis, not an SKPF fit, no characteristic for
     /// this motor).
-    pub async fn motor_plot(&self, motor_id: i64, kind: PlotKind) -> Result<String, AppError> {
-        let entry = self.motor_entry(motor_id).await?;
-        let overview = self.motor_overview(motor_id).await?;
+    pub async fn motor_plot(
+        &self,
+        caller: &Principal,
+        motor_id: i64,
+        kind: PlotKind,
+    ) -> Result<String, AppError> {
+        let entry = self.motor_of(caller, motor_id).await?;
+        let overview = self.motor_overview(caller, motor_id).await?;
         let name = format!("{} (motor {motor_id})", entry.row.name);
         let report = overview.prognosis.as_ref().map(|p| p.report.clone());
         let spec = entry.spec.clone();
@@ -193,7 +202,7 @@ impl App {
             }
             PlotKind::RulHistory => {
                 let history: Vec<RulHistoryPoint> = self
-                    .rul_history(motor_id)
+                    .rul_history(caller, motor_id)
                     .await?
                     .into_iter()
                     .map(|e| RulHistoryPoint {

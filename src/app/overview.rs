@@ -1,7 +1,7 @@
 //! The fleet overview a dashboard shows: every motor (with or without a prognosis), its
 //! status and how much life it has left, riskiest first; and the active jobs.
 
-use super::{App, AppError};
+use super::{App, AppError, Principal};
 use crate::core::physics::HealthParameter;
 use crate::core::prognosis::{CycleInterval, PrognosisReport};
 use crate::store::overview::OverviewRow;
@@ -172,13 +172,18 @@ impl App {
     /// [`AppError::NotFound`] for an unknown fleet; database errors.
     pub async fn fleet_overview(
         &self,
+        caller: &Principal,
         filter: &MotorFilter,
     ) -> Result<Vec<MotorOverview>, AppError> {
         if let Some(f) = &filter.fleet_id {
-            self.get_fleet(f).await?;
+            self.get_fleet(caller, f).await?;
         }
+        let filter = MotorFilter {
+            tenant: caller.tenant.clone(),
+            ..filter.clone()
+        };
         let mut out = Vec::new();
-        for row in self.store().overview(filter).await? {
+        for row in self.store().overview(&filter).await? {
             let id = row.motor_id;
             match MotorOverview::of(row) {
                 Ok(m) => out.push(m),
@@ -196,9 +201,14 @@ impl App {
     ///
     /// # Errors
     /// [`AppError::NotFound`].
-    pub async fn motor_overview(&self, motor_id: i64) -> Result<MotorOverview, AppError> {
-        let entry = self.motor_entry(motor_id).await?;
+    pub async fn motor_overview(
+        &self,
+        caller: &Principal,
+        motor_id: i64,
+    ) -> Result<MotorOverview, AppError> {
+        let entry = self.motor_of(caller, motor_id).await?;
         let filter = MotorFilter {
+            tenant: entry.row.tenant.clone(),
             fleet_id: entry.row.fleet_id.clone(),
             include_retired: true,
             ..MotorFilter::default()
@@ -217,7 +227,13 @@ impl App {
     ///
     /// # Errors
     /// Database errors.
-    pub async fn active_jobs(&self) -> Result<Vec<Job>, AppError> {
-        Ok(self.store().active_jobs(200).await?)
+    pub async fn active_jobs(&self, caller: &Principal) -> Result<Vec<Job>, AppError> {
+        let mut out = Vec::new();
+        for job in self.store().active_jobs(200).await? {
+            if self.motor_of(caller, job.motor_id).await.is_ok() {
+                out.push(job);
+            }
+        }
+        Ok(out)
     }
 }

@@ -7,7 +7,7 @@
 //! `_cycles`), `_total` on counters; the only labels are the motor id and small closed sets
 //! (component, job status, motor status).
 
-use super::{App, AppError};
+use super::{App, AppError, Principal};
 use crate::store::MotorFilter;
 use prometheus::{
     Encoder, GaugeVec, Histogram, HistogramOpts, HistogramVec, IntCounter, IntGauge, IntGaugeVec,
@@ -185,9 +185,11 @@ impl App {
     ///
     /// # Errors
     /// Database errors.
-    pub async fn render_metrics(&self) -> Result<String, AppError> {
+    pub async fn render_metrics(&self, caller: &Principal) -> Result<String, AppError> {
         let m = self.metrics();
-        let overview = self.fleet_overview(&MotorFilter::default()).await?;
+        // Motor gauges cover the caller's tenant only; job and request counters are the
+        // process's.
+        let overview = self.fleet_overview(caller, &MotorFilter::default()).await?;
         let counts = self.store().job_counts().await?;
         for g in [
             &m.motor_rul_median,

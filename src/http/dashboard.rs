@@ -9,18 +9,22 @@
 use super::error::HttpResult;
 use super::extract::{parse_id, query_pairs};
 use crate::app::overview::{MotorOverview, MotorStatus};
-use crate::app::{App, AppError};
+use crate::app::{App, AppError, Principal};
 use crate::core::prognosis::{CycleInterval, Method, ReplacementMode};
 use crate::plots::{PlotKind, parameter_label, xml_escape as esc};
 use crate::store::MotorFilter;
+use axum::Extension;
 use axum::extract::{Path, RawQuery, State};
 use axum::http::{HeaderValue, header};
 use axum::response::{Html, IntoResponse, Response};
 use std::fmt::Write;
 
 /// Prometheus metrics in the text exposition format.
-pub async fn metrics(State(app): State<App>) -> HttpResult<Response> {
-    let body = app.render_metrics().await?;
+pub async fn metrics(
+    State(app): State<App>,
+    Extension(caller): Extension<Principal>,
+) -> HttpResult<Response> {
+    let body = app.render_metrics(&caller).await?;
     Ok((
         [(
             header::CONTENT_TYPE,
@@ -41,6 +45,7 @@ pub async fn metrics(State(app): State<App>) -> HttpResult<Response> {
               (status = 422, description = "Nothing to draw yet (no cycles, no prognosis, not an SKPF fit)", body = super::error::ErrorBody)))]
 pub async fn motor_plot(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path((id, file)): Path<(String, String)>,
 ) -> HttpResult<Response> {
     let motor_id = parse_id("motor_id", &id)?;
@@ -60,7 +65,7 @@ pub async fn motor_plot(
                 ),
             )
         })?;
-    let svg = app.motor_plot(motor_id, kind).await?;
+    let svg = app.motor_plot(&caller, motor_id, kind).await?;
     Ok((
         [
             (
@@ -251,8 +256,8 @@ fn fleet_row(rank: usize, m: &MotorOverview) -> String {
     row
 }
 
-async fn jobs_section(app: &App) -> Result<String, AppError> {
-    let jobs = app.active_jobs().await?;
+async fn jobs_section(app: &App, caller: &Principal) -> Result<String, AppError> {
+    let jobs = app.active_jobs(caller).await?;
     let mut s = String::from("<h2 id=\"jobs\">Running jobs</h2>\n");
     if jobs.is_empty() {
         s.push_str(
@@ -284,7 +289,11 @@ async fn jobs_section(app: &App) -> Result<String, AppError> {
 
 /// `GET /`: the fleet table (every motor, riskiest first) and the running jobs.
 /// Query: `fleet=ID`, `label=k=v` (repeatable), as on `GET /v1/motors`.
-pub async fn index(State(app): State<App>, RawQuery(raw): RawQuery) -> HttpResult<Html<String>> {
+pub async fn index(
+    State(app): State<App>,
+    Extension(caller): Extension<Principal>,
+    RawQuery(raw): RawQuery,
+) -> HttpResult<Html<String>> {
     let mut filter = MotorFilter::default();
     let mut selectors = Vec::new();
     for (k, v) in query_pairs(raw.as_deref()) {
@@ -299,7 +308,7 @@ pub async fn index(State(app): State<App>, RawQuery(raw): RawQuery) -> HttpResul
         }
     }
     filter.labels = crate::app::motors::parse_selector(&selectors)?;
-    let motors = app.fleet_overview(&filter).await?;
+    let motors = app.fleet_overview(&caller, &filter).await?;
     let mut body = String::new();
     let scope = filter
         .fleet_id
@@ -347,17 +356,18 @@ pub async fn index(State(app): State<App>, RawQuery(raw): RawQuery) -> HttpResul
         body.push('\n');
     }
     body.push_str("</tbody></table>\n");
-    body.push_str(&jobs_section(&app).await?);
+    body.push_str(&jobs_section(&app, &caller).await?);
     Ok(page("motor-phm dashboard", &body))
 }
 
 /// `GET /motors/{id}`: one motor's status, charts, what-if results and replacement ranking.
 pub async fn motor_page(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
 ) -> HttpResult<Html<String>> {
     let motor_id = parse_id("motor_id", &id)?;
-    let m = app.motor_overview(motor_id).await?;
+    let m = app.motor_overview(&caller, motor_id).await?;
     let name = esc(&m.name);
     let mut body = String::new();
     let _ = writeln!(
@@ -510,10 +520,11 @@ pub struct RulHistoryItem {
     responses((status = 200, description = "`{\"items\": [RulHistoryItem]}`", body = Object), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
 pub async fn rul_history(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
 ) -> HttpResult<axum::Json<serde_json::Value>> {
     let items: Vec<RulHistoryItem> = app
-        .rul_history(parse_id("motor_id", &id)?)
+        .rul_history(&caller, parse_id("motor_id", &id)?)
         .await?
         .into_iter()
         .map(|e| RulHistoryItem {
@@ -599,6 +610,7 @@ fn parse_cursor(s: &str) -> Result<(u8, u64, i64), AppError> {
 /// unknown fleet.
 pub async fn rul_summary(
     app: &App,
+    caller: &Principal,
     filter: &MotorFilter,
     after: Option<&str>,
     limit: u32,
@@ -613,7 +625,7 @@ pub async fn rul_summary(
     }
     let after = after.map(parse_cursor).transpose()?;
     let horizon = crate::core::prognosis::PrognosisOptions::default().horizon;
-    let all = app.fleet_overview(filter).await?;
+    let all = app.fleet_overview(caller, filter).await?;
     let mut rows = Vec::new();
     let mut more = false;
     for m in all.iter().filter(|m| {

@@ -8,8 +8,9 @@
 use super::error::HttpResult;
 use super::extract::parse_id;
 use super::views::JobView;
-use crate::app::App;
+use crate::app::{App, Principal};
 use crate::store::JobStatus;
+use axum::Extension;
 use axum::extract::{Path, State};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use futures::Stream;
@@ -23,12 +24,13 @@ use tokio::sync::broadcast::error::RecvError;
               (status = 404, description = "Unknown job", body = super::error::ErrorBody)))]
 pub async fn job_events(
     State(app): State<App>,
+    Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
 ) -> HttpResult<Sse<impl Stream<Item = Result<Event, Infallible>>>> {
     let job_id = parse_id("job_id", &id)?;
     // Subscribe before the first read so no change between the two is missed.
     let events = app.job_events();
-    let first = app.get_job(job_id).await?;
+    let first = app.get_job(&caller, job_id).await?;
     let (tx, rx) = tokio::sync::mpsc::channel::<Event>(16);
     tokio::spawn(async move {
         let mut events = events;
@@ -76,7 +78,7 @@ pub async fn job_events(
                     }
                 }
             }
-            job = match app.get_job(job_id).await {
+            job = match app.get_job(&caller, job_id).await {
                 Ok(j) => j,
                 Err(e) => {
                     let body = serde_json::json!({"error": {"kind": e.kind().as_str(), "message": e.public_message(), "field": e.field()}});

@@ -61,13 +61,14 @@ impl Store {
              (select count(*) from cycle c where c.motor_id = m.motor_id) as cycles, \
              r.source, r.job_id, r.current_cycle, r.result, r.updated_at, \
              (julianday('now') - julianday(r.updated_at)) * 86400.0 as age_seconds \
-             from motor m left join fleet f on f.fleet_id = m.fleet_id \
+             from motor m left join fleet f on f.tenant = m.tenant and f.fleet_id = m.fleet_id \
              left join rul r on r.motor_id = m.motor_id \
-             where (?1 is null or m.fleet_id = ?1) and (?2 or m.retired_at is null) \
+             where m.tenant = ?3 and (?1 is null or m.fleet_id = ?1) and (?2 or m.retired_at is null) \
              order by m.motor_id",
         )
         .bind(&filter.fleet_id)
         .bind(filter.include_retired)
+        .bind(&filter.tenant)
         .fetch_all(&self.pool)
         .await?;
         let mut out = Vec::with_capacity(rows.len());
