@@ -74,9 +74,10 @@ pub struct ServeArgs {
     /// particles) × samples per cycle of the motor; larger requests get 413.
     #[arg(long, env = "MAX_JOB_WORK", default_value_t = 200_000_000)]
     pub max_job_work: u64,
-    /// Wall-time limit of one job attempt (s); a fit that runs longer fails with the reason.
-    #[arg(long, env = "JOB_TIMEOUT_SECS", default_value_t = 600)]
-    pub job_timeout_secs: u64,
+    /// Wall-time limit of one job attempt (s, fractions allowed, at least 0.001); a fit that
+    /// runs longer fails with the reason.
+    #[arg(long, env = "JOB_TIMEOUT_SECS", default_value_t = 600.0)]
+    pub job_timeout_secs: f64,
     /// Attempts of a job whose worker process dies while running it (crash, kill); then the
     /// job fails with the reason instead of being re-queued.
     #[arg(long, env = "JOB_MAX_ATTEMPTS", default_value_t = 5)]
@@ -141,7 +142,7 @@ impl ServeArgs {
             max_cycles_per_upload: 10_000,
             max_samples_per_cycle: 1_000_000,
             max_job_work: 200_000_000,
-            job_timeout_secs: 600,
+            job_timeout_secs: 600.0,
             job_max_attempts: 5,
             request_timeout_secs: 120,
             body_read_timeout_secs: 30,
@@ -239,7 +240,8 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
         max_cycles_per_upload: args.max_cycles_per_upload,
         max_samples_per_cycle: args.max_samples_per_cycle,
         max_job_work: args.max_job_work,
-        job_timeout: Duration::from_secs(args.job_timeout_secs.max(1)),
+        job_timeout: Duration::try_from_secs_f64(args.job_timeout_secs.max(0.001))
+            .unwrap_or(Duration::MAX),
         job_max_attempts: args.job_max_attempts.max(1),
     };
     let app = App::new(store.clone(), config);

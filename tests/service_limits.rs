@@ -66,7 +66,7 @@ async fn job_work_and_wall_time_are_bounded_by_configuration() {
     let dir = tempfile::tempdir().unwrap();
     let mut args = args_for(&dir.path().join("phm.db"));
     args.max_job_work = 600 * 100_000;
-    args.job_timeout_secs = 1;
+    args.job_timeout_secs = 0.05;
     args.max_samples_per_cycle = 1000;
     let h = Harness::start(args).await;
     // The cycle limit is the configured one.
@@ -105,8 +105,8 @@ async fn job_work_and_wall_time_are_bounded_by_configuration() {
     let (s, b) = h.upload_csv(m, &case3_cycles(300)).await;
     assert_eq!(s, 201, "{b}");
     let path = format!("/v1/motors/{m}/prognoses");
-    // Within the work limit but not within 1 s of wall time: 10⁵ MCMC draws over 300 cycles
-    // (the likelihood is linear in the cycles) take several seconds in a debug build.
+    // Within the work limit but not within 50 ms of wall time: 10⁵ MCMC draws over 300 cycles
+    // (the likelihood is linear in the cycles) take about a second in a debug build.
     let (s, b) = h
         .post(
             &path,
@@ -122,7 +122,7 @@ async fn job_work_and_wall_time_are_bounded_by_configuration() {
         job["error"]
             .as_str()
             .unwrap()
-            .contains("wall-time limit of 1 s"),
+            .contains("wall-time limit of 0.05 s"),
         "{job}"
     );
     h.server.shutdown().await.unwrap();

@@ -18,8 +18,10 @@ use std::collections::BTreeSet;
 const METHODS: [&str; 5] = ["get", "post", "put", "delete", "patch"];
 
 /// Paths that are not routes, next to ones that are.
+// (`/`, `/motors/{id}` and `/metrics` are the dashboard pages and the Prometheus scrape, served
+// outside the JSON API document.)
 const UNDOCUMENTED_PATHS: &[&str] = &[
-    "/",
+    "/v1/",
     "/v1",
     "/v1/jobs",
     "/v1/motor",
@@ -55,7 +57,21 @@ async fn probe(h: &Harness, method: &str, path: &str) -> (u16, Value) {
     if !matches!(method, "get" | "delete") {
         req = req.header("content-type", "application/json").body("{}");
     }
-    h.send(req).await
+    // Not `h.send`: a documented page (the dashboard at `/`) answers HTML, not JSON.
+    let resp = req.send().await.unwrap();
+    let status = resp.status().as_u16();
+    let body: Value = serde_json::from_str(&resp.text().await.unwrap()).unwrap_or(Value::Null);
+    // A fallback is told by its whole error body; the method fallback's message names the
+    // method, which is masked so that one probe stands for every method.
+    let message = body["error"]["message"]
+        .as_str()
+        .unwrap_or("")
+        .replace(&method.to_uppercase(), "METHOD");
+    (
+        status,
+        serde_json::json!({"kind": body["error"]["kind"], "field": body["error"]["field"],
+            "message": message}),
+    )
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -86,16 +102,14 @@ async fn openapi_matches_the_routes_and_swagger_ui_is_served() {
     let any_path = concrete(paths.first().unwrap());
     let method_fallback = probe(&h, "probe", &any_path).await;
     let route_fallback = probe(&h, "get", "/no/such/route").await;
-    for (status, body) in [&method_fallback, &route_fallback] {
-        assert!((400..500).contains(status), "{status} {body}");
-        assert_error(
-            *status,
-            body,
-            *status,
-            body["error"]["kind"].as_str().unwrap(),
-            None,
+    for (status, shape) in [&method_fallback, &route_fallback] {
+        assert!((400..500).contains(status), "{status} {shape}");
+        assert!(
+            shape["kind"].is_string(),
+            "a fallback answers the error body: {shape}"
         );
     }
+
     assert_ne!(
         method_fallback, route_fallback,
         "the two fallbacks must be told apart"
