@@ -13,7 +13,7 @@ pub mod motor;
 
 use crate::core::physics::HealthParameter;
 use crate::core::spec::{EstimatorKind, MotorSpec};
-use motor::{Mat, MotorFilter, RunSettings, run_cycle};
+use motor::{Mat, MotorFilter, RunSettings, run_cycle, run_cycle_trace};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -119,6 +119,31 @@ impl CycleEstimate {
     pub fn mean(&self, p: HealthParameter) -> Option<f64> {
         self.health.get(&p).map(|m| m.mean)
     }
+
+    /// The first value that is not a finite number (`performance = NaN`,
+    /// `health.torque_constant.std = inf`, `covariance[0][1] = NaN`), if any. Nothing
+    /// non-finite is stored or served: such an estimate is rejected, and a stored row that
+    /// holds one is skipped by the readers.
+    pub fn non_finite(&self) -> Option<String> {
+        if !self.performance.is_finite() {
+            return Some(format!("performance = {}", self.performance));
+        }
+        for (p, m) in &self.health {
+            for (what, v) in [("mean", m.mean), ("std", m.std)] {
+                if !v.is_finite() {
+                    return Some(format!("health.{p}.{what} = {v}"));
+                }
+            }
+        }
+        for (a, row) in self.covariance.iter().enumerate() {
+            for (b, v) in row.iter().enumerate() {
+                if !v.is_finite() {
+                    return Some(format!("covariance[{a}][{b}] = {v}"));
+                }
+            }
+        }
+        None
+    }
 }
 
 /// Why a cycle could not be estimated.
@@ -135,6 +160,11 @@ pub enum EstimateError {
     /// The filter diverged numerically.
     #[error(transparent)]
     Filter(#[from] FilterError),
+    /// The filter finished but its estimate (or the S computed from it) is not finite: the
+    /// data are valid numbers the motor model cannot explain (10 V with zero current and
+    /// speed, say).
+    #[error("the estimate is not finite ({0}): the motor model cannot explain these samples")]
+    NonFinite(String),
 }
 
 impl EstimateError {
@@ -146,6 +176,61 @@ impl EstimateError {
     }
 }
 
+/// Checks a (validated) cycle against its motor: the sample period is within
+/// [[`CycleConfig::MIN_DT`], [`CycleConfig::MAX_DT`]], equals the motor's `cycle.dt` (relative
+/// [`CycleConfig::DT_RTOL`]) unless the motor sets `cycle.accept_other_rates`, and the cycle is
+/// long enough to reach the estimate time ([`MotorSpec::estimate_index`] would otherwise
+/// silently take an earlier sample, down to the prior at sample 0).
+///
+/// # Errors
+/// [`EstimateError::InvalidInput`] on `dt` (naming both periods) or `voltage` (naming the
+/// cycle's end and the estimate time).
+///
+/// [`CycleConfig::MIN_DT`]: crate::core::physics::CycleConfig::MIN_DT
+/// [`CycleConfig::MAX_DT`]: crate::core::physics::CycleConfig::MAX_DT
+/// [`CycleConfig::DT_RTOL`]: crate::core::physics::CycleConfig::DT_RTOL
+pub fn check_cycle_fits(spec: &MotorSpec, data: &CycleData) -> Result<(), EstimateError> {
+    use crate::core::physics::CycleConfig;
+    let dt = data.dt;
+    if !(CycleConfig::MIN_DT..=CycleConfig::MAX_DT).contains(&dt) {
+        return Err(EstimateError::invalid(
+            "dt",
+            format!(
+                "must be a sample period in [{:e}, {}] s, got {dt}",
+                CycleConfig::MIN_DT,
+                CycleConfig::MAX_DT
+            ),
+        ));
+    }
+    if !spec.cycle.accept_other_rates && !spec.cycle.same_rate(dt) {
+        return Err(EstimateError::invalid(
+            "dt",
+            format!(
+                "the cycle's sample period {dt} s differs from the motor's {} s (cycle.dt); \
+                 a motor that takes other rates declares \"cycle.accept_other_rates\": true",
+                spec.cycle.dt
+            ),
+        ));
+    }
+    let n = data.voltage.len();
+    if let Some(t) = spec.estimate_time() {
+        // n samples span [0, n·dt): voltage[k] is held from t_k to t_{k+1}. A motor whose
+        // estimate_at is its duration takes the last sample, so the bound is k ≤ n.
+        let k = (t / dt).round();
+        if k > n as f64 {
+            return Err(EstimateError::invalid(
+                "voltage",
+                format!(
+                    "a cycle too short to reach the estimate time: {n} samples at dt {dt} s span \
+                     {} s, the estimate is taken at t = {t} s (needs at least {k} samples)",
+                    n as f64 * dt,
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Runs the motor's estimator on one cycle and returns its health estimate.
 ///
 /// The filter starts each cycle from the motor's nominal health with the wide prior of
@@ -154,10 +239,16 @@ impl EstimateError {
 /// the returned posterior.
 ///
 /// # Errors
-/// [`EstimateError::InvalidInput`] for malformed data, [`EstimateError::Filter`] if the filter
-/// diverges.
+/// [`EstimateError::InvalidInput`] for malformed data or a cycle that does not fit the motor
+/// ([`check_cycle_fits`]), [`EstimateError::Filter`] if the filter diverges,
+/// [`EstimateError::NonFinite`] if the estimate or its S is not finite.
 pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimate, EstimateError> {
     data.validate()?;
+    check_cycle_fits(spec, data)?;
+    // The EKF needs a positive R and valid estimator settings (a scenario document may be
+    // noise-free; it is checked here, where the filter runs).
+    spec.validate_estimator()
+        .map_err(|e| EstimateError::invalid(&e.field, e.reason))?;
     let (mean, cov) = match spec.health_parameters.len() {
         1 => run::<3>(spec, data)?,
         2 => run::<4>(spec, data)?,
@@ -182,16 +273,20 @@ pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimat
         params.set(*p, mean[j]);
     }
     let performance = spec.performance_model().evaluate(&params);
-    Ok(CycleEstimate {
+    let estimate = CycleEstimate {
         health,
         performance,
         covariance: cov,
-    })
+    };
+    match estimate.non_finite() {
+        Some(what) => Err(EstimateError::NonFinite(what)),
+        None => Ok(estimate),
+    }
 }
 
 /// Builds the filter settings for state size N from the motor document.
 pub fn run_settings<const N: usize>(spec: &MotorSpec, samples: usize, dt: f64) -> RunSettings<N> {
-    let noise = spec.measurement_noise_std;
+    let noise = spec.filter_noise_std();
     let e = &spec.estimator;
     let q_state = e.process_noise_std.unwrap_or(1e-9f64.sqrt()).powi(2);
     let mut x0 = [0.0; N];
@@ -204,7 +299,7 @@ pub fn run_settings<const N: usize>(spec: &MotorSpec, samples: usize, dt: f64) -
     q[1][1] = q_state;
     for (j, p) in spec.health_parameters.iter().enumerate() {
         let h0 = spec.model.get(*p);
-        x0[2 + j] = h0;
+        x0[2 + j] = spec.initial_health(*p);
         p0[2 + j][2 + j] = spec.prior_std(*p).powi(2);
         q[2 + j][2 + j] = (e.health_process_noise * h0.abs()).powi(2);
     }
@@ -245,4 +340,89 @@ fn run<const N: usize>(
         .map(|a| (0..m).map(|b| s.p[2 + a][2 + b]).collect())
         .collect();
     Ok((mean, cov))
+}
+
+/// The EKF's posterior after every sample of one cycle (Fig. 6): what the filter believed at
+/// each time, not only at the estimate time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CycleTrace {
+    /// Sample period (s).
+    pub dt: f64,
+    /// The health parameters, in state order (`health_mean[j]` is `parameters[j]`).
+    pub parameters: Vec<HealthParameter>,
+    /// Index of the sample whose posterior is the cycle's estimate ([`estimate_cycle`]).
+    pub estimate_index: usize,
+    /// Measured speed (rad/s) and current (A) per sample.
+    pub measured_speed: Vec<f64>,
+    /// See `measured_speed`.
+    pub measured_current: Vec<f64>,
+    /// Filter mean and std of the speed (rad/s) after each sample.
+    pub speed: Vec<MeanStd>,
+    /// Filter mean and std of the current (A) after each sample.
+    pub current: Vec<MeanStd>,
+    /// Filter mean and std of each health parameter after each sample (`[j][k]`).
+    pub health: Vec<Vec<MeanStd>>,
+}
+
+impl CycleTrace {
+    /// Time of sample k (s).
+    pub fn time(&self, k: usize) -> f64 {
+        k as f64 * self.dt
+    }
+}
+
+/// Runs the motor's estimator over the whole cycle (past the estimate time) and returns its
+/// posterior after every sample. At [`CycleTrace::estimate_index`] the trace equals the
+/// [`estimate_cycle`] result (same filter, same steps).
+///
+/// # Errors
+/// As [`estimate_cycle`].
+pub fn estimate_cycle_trace(
+    spec: &MotorSpec,
+    data: &CycleData,
+) -> Result<CycleTrace, EstimateError> {
+    data.validate()?;
+    match spec.health_parameters.len() {
+        1 => trace::<3>(spec, data),
+        2 => trace::<4>(spec, data),
+        3 => trace::<5>(spec, data),
+        n => Err(EstimateError::invalid(
+            "health_parameters",
+            format!("expected 1 to 3 parameters, got {n}"),
+        )),
+    }
+}
+
+fn trace<const N: usize>(spec: &MotorSpec, data: &CycleData) -> Result<CycleTrace, EstimateError> {
+    let filter = MotorFilter::<N>::new(
+        spec.model,
+        &spec.health_parameters,
+        data.dt,
+        spec.integrator,
+    );
+    let settings = run_settings::<N>(spec, data.speed.len(), data.dt);
+    let states = run_cycle_trace(
+        &filter,
+        &settings,
+        &data.voltage,
+        &data.speed,
+        &data.current,
+        usize::MAX,
+    )?;
+    let ms = |s: &motor::FilterState<N>, i: usize| MeanStd {
+        mean: s.x[i],
+        std: s.p[i][i].max(0.0).sqrt(),
+    };
+    Ok(CycleTrace {
+        dt: data.dt,
+        parameters: spec.health_parameters.clone(),
+        estimate_index: settings.stop_at,
+        measured_speed: data.speed.clone(),
+        measured_current: data.current.clone(),
+        speed: states.iter().map(|s| ms(s, 0)).collect(),
+        current: states.iter().map(|s| ms(s, 1)).collect(),
+        health: (0..N - 2)
+            .map(|j| states.iter().map(|s| ms(s, 2 + j)).collect())
+            .collect(),
+    })
 }
