@@ -231,11 +231,80 @@ pub enum PrognosisOutcome {
 }
 
 /// The persisted state of a live particle filter.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 struct LiveState {
     filter: ParticleFilter,
     /// Cycles folded in so far.
     observations: usize,
+}
+
+/// Magic and format version of the binary live state (a legacy JSON state starts with `{`).
+const LIVE_MAGIC: &[u8; 4] = b"MPF\x01";
+
+/// Version 1 of the binary live state, encoded with postcard after [`LIVE_MAGIC`]: the
+/// particle cloud and its log-weights as raw little-endian f64 (8 bytes each, no text), the
+/// small rest of the filter (components, priors, options, decision history) as JSON.
+#[derive(Serialize, Deserialize)]
+struct LiveBinaryV1 {
+    filter_without_cloud: String,
+    observations: u64,
+    particles: Vec<f64>,
+    log_weights: Vec<f64>,
+}
+
+impl LiveState {
+    /// The binary state (version 1).
+    fn encode(self) -> Result<Vec<u8>, AppError> {
+        let LiveState {
+            mut filter,
+            observations,
+        } = self;
+        let particles = std::mem::take(&mut filter.particles);
+        let log_weights = std::mem::take(&mut filter.log_weights);
+        let v1 = LiveBinaryV1 {
+            filter_without_cloud: serde_json::to_string(&filter).map_err(AppError::internal)?,
+            observations: observations as u64,
+            particles,
+            log_weights,
+        };
+        let mut out = Vec::with_capacity(
+            LIVE_MAGIC.len()
+                + 16
+                + v1.filter_without_cloud.len()
+                + 8 * (v1.particles.len() + v1.log_weights.len()),
+        );
+        out.extend_from_slice(LIVE_MAGIC);
+        postcard::to_io(&v1, &mut out)
+            .map_err(|e| AppError::internal(format!("live state: {e}")))?;
+        Ok(out)
+    }
+
+    /// Reads a binary state, or a JSON state written by an older version.
+    fn decode(bytes: &[u8]) -> Result<Self, AppError> {
+        let corrupt = |e: String| AppError::internal(format!("live filter state: {e}"));
+        if let Some(rest) = bytes.strip_prefix(LIVE_MAGIC) {
+            let v1: LiveBinaryV1 =
+                postcard::from_bytes(rest).map_err(|e| corrupt(e.to_string()))?;
+            let mut filter: ParticleFilter = serde_json::from_str(&v1.filter_without_cloud)
+                .map_err(|e| corrupt(e.to_string()))?;
+            filter.particles = v1.particles;
+            filter.log_weights = v1.log_weights;
+            let observations =
+                usize::try_from(v1.observations).map_err(|e| corrupt(e.to_string()))?;
+            Ok(Self {
+                filter,
+                observations,
+            })
+        } else if bytes.first() == Some(&b'{') {
+            // Straight from text to the typed state (no `serde_json::Value` tree).
+            serde_json::from_slice(bytes).map_err(|e| corrupt(e.to_string()))
+        } else {
+            Err(corrupt(format!(
+                "unknown format (first bytes {:02x?})",
+                &bytes[..bytes.len().min(4)]
+            )))
+        }
+    }
 }
 
 /// Observations a particle filter needs before it predicts (the core's minimum for a fit).
@@ -253,10 +322,10 @@ const LIVE_MIN_OBSERVATIONS: usize = 4;
 pub fn live_step(
     spec: &MotorSpec,
     options: &super::AutoPrognosis,
-    state: Option<String>,
+    state: Option<Vec<u8>>,
     history: &[(u32, CycleEstimate)],
     new: &[(u32, CycleEstimate)],
-) -> Result<Option<(String, Option<Value>)>, AppError> {
+) -> Result<Option<(Vec<u8>, Option<Value>)>, AppError> {
     let method = Method::parse(&options.method).unwrap_or(Method::Pf);
     let kind = match method {
         Method::Rpf => PfKind::Regularized,
@@ -264,10 +333,8 @@ pub fn live_step(
         _ => PfKind::Sir,
     };
     let mut live = match state {
-        // Straight from text to the typed state: the particle cloud is ~10⁴ numbers, and a
-        // `serde_json::Value` tree in between cost more than the filter step itself.
-        Some(text) => serde_json::from_str::<LiveState>(&text)
-            .map_err(|e| AppError::internal(format!("live filter state: {e}")))?,
+        // Binary (the cloud as raw f64) or a legacy JSON state.
+        Some(bytes) => LiveState::decode(&bytes)?,
         None => {
             let po = ParticleOptions {
                 particles: options.samples as usize,
@@ -310,8 +377,7 @@ pub fn live_step(
     } else {
         None
     };
-    let state = serde_json::to_string(&live).map_err(AppError::internal)?;
-    Ok(Some((state, report)))
+    Ok(Some((live.encode()?, report)))
 }
 
 /// A what-if replacement request, validated.
@@ -360,4 +426,62 @@ pub fn what_if(
     };
     let result = prognosis::what_if(spec, &posterior, &req, &opts)?;
     serde_json::to_value(&result).map_err(AppError::internal)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::degradation::Observation;
+
+    fn filter_after(cycles: u32) -> LiveState {
+        let spec = MotorSpec::from_json(include_str!("../../tests/data/case3_motor.json")).unwrap();
+        let po = ParticleOptions {
+            particles: 500,
+            seed: 3,
+            ..ParticleOptions::default()
+        };
+        let mut filter =
+            prognosis::particle_filter_for(&spec, PfKind::Regularized, &BTreeMap::new(), po)
+                .unwrap();
+        for k in 0..cycles {
+            let o = Observation {
+                cycle: k,
+                values: vec![1.28 - 1e-3 * f64::from(k), 0.05 + 2e-4 * f64::from(k)],
+                covariance: None,
+            };
+            filter.step(&o).unwrap();
+        }
+        LiveState {
+            filter,
+            observations: cycles as usize,
+        }
+    }
+
+    #[test]
+    fn binary_live_state_round_trips_bit_for_bit_and_legacy_json_still_reads() {
+        let live = filter_after(12);
+        let json = serde_json::to_string(&live).unwrap();
+        let binary = live.clone().encode().unwrap();
+        assert!(binary.starts_with(LIVE_MAGIC));
+        // The cloud is 8 bytes a number instead of ~20 characters of text.
+        assert!(
+            binary.len() * 2 < json.len(),
+            "binary {} vs JSON {} bytes",
+            binary.len(),
+            json.len()
+        );
+        let back = LiveState::decode(&binary).unwrap();
+        assert_eq!(back, live);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&back.filter.particles), bits(&live.filter.particles));
+        assert_eq!(
+            bits(&back.filter.log_weights),
+            bits(&live.filter.log_weights)
+        );
+        // A state written by an older version (JSON text) is read as before.
+        assert_eq!(LiveState::decode(json.as_bytes()).unwrap(), live);
+        // Garbage and a truncated binary state are errors, not panics.
+        assert!(LiveState::decode(b"\x00\x01").is_err());
+        assert!(LiveState::decode(&binary[..binary.len() / 2]).is_err());
+    }
 }

@@ -1055,7 +1055,7 @@ impl Store {
         &self,
         motor_id: i64,
         last_cycle: u32,
-        state: &str,
+        state: &[u8],
         rul: Option<(&Value, f64)>,
     ) -> Result<(), StoreError> {
         let mut tx = self.writer.begin().await?;
@@ -1084,19 +1084,22 @@ impl Store {
         Ok(())
     }
 
-    /// The live-filter state of a motor: (last cycle, state as JSON text).
+    /// The live-filter state of a motor: (last cycle, state bytes: the binary state, or the
+    /// JSON text an older version wrote, which the column still holds for such motors).
     ///
     /// # Errors
     /// Database errors.
-    pub async fn get_live(&self, motor_id: i64) -> Result<Option<(u32, String)>, StoreError> {
-        let row = sqlx::query("select last_cycle, state from live_filter where motor_id = ?1")
-            .bind(motor_id)
-            .fetch_optional(&self.pool)
-            .await?;
+    pub async fn get_live(&self, motor_id: i64) -> Result<Option<(u32, Vec<u8>)>, StoreError> {
+        let row = sqlx::query(
+            "select last_cycle, cast(state as blob) as state from live_filter where motor_id = ?1",
+        )
+        .bind(motor_id)
+        .fetch_optional(&self.pool)
+        .await?;
         row.map(|r| {
             Ok((
                 cycle_u32(r.try_get("last_cycle")?)?,
-                r.try_get::<String, _>("state")?,
+                r.try_get::<Vec<u8>, _>("state")?,
             ))
         })
         .transpose()
