@@ -307,6 +307,9 @@ impl LiveState {
     }
 }
 
+/// What [`live_step`] returns: the new binary state and, once the filter predicts, the report.
+pub type LiveOutcome = (Vec<u8>, Option<Value>);
+
 /// Observations a particle filter needs before it predicts (the core's minimum for a fit).
 const LIVE_MIN_OBSERVATIONS: usize = 4;
 
@@ -325,7 +328,7 @@ pub fn live_step(
     state: Option<Vec<u8>>,
     history: &[(u32, CycleEstimate)],
     new: &[(u32, CycleEstimate)],
-) -> Result<Option<(Vec<u8>, Option<Value>)>, AppError> {
+) -> Result<Option<LiveOutcome>, AppError> {
     let method = Method::parse(&options.method).unwrap_or(Method::Pf);
     let kind = match method {
         Method::Rpf => PfKind::Regularized,
@@ -426,6 +429,20 @@ pub fn what_if(
     };
     let result = prognosis::what_if(spec, &posterior, &req, &opts)?;
     serde_json::to_value(&result).map_err(AppError::internal)
+}
+
+/// Posterior samples (at most `samples`) of a motor's persisted live particle filter, e.g.
+/// for the fitted health bands of its charts.
+///
+/// # Errors
+/// [`AppError::Internal`] for a corrupt state; [`AppError::Infeasible`] for a filter that has
+/// not stepped yet.
+pub fn live_posterior(state: &[u8], samples: usize) -> Result<HealthPosterior, AppError> {
+    let live = LiveState::decode(state)?;
+    Ok(live
+        .filter
+        .posterior(samples.max(1))
+        .map_err(PrognosisError::from)?)
 }
 
 #[cfg(test)]
