@@ -56,7 +56,7 @@ fn finish(mut f: HoverFlight, time: &[f64], line: usize) -> Result<HoverFlight, 
         ));
     }
     let dt = time[1] - time[0];
-    if !(dt > 0.0) {
+    if dt.is_nan() || dt <= 0.0 {
         return Err(err(
             line,
             format!("flight {}: time must increase", f.flight),

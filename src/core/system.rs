@@ -379,7 +379,7 @@ mod tests {
         };
         let worn = LinearForecast {
             samples: vec![(0.232, 0.002)],
-            ..healthy.clone()
+            ..healthy
         };
         let f = vec![healthy.clone(), healthy.clone(), healthy, worn];
         let m = members(&f);

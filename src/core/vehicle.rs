@@ -188,7 +188,7 @@ impl VehicleSpec {
             ));
         }
         let w = self.motor.steady_state(self.max_voltage)[0];
-        if !(w > self.airframe.hover_speed()) {
+        if w.is_nan() || w <= self.airframe.hover_speed() {
             return Err(SpecError::new(
                 "max_voltage",
                 format!(
