@@ -62,6 +62,21 @@ pub const OPERATIONS: &[(&str, &str, Operation)] = &[
     ("get", "/v1/motors/{motor_id}/rul", Operation::GetRul),
     ("get", "/v1/rul", Operation::ListRul),
     ("post", "/v1/motors/{motor_id}/what-if", Operation::WhatIf),
+    (
+        "get",
+        "/v1/motors/{motor_id}/plots/{file}",
+        Operation::GetRul,
+    ),
+    (
+        "get",
+        "/v1/motors/{motor_id}/rul/history",
+        Operation::GetRul,
+    ),
+    ("get", "/v1/jobs/{job_id}/events", Operation::GetJob),
+    // The dashboard pages and the metrics show what the RUL reads show.
+    ("get", "/", Operation::ListRul),
+    ("get", "/motors/{motor_id}", Operation::GetRul),
+    ("get", "/metrics", Operation::ListRul),
 ];
 
 /// The operation of a matched route (`None` for a route missing from [`OPERATIONS`], which a
