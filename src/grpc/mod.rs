@@ -242,18 +242,16 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
     async fn create_motor(&self, req: Request<pb::CreateMotorRequest>) -> RpcResult<pb::Motor> {
         let caller = principal(&req)?;
         let r = req.into_inner();
-        let mut doc: Value =
-            crate::http::extract::parse_json(r.spec_json.as_bytes()).map_err(|e| match e {
-                AppError::InvalidInput { field, reason } => status_of(AppError::invalid(
-                    if field == "." {
-                        "spec_json".to_owned()
-                    } else {
-                        format!("spec_json.{field}")
-                    },
-                    reason,
-                )),
-                other => status_of(other),
-            })?;
+        let mut doc: Value = crate::codec::json::parse(r.spec_json.as_bytes()).map_err(|e| {
+            status_of(AppError::invalid(
+                if e.field == "." {
+                    "spec_json".to_owned()
+                } else {
+                    format!("spec_json.{}", e.field)
+                },
+                e.reason,
+            ))
+        })?;
         let obj = doc
             .as_object_mut()
             .ok_or_else(|| status_of(AppError::invalid("spec_json", "must be a JSON object")))?;

@@ -77,55 +77,13 @@ fn is_body_timeout(rejection: &axum::extract::rejection::BytesRejection) -> bool
     false
 }
 
-/// Parses JSON; errors name the JSON path of the offending value.
+/// Parses a JSON body with [`crate::codec::json::parse`]; its error becomes
+/// [`AppError::InvalidInput`] naming the field (`.` for the document).
 ///
 /// # Errors
-/// [`AppError::InvalidInput`] with `field` = the path (`.` for the document).
+/// [`AppError::InvalidInput`] with `field` = the path.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, AppError> {
-    // Fast path without path tracking; only a failed parse pays for a second, tracked one.
-    if let Ok(v) = serde_json::from_slice(bytes) {
-        return Ok(v);
-    }
-    let de = &mut serde_json::Deserializer::from_slice(bytes);
-    let result: Result<T, _> = serde_path_to_error::deserialize(de);
-    let value = result.map_err(|e| {
-        let path = e.path().to_string();
-        let inner = e.into_inner();
-        if inner.is_eof() || (inner.is_syntax() && path == ".") {
-            return AppError::invalid(".", format!("malformed JSON: {inner}"));
-        }
-        if inner.is_syntax() {
-            // A lexical problem inside a value (a number out of f64 range, e.g. 1e999).
-            return AppError::invalid(
-                path,
-                format!(
-                    "not a valid finite JSON value: {}",
-                    strip_position(&inner.to_string())
-                ),
-            );
-        }
-        let msg = inner.to_string();
-        // serde reports a missing field on its parent; name the field itself.
-        if let Some(rest) = msg.strip_prefix("missing field `")
-            && let Some(name) = rest.split('`').next()
-        {
-            let field = if path == "." {
-                name.to_owned()
-            } else {
-                format!("{path}.{name}")
-            };
-            return AppError::invalid(field, "missing field");
-        }
-        AppError::invalid(path, strip_position(&msg))
-    })?;
-    Ok(value)
-}
-
-fn strip_position(msg: &str) -> String {
-    match msg.find(" at line ") {
-        Some(i) => msg[..i].to_owned(),
-        None => msg.to_owned(),
-    }
+    crate::codec::json::parse(bytes).map_err(|e| AppError::invalid(e.field, e.reason))
 }
 
 /// Parses a path segment as an id.
