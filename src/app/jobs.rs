@@ -316,10 +316,10 @@ impl App {
             Ok(PrognosisOutcome::Stopped) => "requeued",
             Err(_) => "failed",
         };
-        self.metrics()
-            .job_seconds
-            .with_label_values(&[status])
-            .observe(started.elapsed().as_secs_f64());
+        if let Ok(entry) = self.motor_entry(job.motor_id).await {
+            self.metrics()
+                .observe_job(&entry.row.tenant, status, started.elapsed().as_secs_f64());
+        }
         self.jobs()
             .cancel_flags
             .lock()

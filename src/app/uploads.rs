@@ -99,12 +99,11 @@ impl App {
         let out =
             tokio::spawn(async move { app.upload_cycles_inner(motor_id, inputs, prefix).await })
                 .await?;
-        let m = self.metrics();
-        m.upload_seconds.observe(started.elapsed().as_secs_f64());
-        if let Ok(o) = &out {
-            m.cycles_ingested
-                .inc_by(o.cycles.iter().filter(|c| c.created).count() as u64);
-        }
+        let created = out
+            .as_ref()
+            .map_or(0, |o| o.cycles.iter().filter(|c| c.created).count() as u64);
+        self.metrics()
+            .observe_upload(&caller.tenant, started.elapsed().as_secs_f64(), created);
         out
     }
 
@@ -160,7 +159,7 @@ impl App {
         // prior read; an identical re-upload wastes one EKF run (≈ 0.1 ms) and returns the
         // stored estimate.
         let spec = entry.clone();
-        let timer = self.metrics().estimate_seconds.clone();
+        let timer = self.metrics().estimate_timer(&entry.row.tenant);
         let (inputs, estimates) = tokio::task::spawn_blocking(move || {
             let estimates: Result<Vec<CycleEstimate>, AppError> = inputs
                 .iter()

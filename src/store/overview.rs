@@ -107,14 +107,22 @@ impl Store {
         Ok(out)
     }
 
-    /// Number of jobs in each status (every status listed, zeros included).
+    /// Number of jobs in each status (every status listed, zeros included): of one tenant's
+    /// motors, or of the whole database with `None`.
     ///
     /// # Errors
     /// Database errors.
-    pub async fn job_counts(&self) -> Result<Vec<(JobStatus, i64)>, StoreError> {
-        let rows = sqlx::query("select status, count(*) as n from job group by status")
-            .fetch_all(&self.pool)
-            .await?;
+    pub async fn job_counts(
+        &self,
+        tenant: Option<&str>,
+    ) -> Result<Vec<(JobStatus, i64)>, StoreError> {
+        let rows = sqlx::query(
+            "select j.status, count(*) as n from job j join motor m using (motor_id) \
+             where ?1 is null or m.tenant = ?1 group by j.status",
+        )
+        .bind(tenant)
+        .fetch_all(&self.pool)
+        .await?;
         let mut counts: Vec<(JobStatus, i64)> = [
             JobStatus::Queued,
             JobStatus::Running,
