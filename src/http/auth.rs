@@ -224,7 +224,9 @@ fn check_browser(policy: &BrowserPolicy, req: &Request) -> Result<(), AppError> 
             )));
         }
     }
-    if is_state_changing(req.method()) {
+    // Only where a route takes this method: elsewhere the router answers 405 or 404 (with
+    // nothing run), which tells a client more than a content-type complaint.
+    if is_state_changing(req.method()) && has_route(req.method(), req.uri().path()) {
         let ct = req
             .headers()
             .get(header::CONTENT_TYPE)
@@ -237,6 +239,26 @@ fn check_browser(policy: &BrowserPolicy, req: &Request) -> Result<(), AppError> 
         }
     }
     Ok(())
+}
+
+/// Whether some route of [`super::ROUTES`] takes `method` on `path` (`{name}` matches one
+/// non-empty segment).
+fn has_route(method: &Method, path: &str) -> bool {
+    let method = method.as_str();
+    super::ROUTES.iter().any(|(m, template)| {
+        m.eq_ignore_ascii_case(method) && {
+            let mut want = template.split('/');
+            let mut got = path.split('/');
+            loop {
+                match (want.next(), got.next()) {
+                    (None, None) => break true,
+                    (Some(w), Some(g)) if w.starts_with('{') && !g.is_empty() => {}
+                    (Some(w), Some(g)) if w == g => {}
+                    _ => break false,
+                }
+            }
+        }
+    })
 }
 
 fn truncate(s: &str) -> String {
@@ -272,6 +294,16 @@ mod tests {
         assert!(p.host_allowed("LOCALHOST:1"));
         assert!(!p.host_allowed("evil.example:8080"));
         assert!(!p.host_allowed("127.0.0.1.evil.example"));
+    }
+
+    #[test]
+    fn routes_by_method_and_path() {
+        assert!(has_route(&Method::POST, "/v1/motors/7/cycles"));
+        assert!(has_route(&Method::PUT, "/v1/fleets/quad-7"));
+        assert!(!has_route(&Method::PUT, "/v1/motors/7/retire"));
+        assert!(!has_route(&Method::POST, "/v1/motors/7/cycles/extra"));
+        assert!(!has_route(&Method::POST, "/v1/motors//cycles"));
+        assert!(!has_route(&Method::PATCH, "/v1/motors"));
     }
 
     #[test]
