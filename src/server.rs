@@ -12,7 +12,7 @@ use crate::app::{App, AppConfig};
 use crate::grpc::{MotorPhmServer, MotorPhmService, pb};
 use crate::http::auth::BrowserPolicy;
 use crate::http::{HttpLimits, RestSecurity, router};
-use crate::store::{Durability, Store};
+use crate::store::{Durability, Store, StoreOptions};
 use anyhow::Context;
 use std::net::SocketAddr;
 use std::time::Duration;
@@ -39,9 +39,19 @@ pub struct ServeArgs {
     /// gRPC listen address.
     #[arg(long, env = "GRPC_ADDR", default_value = "127.0.0.1:50051")]
     pub grpc_addr: SocketAddr,
-    /// SQLite database URL; the file is created if missing.
+    /// Database URL: `sqlite:PATH` (the file is created if missing) or
+    /// `postgres://USER@HOST:PORT/DB` (several replicas may share one PostgreSQL database).
     #[arg(long, env = "DATABASE_URL", default_value = "sqlite:motor-phm.db")]
     pub database_url: String,
+    /// PostgreSQL only: this replica's name in the job table. A replica restarted under the
+    /// same name takes back the jobs it was running at once; default: a random name per
+    /// process (its jobs are taken over when their lease expires).
+    #[arg(long, env = "REPLICA_ID")]
+    pub replica_id: Option<String>,
+    /// PostgreSQL only: lease of a running job (s). The replica renews it every third of
+    /// this while the fit runs; a job whose replica died is re-queued after it expires.
+    #[arg(long, env = "JOB_LEASE_SECS", default_value_t = 30.0)]
+    pub job_lease_secs: f64,
     /// Database connections in the pool.
     #[arg(long, env = "DB_MAX_CONNECTIONS", default_value_t = 8)]
     pub db_max_connections: u32,
@@ -133,6 +143,8 @@ impl ServeArgs {
             http_addr: SocketAddr::from(([127, 0, 0, 1], 0)),
             grpc_addr: SocketAddr::from(([127, 0, 0, 1], 0)),
             database_url: database_url.into(),
+            replica_id: None,
+            job_lease_secs: 30.0,
             db_max_connections: 8,
             durability: Durability::Normal,
             workers: 2,
@@ -231,7 +243,14 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
             args.grpc_addr
         );
     }
-    let store = Store::open_with(&args.database_url, args.db_max_connections, args.durability)
+    let store_options = StoreOptions {
+        max_connections: args.db_max_connections,
+        durability: args.durability,
+        replica_id: args.replica_id.clone(),
+        job_lease: Duration::try_from_secs_f64(args.job_lease_secs.max(0.1))
+            .unwrap_or(Duration::from_secs(30)),
+    };
+    let store = Store::connect(&args.database_url, &store_options)
         .await
         .with_context(|| format!("opening the database {}", args.database_url))?;
     let config = AppConfig {

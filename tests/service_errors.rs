@@ -323,16 +323,12 @@ fn tight_args(db: &std::path::Path) -> motor_phm::server::ServeArgs {
 /// Inserts a motor row whose stored spec is not JSON (a corrupt database): reading it is an
 /// internal error.
 async fn corrupt_motor(db: &std::path::Path) -> i64 {
-    use sqlx::Connection;
-    let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display()))
-        .await
-        .unwrap();
-    let id: i64 = sqlx::query_scalar("insert into motor (name, spec) values ('broken', 'corrupt-secret-text') returning motor_id")
-        .fetch_one(&mut c)
-        .await
-        .unwrap();
-    c.close().await.unwrap();
-    id
+    service_common::db_i64(
+        db,
+        "insert into motor (name, spec) values ('broken', 'corrupt-secret-text') returning motor_id",
+        &[],
+    )
+    .await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

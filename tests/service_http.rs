@@ -253,7 +253,7 @@ fn serve(
             "--insecure-no-auth",
             "--database-url",
         ])
-        .arg(format!("sqlite://{}", db.display()))
+        .arg(service_common::database_url(db))
         .args(extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())

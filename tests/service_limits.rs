@@ -131,12 +131,9 @@ async fn job_work_and_wall_time_are_bounded_by_configuration() {
 #[tokio::test]
 async fn an_accepted_cancel_always_ends_cancelled() {
     let dir = tempfile::tempdir().unwrap();
-    let s = Store::open(
-        &format!("sqlite://{}", dir.path().join("s.db").display()),
-        4,
-    )
-    .await
-    .unwrap();
+    let s = Store::open(&service_common::database_url(&dir.path().join("s.db")), 4)
+        .await
+        .unwrap();
     let m = s
         .insert_motor(&NewMotor {
             tenant: "default".into(),

@@ -172,21 +172,18 @@ async fn an_unreadable_stored_estimate_is_skipped_not_a_failed_page() {
 
     // What an older version stored for the poisoning cycle: performance null.
     {
-        use sqlx::Connection;
-        let mut conn = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display()))
-            .await
-            .unwrap();
-        let n = sqlx::query(
-            "update cycle set estimate = json_set(estimate, '$.performance', json('null')) \
-             where motor_id = ?1 and cycle = 2",
+        use service_common::{Backend, Bind, backend, db_execute};
+        let set_null = match backend() {
+            Backend::Sqlite => "json_set(estimate, '$.performance', json('null'))",
+            Backend::Postgres => "jsonb_set(estimate::jsonb, '{performance}', 'null')::text",
+        };
+        let n = db_execute(
+            &db,
+            &format!("update cycle set estimate = {set_null} where motor_id = $1 and cycle = 2"),
+            &[Bind::I(m)],
         )
-        .bind(m)
-        .execute(&mut conn)
-        .await
-        .unwrap()
-        .rows_affected();
+        .await;
         assert_eq!(n, 1);
-        conn.close().await.unwrap();
     }
 
     let h = Harness::start(args_for(&db)).await;

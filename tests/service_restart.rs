@@ -43,18 +43,13 @@ async fn restart_mid_job_finishes_the_job_without_loss() {
     a.server.shutdown().await.unwrap();
 
     {
-        use sqlx::Connection;
-        let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display()))
-            .await
-            .unwrap();
-        let (status, attempts): (String, i64) =
-            sqlx::query_as("select status, attempts from job where job_id = ?1")
-                .bind(job_id)
-                .fetch_one(&mut c)
-                .await
-                .unwrap();
+        let (status, attempts) = service_common::db_text_i64(
+            &db,
+            "select status, attempts from job where job_id = $1",
+            &[service_common::Bind::I(job_id)],
+        )
+        .await;
         assert_eq!((status.as_str(), attempts), ("queued", 1));
-        c.close().await.unwrap();
     }
 
     let b = Harness::start(args_for(&db)).await;
@@ -86,7 +81,6 @@ async fn restart_mid_job_finishes_the_job_without_loss() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_job_left_running_by_a_crash_is_requeued_and_cancel_survives_it() {
-    use sqlx::Connection;
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("phm.db");
     let cycles = case3_cycles(40);
@@ -97,27 +91,19 @@ async fn a_job_left_running_by_a_crash_is_requeued_and_cancel_survives_it() {
 
     // Simulate a crash: two rows claimed by a process that died, one of them with a cancel
     // request that the dead worker never saw.
-    let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display()))
-        .await
-        .unwrap();
     let params = r#"{"method":"pf","samples":500,"seed":4,"interval":0.95,"current_cycle":null}"#;
-    let crashed: i64 = sqlx::query_scalar(
-        "insert into job (motor_id, kind, status, params, attempts, started_at) values (?1, 'prognosis', 'running', ?2, 1, 'x') returning job_id",
+    let crashed = db_i64(
+        &db,
+        "insert into job (motor_id, kind, status, params, attempts, started_at) values ($1, 'prognosis', 'running', $2, 1, 'x') returning job_id",
+        &[Bind::I(m), Bind::S(params)],
     )
-    .bind(m)
-    .bind(params)
-    .fetch_one(&mut c)
-    .await
-    .unwrap();
-    let cancelled: i64 = sqlx::query_scalar(
-        "insert into job (motor_id, kind, status, params, attempts, cancel_requested) values (?1, 'prognosis', 'running', ?2, 1, 1) returning job_id",
+    .await;
+    let cancelled = db_i64(
+        &db,
+        "insert into job (motor_id, kind, status, params, attempts, cancel_requested) values ($1, 'prognosis', 'running', $2, 1, true) returning job_id",
+        &[Bind::I(m), Bind::S(params)],
     )
-    .bind(m)
-    .bind(params)
-    .fetch_one(&mut c)
-    .await
-    .unwrap();
-    c.close().await.unwrap();
+    .await;
 
     let b = Harness::start(args_for(&db)).await;
     let job = b.wait_job(crashed, Duration::from_secs(300)).await;

@@ -1,16 +1,25 @@
-//! The SQLite store against a migrated temporary file: WAL and foreign keys on, atomic job
-//! claims under concurrency, crash recovery, all-or-nothing cycle batches through the upload
-//! write path `store_cycles`.
+//! The store against a real database of the test backend (a migrated temporary SQLite file,
+//! or a fresh PostgreSQL database with `MOTOR_PHM_TEST_BACKEND=postgres`): atomic job claims
+//! under concurrency, crash recovery, all-or-nothing cycle batches through the upload write
+//! path `store_cycles`. Then several replicas on one PostgreSQL database (whenever a test
+//! cluster is available, whatever the backend): claims exactly once across replicas, a dead
+//! replica's job re-queued after its lease and finished once elsewhere, concurrent uploads of
+//! one motor through different replicas, live state that never goes backwards, and three
+//! real servers sharing one database.
+
+mod service_common;
 
 use motor_phm::store::{
-    CycleSamples, JobStatus, NewCycle, NewMotor, Store, StoreError, encode_f64s,
+    CycleSamples, JobStatus, NewCycle, NewMotor, Store, StoreError, StoreOptions, encode_f64s,
 };
 use serde_json::json;
-use std::collections::BTreeSet;
+use service_common::{Harness, case3_cycles, database_url, fresh_postgres};
+use std::collections::{BTreeMap, BTreeSet};
+use std::time::Duration;
 
 async fn store() -> (tempfile::TempDir, Store) {
     let dir = tempfile::tempdir().unwrap();
-    let url = format!("sqlite://{}", dir.path().join("s.db").display());
+    let url = database_url(&dir.path().join("s.db"));
     (dir, Store::open(&url, 8).await.unwrap())
 }
 
@@ -105,15 +114,16 @@ async fn queue_capacity_recovery_and_finishing_once() {
     assert!(s.get_posterior(a.job_id).await.unwrap().is_some());
 }
 
-/// The cycles stored for the motor: cycle → (voltage bytes, estimate).
-async fn stored(s: &Store, m: i64) -> Vec<(u32, Vec<u8>, serde_json::Value)> {
-    let all: Vec<u32> = (0..20).collect();
-    s.existing_cycles(m, &all)
-        .await
-        .unwrap()
-        .into_iter()
-        .map(|(c, (samples, estimate))| (c, samples.voltage, estimate))
-        .collect()
+/// The cycles stored for the motor, read back through the service's read paths (the
+/// estimates page and the samples of each cycle): cycle → (voltage samples, estimate).
+async fn stored(s: &Store, m: i64) -> Vec<(u32, Vec<f64>, serde_json::Value)> {
+    let mut out = Vec::new();
+    for e in s.list_estimates(m, None, 1000).await.unwrap() {
+        let (c, data) = s.cycle_data(m, Some(e.cycle)).await.unwrap().unwrap();
+        assert_eq!(c, e.cycle);
+        out.push((c, data.voltage, e.estimate));
+    }
+    out
 }
 
 #[tokio::test]
@@ -131,9 +141,9 @@ async fn store_cycles_stores_a_good_batch_whole_and_a_conflicting_batch_not_at_a
     assert_eq!(
         rows.iter().map(|r| (r.0, r.1.clone())).collect::<Vec<_>>(),
         vec![
-            (1, encode_f64s(&[10.0, 10.0])),
-            (2, encode_f64s(&[11.0, 11.0])),
-            (3, encode_f64s(&[12.0, 12.0])),
+            (1, vec![10.0, 10.0]),
+            (2, vec![11.0, 11.0]),
+            (3, vec![12.0, 12.0])
         ]
     );
     assert_eq!(rows[0].2, cycle(1, 10.0).estimate);
@@ -189,4 +199,388 @@ async fn store_cycles_stores_a_good_batch_whole_and_a_conflicting_batch_not_at_a
             .is_err()
     );
     assert!(stored(&s, 999).await.is_empty());
+}
+
+// ------------------------------------------------------------------ several replicas
+
+/// A replica's store on the shared PostgreSQL database `url`.
+async fn replica(url: &str, name: &str, lease: Duration) -> Store {
+    Store::connect(
+        url,
+        &StoreOptions {
+            max_connections: 8,
+            replica_id: Some(name.to_owned()),
+            job_lease: lease,
+            ..StoreOptions::default()
+        },
+    )
+    .await
+    .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn replicas_claim_each_job_exactly_once() {
+    let Some(url) = fresh_postgres("claims") else {
+        eprintln!("skipped: no test PostgreSQL (MOTOR_PHM_TEST_POSTGRES)");
+        return;
+    };
+    let replicas = [
+        replica(&url, "r1", Duration::from_secs(30)).await,
+        replica(&url, "r2", Duration::from_secs(30)).await,
+        replica(&url, "r3", Duration::from_secs(30)).await,
+    ];
+    let m = motor(&replicas[0]).await;
+    for _ in 0..60 {
+        replicas[0].create_job(m, &json!({}), 100).await.unwrap();
+    }
+    let mut tasks = Vec::new();
+    for (i, s) in replicas.iter().enumerate() {
+        for _ in 0..4 {
+            let s = s.clone();
+            tasks.push(tokio::spawn(async move {
+                let mut got = Vec::new();
+                while let Some(j) = s.claim_next_job().await.unwrap() {
+                    assert_eq!((j.status, j.attempts), (JobStatus::Running, 1));
+                    got.push((i, j.job_id));
+                }
+                got
+            }));
+        }
+    }
+    let mut all = Vec::new();
+    for t in tasks {
+        all.extend(t.await.unwrap());
+    }
+    let unique: BTreeSet<i64> = all.iter().map(|(_, j)| *j).collect();
+    assert_eq!((all.len(), unique.len()), (60, 60), "each job claimed once");
+    let per_replica: BTreeSet<usize> = all.iter().map(|(i, _)| *i).collect();
+    assert_eq!(per_replica.len(), 3, "every replica claimed some: {all:?}");
+    // The queue capacity holds across replicas too.
+    let tasks: Vec<_> = replicas
+        .iter()
+        .flat_map(|s| (0..10).map(move |_| s.clone()))
+        .map(|s| tokio::spawn(async move { s.create_job(m, &json!({}), 7).await.is_ok() }))
+        .collect();
+    let mut accepted = 0;
+    for t in tasks {
+        accepted += usize::from(t.await.unwrap());
+    }
+    assert_eq!(accepted, 7, "30 concurrent creations, capacity 7");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_dead_replicas_job_is_requeued_after_its_lease_and_finishes_once_elsewhere() {
+    let Some(url) = fresh_postgres("lease") else {
+        eprintln!("skipped: no test PostgreSQL (MOTOR_PHM_TEST_POSTGRES)");
+        return;
+    };
+    let lease = Duration::from_millis(1500);
+    let a = replica(&url, "a", lease).await;
+    let b = replica(&url, "b", lease).await;
+    let m = motor(&a).await;
+    let job = a.create_job(m, &json!({"n": 1}), 10).await.unwrap();
+    let on_a = a.claim_next_job().await.unwrap().unwrap();
+    assert_eq!(on_a.job_id, job.job_id);
+
+    // While A renews its lease, B never takes the job, however long the fit runs.
+    for _ in 0..5 {
+        assert_eq!(a.renew_job_lease(job.job_id).await.unwrap(), Some(false));
+        assert!(b.claim_next_job().await.unwrap().is_none());
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    // A cancel-free restart of B does not touch A's live claim either.
+    assert_eq!(b.recover_jobs(5).await.unwrap(), 0);
+
+    // A dies (no more renewals). Before the lease expires the job stays A's ...
+    assert!(b.claim_next_job().await.unwrap().is_none());
+    tokio::time::sleep(lease + Duration::from_millis(300)).await;
+    // ... after, B's next claim re-queues it (one interruption) and takes it.
+    let on_b = b.claim_next_job().await.unwrap().unwrap();
+    assert_eq!((on_b.job_id, on_b.attempts), (job.job_id, 2));
+    assert_eq!(
+        a.renew_job_lease(job.job_id).await.unwrap(),
+        None,
+        "A lost it"
+    );
+
+    // A comes back from its pause and tries to finish: every write of A is fenced off.
+    let report = |n: u32| json!({"current_cycle": n, "system": {"rul": {"lower": 1.0}}});
+    assert!(
+        !a.succeed_job(&on_a, &report(1), &json!({"from": "a"}), 1, 1.0)
+            .await
+            .unwrap()
+    );
+    a.finish_job(job.job_id, JobStatus::Failed, Some("late"))
+        .await
+        .unwrap();
+    a.requeue_job(job.job_id).await.unwrap();
+    a.set_job_progress(job.job_id, 0.9).await.unwrap();
+    let j = b.get_job(job.job_id).await.unwrap().unwrap();
+    assert_eq!((j.status, j.progress), (JobStatus::Running, 0.0), "{j:?}");
+
+    // B finishes it, once.
+    assert!(
+        b.succeed_job(&on_b, &report(2), &json!({"from": "b"}), 2, 2.0)
+            .await
+            .unwrap()
+    );
+    assert!(
+        !b.succeed_job(&on_b, &report(3), &json!({}), 3, 3.0)
+            .await
+            .unwrap()
+    );
+    let j = a.get_job(job.job_id).await.unwrap().unwrap();
+    assert_eq!((j.status, j.attempts), (JobStatus::Succeeded, 2), "{j:?}");
+    assert_eq!(j.result, Some(report(2)));
+    assert_eq!(
+        a.get_posterior(job.job_id).await.unwrap(),
+        Some(json!({"from": "b"}))
+    );
+    let rul = a.get_rul(m).await.unwrap().unwrap();
+    assert_eq!((rul.job_id, rul.current_cycle), (Some(job.job_id), 2));
+    assert!(b.claim_next_job().await.unwrap().is_none(), "nothing left");
+
+    // A cancel accepted through one replica reaches the replica running the job through
+    // its lease renewal.
+    let job = a.create_job(m, &json!({"n": 2}), 10).await.unwrap();
+    let running = b.claim_next_job().await.unwrap().unwrap();
+    assert_eq!(running.job_id, job.job_id);
+    assert!(
+        a.cancel_job(job.job_id)
+            .await
+            .unwrap()
+            .unwrap()
+            .cancel_requested
+    );
+    assert_eq!(b.renew_job_lease(job.job_id).await.unwrap(), Some(true));
+    assert!(
+        !b.succeed_job(&running, &report(4), &json!({}), 4, 4.0)
+            .await
+            .unwrap()
+    );
+
+    // A job whose replicas keep dying fails after the attempt limit, counted once per death
+    // even when several replicas recover at once.
+    let doomed = a.create_job(m, &json!({"n": 3}), 10).await.unwrap();
+    a.recover_jobs(2).await.unwrap();
+    b.recover_jobs(2).await.unwrap();
+    let first = a.claim_next_job().await.unwrap().unwrap();
+    assert_eq!(first.job_id, doomed.job_id);
+    tokio::time::sleep(lease + Duration::from_millis(300)).await;
+    let (x, y) = tokio::join!(a.claim_next_job(), b.claim_next_job());
+    let second: Vec<_> = [x.unwrap(), y.unwrap()].into_iter().flatten().collect();
+    assert_eq!(second.len(), 1, "{second:?}");
+    assert_eq!((second[0].job_id, second[0].attempts), (doomed.job_id, 2));
+    tokio::time::sleep(lease + Duration::from_millis(300)).await;
+    assert!(b.claim_next_job().await.unwrap().is_none());
+    let j = b.get_job(doomed.job_id).await.unwrap().unwrap();
+    assert_eq!(j.status, JobStatus::Failed, "{j:?}");
+    assert!(j.error.as_deref().unwrap().contains("2 times"), "{j:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn concurrent_uploads_of_one_motor_through_replicas_store_each_cycle_once() {
+    let Some(url) = fresh_postgres("uploads") else {
+        eprintln!("skipped: no test PostgreSQL (MOTOR_PHM_TEST_POSTGRES)");
+        return;
+    };
+    let replicas = [
+        replica(&url, "r1", Duration::from_secs(30)).await,
+        replica(&url, "r2", Duration::from_secs(30)).await,
+        replica(&url, "r3", Duration::from_secs(30)).await,
+    ];
+    let m = motor(&replicas[0]).await;
+    // Every replica uploads cycles 0..60 (identical samples), in its own order and batching:
+    // forwards one by one, backwards in batches of 7, interleaved batches of 3.
+    let orders: [Vec<Vec<u32>>; 3] = [
+        (0..60).map(|c| vec![c]).collect(),
+        (0..60)
+            .rev()
+            .collect::<Vec<_>>()
+            .chunks(7)
+            .map(<[u32]>::to_vec)
+            .collect(),
+        (0..60)
+            .map(|c| (c * 17) % 60)
+            .collect::<Vec<_>>()
+            .chunks(3)
+            .map(<[u32]>::to_vec)
+            .collect(),
+    ];
+    let mut tasks = Vec::new();
+    for (s, batches) in replicas.iter().zip(orders) {
+        let s = s.clone();
+        tasks.push(tokio::spawn(async move {
+            let mut created = Vec::new();
+            for batch in batches {
+                let rows: Vec<NewCycle> = batch.iter().map(|&c| cycle(c, f64::from(c))).collect();
+                let out = s.store_cycles(m, &rows).await.unwrap();
+                for (c, o) in batch.iter().zip(out) {
+                    match o {
+                        None => created.push(*c),
+                        Some(e) => assert_eq!(e, cycle(*c, 0.0).estimate),
+                    }
+                }
+            }
+            created
+        }));
+    }
+    let mut created = Vec::new();
+    for t in tasks {
+        created.extend(t.await.unwrap());
+    }
+    created.sort_unstable();
+    assert_eq!(
+        created,
+        (0..60).collect::<Vec<_>>(),
+        "each cycle created once"
+    );
+    let rows = stored(&replicas[1], m).await;
+    assert_eq!(rows.len(), 60);
+    for (c, voltage, _) in &rows {
+        assert_eq!(voltage, &vec![f64::from(*c); 2], "cycle {c}");
+    }
+    // A conflicting re-upload through another replica is refused and writes nothing.
+    assert!(matches!(
+        replicas[2]
+            .store_cycles(m, &[cycle(60, 1.0), cycle(5, 99.0)])
+            .await,
+        Err(StoreError::CycleConflict { index: 1, cycle: 5 })
+    ));
+    assert_eq!(replicas[0].last_cycle(m).await.unwrap(), Some(59));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn live_state_and_rul_never_go_backwards_across_replicas() {
+    let Some(url) = fresh_postgres("live") else {
+        eprintln!("skipped: no test PostgreSQL (MOTOR_PHM_TEST_POSTGRES)");
+        return;
+    };
+    let a = replica(&url, "a", Duration::from_secs(30)).await;
+    let b = replica(&url, "b", Duration::from_secs(30)).await;
+    let m = motor(&a).await;
+    let report = |n: u32| json!({"current_cycle": n});
+    // Many concurrent writers, in random order, through both replicas: the survivor is the
+    // newest cycle's state and RUL.
+    let mut tasks = Vec::new();
+    for i in 0..40u32 {
+        let s = if i % 2 == 0 { a.clone() } else { b.clone() };
+        let c = (i * 23) % 40;
+        tasks.push(tokio::spawn(async move {
+            let state = c.to_le_bytes().to_vec();
+            s.put_live(m, c, &state, Some((&report(c), f64::from(c))))
+                .await
+                .unwrap();
+        }));
+    }
+    for t in tasks {
+        t.await.unwrap();
+    }
+    assert_eq!(
+        b.get_live(m).await.unwrap(),
+        Some((39, 39u32.to_le_bytes().to_vec()))
+    );
+    let rul = a.get_rul(m).await.unwrap().unwrap();
+    assert_eq!((rul.current_cycle, rul.result), (39, report(39)));
+    // A late writer with an older state changes nothing, neither state nor RUL.
+    a.put_live(m, 12, b"old", Some((&report(12), 12.0)))
+        .await
+        .unwrap();
+    assert_eq!(b.get_live(m).await.unwrap().unwrap().0, 39);
+    assert_eq!(b.get_rul(m).await.unwrap().unwrap().current_cycle, 39);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn three_servers_on_one_database_share_uploads_jobs_and_answers() {
+    let Some(url) = fresh_postgres("servers") else {
+        eprintln!("skipped: no test PostgreSQL (MOTOR_PHM_TEST_POSTGRES)");
+        return;
+    };
+    let mut servers = Vec::new();
+    for i in 0..3 {
+        let mut a = motor_phm::server::ServeArgs::ephemeral(url.clone());
+        a.insecure_no_auth = true;
+        a.replica_id = Some(format!("server-{i}"));
+        a.job_lease_secs = 3.0;
+        a.workers = 1;
+        servers.push(Harness::start(a).await);
+    }
+    let m = servers[0].create_motor(json!({})).await;
+    // Uploads of the same cycles through all three at once (each server uploads every
+    // cycle, in its own order): every cycle stored once, every answer 201 or 200.
+    let cycles = case3_cycles(60);
+    let mut tasks = Vec::new();
+    for (i, h) in servers.iter().enumerate() {
+        let http = h.http.clone();
+        let base = h.url(&format!("/v1/motors/{m}/cycles"));
+        let mut mine = cycles.clone();
+        mine.rotate_left(i * 20);
+        tasks.push(tokio::spawn(async move {
+            let mut created = Vec::new();
+            for (c, d) in mine {
+                let r = http
+                    .post(&base)
+                    .json(&service_common::cycle_json(c, &d))
+                    .send()
+                    .await
+                    .unwrap();
+                let status = r.status().as_u16();
+                assert!(status == 201 || status == 200, "cycle {c}: {status}");
+                if status == 201 {
+                    created.push(c);
+                }
+            }
+            created
+        }));
+    }
+    let mut created = Vec::new();
+    for t in tasks {
+        created.extend(t.await.unwrap());
+    }
+    created.sort_unstable();
+    assert_eq!(
+        created,
+        (0..60).collect::<Vec<_>>(),
+        "each cycle created once"
+    );
+    for h in &servers {
+        let (s, page) = h.get(&format!("/v1/motors/{m}/estimates?limit=1000")).await;
+        assert_eq!(s, 200, "{page}");
+        assert_eq!(page["items"].as_array().unwrap().len(), 60);
+    }
+    // Jobs queued through each server run once, somewhere, and every server reports the
+    // same result and the same RUL.
+    let mut jobs = Vec::new();
+    for (i, h) in servers.iter().enumerate() {
+        let (s, job) = h
+            .post(
+                &format!("/v1/motors/{m}/prognoses"),
+                &json!({"method": "pf", "samples": 300, "seed": 7 + i}),
+            )
+            .await;
+        assert_eq!(s, 202, "{job}");
+        jobs.push(job["job_id"].as_i64().unwrap());
+    }
+    let mut results = BTreeMap::new();
+    for &j in &jobs {
+        let job = servers[0].wait_job(j, Duration::from_secs(300)).await;
+        assert_eq!(job["status"], "succeeded", "{job}");
+        assert_eq!(job["attempts"], 1, "{job}");
+        results.insert(j, job["result"].clone());
+    }
+    for h in &servers {
+        for &j in &jobs {
+            let (_, job) = h.get(&format!("/v1/jobs/{j}")).await;
+            assert_eq!(job["result"], results[&j]);
+        }
+    }
+    let (_, first) = servers[0].get(&format!("/v1/motors/{m}/rul")).await;
+    for h in &servers[1..] {
+        let (s, rul) = h.get(&format!("/v1/motors/{m}/rul")).await;
+        assert_eq!(s, 200, "{rul}");
+        assert_eq!(rul, first);
+    }
+    for h in servers {
+        h.server.shutdown().await.unwrap();
+    }
 }

@@ -1,7 +1,7 @@
 //! Durable prognosis jobs and the bounded worker pool that runs them.
 //!
-//! A job is a row in SQLite. The dispatcher claims the oldest queued job with one atomic
-//! `UPDATE … RETURNING` whenever a worker permit is free, runs the fit on a blocking thread,
+//! A job is a row in the database. The dispatcher claims the oldest queued job atomically
+//! (see `Store::claim_next_job`) whenever a worker permit is free, runs the fit on a blocking thread,
 //! streams progress back to the row, and finishes the row with the result. Cancellation is a
 //! flag the fit sees at its next progress report. On shutdown the dispatcher stops claiming
 //! and running fits are stopped and put back in the queue; after a crash, [`App::start`]
@@ -306,9 +306,13 @@ impl App {
             .unwrap_or_else(|p| p.into_inner())
             .insert(job_id, cancel.clone());
         self.jobs().notify_change(job_id);
+        let heartbeat = self.lease_heartbeat(job_id, cancel.clone());
         let timed_out = Arc::new(AtomicBool::new(false));
         let started = std::time::Instant::now();
         let outcome = self.execute(&job, cancel.clone(), timed_out.clone()).await;
+        if let Some(h) = heartbeat {
+            h.abort();
+        }
         let status = match &outcome {
             Ok(PrognosisOutcome::Done { .. }) => "succeeded",
             Ok(PrognosisOutcome::Stopped) if cancel.load(Ordering::Relaxed) => "cancelled",
@@ -389,6 +393,40 @@ impl App {
         }
         tracing::info!(job_id, "job ended");
         self.jobs().notify_change(job_id);
+    }
+
+    /// With a store that leases claimed jobs (PostgreSQL, several replicas): renews the
+    /// job's lease every third of it while the fit runs, so other replicas leave the job
+    /// alone; a cancel accepted by another replica reaches the fit through the renewal. A
+    /// lost lease (this replica paused longer than the lease and the job was re-queued)
+    /// stops the fit; its writes are fenced off in the store anyway.
+    fn lease_heartbeat(
+        &self,
+        job_id: i64,
+        cancel: Arc<AtomicBool>,
+    ) -> Option<tokio::task::JoinHandle<()>> {
+        let lease = self.store().job_lease()?;
+        let app = self.clone();
+        Some(tokio::spawn(async move {
+            let mut tick = tokio::time::interval(lease / 3);
+            tick.tick().await;
+            loop {
+                tick.tick().await;
+                match app.store().renew_job_lease(job_id).await {
+                    Ok(Some(cancel_requested)) => {
+                        if cancel_requested {
+                            cancel.store(true, Ordering::Relaxed);
+                        }
+                    }
+                    Ok(None) => {
+                        tracing::warn!(job_id, "the job's lease was lost; stopping its fit");
+                        cancel.store(true, Ordering::Relaxed);
+                        return;
+                    }
+                    Err(e) => tracing::warn!(job_id, error = %e, "renewing the job lease failed"),
+                }
+            }
+        }))
     }
 
     async fn execute(

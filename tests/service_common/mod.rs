@@ -1,5 +1,12 @@
-//! Shared harness of the service tests: a real server on 127.0.0.1 port 0 over a temporary
-//! SQLite file, real reqwest and tonic clients, and the paper's case-3 cycles.
+//! Shared harness of the service tests: a real server on 127.0.0.1 port 0 over a real
+//! database, real reqwest and tonic clients, and the paper's case-3 cycles.
+//!
+//! Two backends: a temporary SQLite file (the default), or, with
+//! `MOTOR_PHM_TEST_BACKEND=postgres`, one fresh PostgreSQL database per test, created on the
+//! cluster whose admin URL is `MOTOR_PHM_TEST_POSTGRES` (`.ci/postgres.sh` starts one and
+//! exports it; `.ci/run` runs the service suite once per backend). A test names its database
+//! by a path in its temporary directory either way ([`database_url`]): the same path gives
+//! the same database, so restart tests reopen what they wrote.
 //!
 //! Fixture provenance: cycles are simulated by `core::physics::simulate::simulate_cycles`
 //! (paper case 3, Euler, noise std 0.1 rad/s / 0.01 A, seed 1), the same generator the core's
@@ -13,6 +20,7 @@ use motor_phm::grpc::pb;
 use motor_phm::server::{RunningServer, ServeArgs, spawn};
 use serde_json::{Value, json};
 use std::path::Path;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 /// The case-3 MOTOR.json of the CLI contract.
@@ -62,9 +70,9 @@ pub fn upload_msg(motor_id: i64, cycle: u32, d: &CycleData) -> pb::UploadCyclesR
     }
 }
 
-/// Server options for a test database file.
+/// Server options for a test database (see [`database_url`]).
 pub fn args_for(db: &Path) -> ServeArgs {
-    let mut a = ServeArgs::ephemeral(format!("sqlite://{}", db.display()));
+    let mut a = ServeArgs::ephemeral(database_url(db));
     a.shutdown_grace_secs = 20;
     // These tests are about the API, not its access control (tests/auth.rs is).
     a.insecure_no_auth = true;
@@ -183,5 +191,218 @@ pub fn assert_error(status: u16, body: &Value, want_status: u16, kind: &str, fie
     );
     if let Some(f) = field {
         assert_eq!(body["error"]["field"], f, "{body}");
+    }
+}
+
+// ------------------------------------------------------------------ backends
+
+/// The backend the service tests run against.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    Sqlite,
+    Postgres,
+}
+
+/// `MOTOR_PHM_TEST_BACKEND`: `postgres`, or `sqlite` (the default).
+pub fn backend() -> Backend {
+    match std::env::var("MOTOR_PHM_TEST_BACKEND").as_deref() {
+        Ok("postgres") => Backend::Postgres,
+        Ok("sqlite") | Ok("") | Err(_) => Backend::Sqlite,
+        Ok(other) => panic!("MOTOR_PHM_TEST_BACKEND={other:?}: expected sqlite or postgres"),
+    }
+}
+
+/// The admin URL of the test PostgreSQL cluster, if there is one. Without one, tests that
+/// need PostgreSQL skip, except where `MOTOR_PHM_REQUIRE_POSTGRES=1` (CI) or the postgres
+/// backend was asked for: then a missing cluster is a failure.
+pub fn postgres_admin_url() -> Option<String> {
+    let url = std::env::var("MOTOR_PHM_TEST_POSTGRES")
+        .ok()
+        .filter(|u| !u.is_empty());
+    if url.is_none()
+        && (std::env::var("MOTOR_PHM_REQUIRE_POSTGRES").is_ok_and(|v| v == "1")
+            || backend() == Backend::Postgres)
+    {
+        panic!(
+            "MOTOR_PHM_TEST_POSTGRES is unset but PostgreSQL is required \
+             (MOTOR_PHM_REQUIRE_POSTGRES=1 or MOTOR_PHM_TEST_BACKEND=postgres): \
+             run `source .ci/postgres.sh && start_postgres` first"
+        );
+    }
+    url
+}
+
+/// The database URL a test uses for `db` (a path in its temporary directory): that SQLite
+/// file, or on the postgres backend a database of the test cluster named after the path
+/// (created on first use, so a restart test reopens the same one).
+pub fn database_url(db: &Path) -> String {
+    match backend() {
+        Backend::Sqlite => format!("sqlite://{}", db.display()),
+        Backend::Postgres => {
+            let admin = postgres_admin_url().expect("checked by postgres_admin_url");
+            postgres_database(&admin, &postgres_name(db))
+        }
+    }
+}
+
+/// A database name derived from the path (stable within one test run).
+fn postgres_name(db: &Path) -> String {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    db.hash(&mut h);
+    format!("mphm_t{}_{:016x}", std::process::id(), h.finish())
+}
+
+/// Creates database `name` on the cluster of `admin` unless it exists; returns its URL.
+/// Runs on its own thread and runtime, so sync code and async tests can both call it.
+pub fn postgres_database(admin: &str, name: &str) -> String {
+    static CREATED: Mutex<Vec<String>> = Mutex::new(Vec::new());
+    let url = match admin.rsplit_once('/') {
+        Some((base, _)) => format!("{base}/{name}"),
+        None => panic!("MOTOR_PHM_TEST_POSTGRES={admin:?} has no database path"),
+    };
+    let mut created = CREATED.lock().unwrap_or_else(|p| p.into_inner());
+    if created.iter().any(|n| n == name) {
+        return url;
+    }
+    let (admin, quoted) = (admin.to_owned(), format!("\"{name}\""));
+    std::thread::spawn(move || {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap()
+            .block_on(async move {
+                use sqlx::Connection;
+                let mut c = sqlx::PgConnection::connect(&admin)
+                    .await
+                    .unwrap_or_else(|e| panic!("connecting to the test PostgreSQL {admin}: {e}"));
+                match sqlx::query(sqlx::AssertSqlSafe(format!("create database {quoted}")))
+                    .execute(&mut c)
+                    .await
+                {
+                    Ok(_) => {}
+                    Err(sqlx::Error::Database(d)) if d.code().as_deref() == Some("42P04") => {}
+                    Err(e) => panic!("create database {quoted}: {e}"),
+                }
+                c.close().await.unwrap();
+            })
+    })
+    .join()
+    .expect("creating the test database");
+    created.push(name.to_owned());
+    url
+}
+
+/// A fresh PostgreSQL database of its own for a test (`None`: no cluster here, the test
+/// skips; see [`postgres_admin_url`]).
+pub fn fresh_postgres(tag: &str) -> Option<String> {
+    static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let admin = postgres_admin_url()?;
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .subsec_nanos();
+    Some(postgres_database(
+        &admin,
+        &format!("mphm_{tag}_{}_{n}_{nanos}", std::process::id()),
+    ))
+}
+
+/// A parameter of [`db_execute`] and friends.
+#[derive(Clone, Copy, Debug)]
+pub enum Bind<'a> {
+    I(i64),
+    S(&'a str),
+}
+
+/// Runs one statement directly against the test database of `db` (what a test does to
+/// fake a crash or a corrupt row) and returns the affected rows. Write `$1`-style
+/// placeholders and `true`/`false`: both backends accept them.
+pub async fn db_execute(db: &Path, sql: &str, binds: &[Bind<'_>]) -> u64 {
+    db_fetch(db, sql, binds, |_| ()).await.0
+}
+
+/// The first column (an integer) of the first row of a query against the test database.
+pub async fn db_i64(db: &Path, sql: &str, binds: &[Bind<'_>]) -> i64 {
+    db_fetch(db, sql, binds, |r| r.int(0))
+        .await
+        .1
+        .into_iter()
+        .next()
+        .expect("one row")
+}
+
+/// A text and an integer column (0 and 1) of the first row.
+pub async fn db_text_i64(db: &Path, sql: &str, binds: &[Bind<'_>]) -> (String, i64) {
+    db_fetch(db, sql, binds, |r| (r.text(0), r.int(1)))
+        .await
+        .1
+        .into_iter()
+        .next()
+        .expect("one row")
+}
+
+/// A row of either backend.
+pub enum AnyRow {
+    Sqlite(sqlx::sqlite::SqliteRow),
+    Postgres(sqlx::postgres::PgRow),
+}
+
+impl AnyRow {
+    pub fn int(&self, i: usize) -> i64 {
+        use sqlx::Row;
+        match self {
+            Self::Sqlite(r) => r.get(i),
+            Self::Postgres(r) => r.get(i),
+        }
+    }
+    pub fn text(&self, i: usize) -> String {
+        use sqlx::Row;
+        match self {
+            Self::Sqlite(r) => r.get(i),
+            Self::Postgres(r) => r.get(i),
+        }
+    }
+}
+
+async fn db_fetch<T>(
+    db: &Path,
+    sql: &str,
+    binds: &[Bind<'_>],
+    map: impl Fn(&AnyRow) -> T,
+) -> (u64, Vec<T>) {
+    use sqlx::Connection;
+    let url = database_url(db);
+    let returns_rows = {
+        let l = sql.trim_start().to_ascii_lowercase();
+        l.starts_with("select") || l.contains(" returning ")
+    };
+    macro_rules! run {
+        ($conn:ty, $wrap:path) => {{
+            let mut c = <$conn>::connect(&url).await.unwrap();
+            let mut q = sqlx::query(sqlx::AssertSqlSafe(sql.to_owned()));
+            for b in binds {
+                q = match *b {
+                    Bind::I(v) => q.bind(v),
+                    Bind::S(s) => q.bind(s.to_owned()),
+                };
+            }
+            let out = if returns_rows {
+                let rows = q.fetch_all(&mut c).await.unwrap();
+                (
+                    rows.len() as u64,
+                    rows.into_iter().map(|r| map(&$wrap(r))).collect(),
+                )
+            } else {
+                (q.execute(&mut c).await.unwrap().rows_affected(), Vec::new())
+            };
+            c.close().await.unwrap();
+            out
+        }};
+    }
+    match backend() {
+        Backend::Sqlite => run!(sqlx::SqliteConnection, AnyRow::Sqlite),
+        Backend::Postgres => run!(sqlx::PgConnection, AnyRow::Postgres),
     }
 }

@@ -9,7 +9,8 @@
 //! commit together, and every client is answered only after the one fsync that made its
 //! cycles durable.
 
-use super::{NewCycle, StoreError, store_cycles_on};
+use super::cycles::store_cycles_on;
+use crate::store::{NewCycle, StoreError};
 use serde_json::Value;
 use sqlx::SqlitePool;
 use tokio::sync::{mpsc, oneshot};
@@ -48,7 +49,7 @@ impl GroupCommit {
         Self { tx }
     }
 
-    /// Stores one upload's batch (see [`super::Store::store_cycles`]); returns after the
+    /// Stores one upload's batch (see [`crate::store::Store::store_cycles`]); returns after the
     /// commit that contains it.
     ///
     /// # Errors

@@ -1,0 +1,85 @@
+//! The SQLite backend: connection and migrations.
+
+/// SQLite's `now` as the schema's RFC 3339 text (UTC, milliseconds).
+macro_rules! now {
+    () => {
+        "strftime('%Y-%m-%dT%H:%M:%fZ', 'now')"
+    };
+}
+
+mod cycles;
+mod group;
+mod jobs;
+mod motors;
+mod overview;
+mod rul;
+mod tokens;
+
+use super::{Durability, StoreError, StoreOptions};
+use sqlx::SqlitePool;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use std::str::FromStr;
+use std::time::Duration;
+
+/// The SQLite store: a pool of reader connections and one writer connection.
+///
+/// SQLite has one writer at a time. Several pooled connections writing concurrently make
+/// SQLite's busy handler sleep and retry (milliseconds at a time, the p99 of uploads); one
+/// writer connection instead queues writers fairly in the pool, in process, without sleeps.
+/// Readers use WAL snapshots and never wait for the writer.
+#[derive(Clone, Debug)]
+pub struct SqliteStore {
+    pool: SqlitePool,
+    writer: SqlitePool,
+    /// Group commit of cycle uploads, in [`Durability::Full`] mode.
+    group: Option<group::GroupCommit>,
+}
+
+impl SqliteStore {
+    /// Opens (creating if missing) the database at `url` (`sqlite://path.db`,
+    /// `sqlite::memory:`), with WAL journaling, a busy timeout, foreign keys on, and runs the
+    /// embedded migrations.
+    pub(super) async fn open(url: &str, options: &StoreOptions) -> Result<Self, StoreError> {
+        let sync = match options.durability {
+            Durability::Normal => SqliteSynchronous::Normal,
+            Durability::Full => SqliteSynchronous::Full,
+        };
+        let connect = SqliteConnectOptions::from_str(url)?
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(sync)
+            .busy_timeout(Duration::from_secs(5))
+            .foreign_keys(true);
+        let writer = SqlitePoolOptions::new()
+            .max_connections(1)
+            .acquire_timeout(Duration::from_secs(30))
+            .connect_with(connect.clone())
+            .await?;
+        sqlx::migrate!("./migrations")
+            .run(&writer)
+            .await
+            .map_err(|e| StoreError::Sqlx(e.into()))?;
+        let pool = SqlitePoolOptions::new()
+            .max_connections(options.max_connections.max(1))
+            .acquire_timeout(Duration::from_secs(10))
+            .connect_with(connect)
+            .await?;
+        let group = (options.durability == Durability::Full)
+            .then(|| group::GroupCommit::start(writer.clone()));
+        Ok(Self {
+            pool,
+            writer,
+            group,
+        })
+    }
+
+    pub(super) async fn close(&self) {
+        self.pool.close().await;
+        self.writer.close().await;
+    }
+
+    pub(super) async fn ping(&self) -> Result<(), StoreError> {
+        sqlx::query("select 1").execute(&self.writer).await?;
+        Ok(())
+    }
+}

@@ -1,0 +1,117 @@
+//! Latest prognoses and the live particle-filter state (SQLite).
+
+use super::SqliteStore;
+use crate::store::rows::{LiveRow, RulListRow, RulRow, filter_rul};
+use crate::store::{MotorFilter, RulRecord, RulSource, StoreError, json_text};
+use serde_json::Value;
+
+macro_rules! rul_select {
+    () => {
+        "select r.motor_id, m.fleet_id, m.name, r.source, r.job_id, r.current_cycle, \
+     r.system_rul_lower, r.result, r.updated_at, \
+     (select max(cycle) from cycle c where c.motor_id = r.motor_id) as last_cycle"
+    };
+}
+
+impl SqliteStore {
+    pub(crate) async fn put_live(
+        &self,
+        motor_id: i64,
+        last_cycle: u32,
+        state: &[u8],
+        rul: Option<(&Value, f64)>,
+    ) -> Result<(), StoreError> {
+        let mut tx = self.writer.begin().await?;
+        let written = sqlx::query(concat!("insert into live_filter (motor_id, last_cycle, state) values (?1, ?2, ?3) on conflict (motor_id) do update \
+             set last_cycle = excluded.last_cycle, state = excluded.state, updated_at = ", now!(), " \
+             where excluded.last_cycle >= live_filter.last_cycle"))
+        .bind(motor_id)
+        .bind(i64::from(last_cycle))
+        .bind(state)
+        .execute(&mut *tx)
+        .await?;
+        if written.rows_affected() == 1
+            && let Some((result, lower)) = rul
+        {
+            upsert_rul(
+                &mut tx,
+                motor_id,
+                RulSource::Live,
+                None,
+                last_cycle,
+                lower,
+                result,
+            )
+            .await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    pub(crate) async fn get_live(
+        &self,
+        motor_id: i64,
+    ) -> Result<Option<(u32, Vec<u8>)>, StoreError> {
+        let row: Option<LiveRow> = sqlx::query_as(
+            "select last_cycle, cast(state as blob) as state from live_filter where motor_id = ?1",
+        )
+        .bind(motor_id)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.map(TryInto::try_into).transpose()
+    }
+
+    pub(crate) async fn get_rul(&self, motor_id: i64) -> Result<Option<RulRecord>, StoreError> {
+        let row: Option<RulRow> = sqlx::query_as(concat!(
+            rul_select!(),
+            " from rul r join motor m using (motor_id) where r.motor_id = ?1"
+        ))
+        .bind(motor_id)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.map(RulRecord::try_from).transpose()
+    }
+
+    pub(crate) async fn list_rul(
+        &self,
+        filter: &MotorFilter,
+        limit: u32,
+    ) -> Result<Vec<RulRecord>, StoreError> {
+        let rows: Vec<RulListRow> = sqlx::query_as(concat!(rul_select!(), ", m.labels, coalesce(f.labels, '{}') as fleet_labels \
+             from rul r join motor m using (motor_id) left join fleet f on f.tenant = m.tenant and f.fleet_id = m.fleet_id \
+             where m.tenant = ?3 and (?1 is null or m.fleet_id = ?1) and (?2 or m.retired_at is null) \
+             order by r.system_rul_lower, r.motor_id"))
+        .bind(&filter.fleet_id)
+        .bind(filter.include_retired)
+        .bind(&filter.tenant)
+        .fetch_all(&self.pool)
+        .await?;
+        filter_rul(rows, filter, limit)
+    }
+}
+
+pub(super) async fn upsert_rul(
+    tx: &mut sqlx::Transaction<'static, sqlx::Sqlite>,
+    motor_id: i64,
+    source: RulSource,
+    job_id: Option<i64>,
+    current_cycle: u32,
+    lower: f64,
+    result: &Value,
+) -> Result<(), StoreError> {
+    // A prognosis never replaces one computed at a later cycle (a slow refit finishing after
+    // the live filter moved on).
+    sqlx::query(concat!("insert into rul (motor_id, source, job_id, current_cycle, system_rul_lower, result) values (?1, ?2, ?3, ?4, ?5, ?6) \
+         on conflict (motor_id) do update set source = excluded.source, job_id = excluded.job_id, \
+         current_cycle = excluded.current_cycle, system_rul_lower = excluded.system_rul_lower, result = excluded.result, \
+         updated_at = ", now!(), " where excluded.current_cycle >= rul.current_cycle"))
+    .bind(motor_id)
+    .bind(source.as_str())
+    .bind(job_id)
+    .bind(i64::from(current_cycle))
+    .bind(lower)
+    .bind(json_text(result))
+    .execute(&mut **tx)
+    .await?;
+    Ok(())
+}
