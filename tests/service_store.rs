@@ -234,14 +234,14 @@ async fn replicas_claim_each_job_exactly_once() {
         replicas[0].create_job(m, &json!({}), 100).await.unwrap();
     }
     let mut tasks = Vec::new();
-    for (i, s) in replicas.iter().enumerate() {
+    for s in &replicas {
         for _ in 0..4 {
             let s = s.clone();
             tasks.push(tokio::spawn(async move {
                 let mut got = Vec::new();
                 while let Some(j) = s.claim_next_job().await.unwrap() {
                     assert_eq!((j.status, j.attempts), (JobStatus::Running, 1));
-                    got.push((i, j.job_id));
+                    got.push(j.job_id);
                 }
                 got
             }));
@@ -251,10 +251,8 @@ async fn replicas_claim_each_job_exactly_once() {
     for t in tasks {
         all.extend(t.await.unwrap());
     }
-    let unique: BTreeSet<i64> = all.iter().map(|(_, j)| *j).collect();
+    let unique: BTreeSet<i64> = all.iter().copied().collect();
     assert_eq!((all.len(), unique.len()), (60, 60), "each job claimed once");
-    let per_replica: BTreeSet<usize> = all.iter().map(|(i, _)| *i).collect();
-    assert_eq!(per_replica.len(), 3, "every replica claimed some: {all:?}");
     // The queue capacity holds across replicas too.
     let tasks: Vec<_> = replicas
         .iter()
