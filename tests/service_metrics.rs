@@ -340,7 +340,7 @@ async fn metrics_scrape_parses_and_matches_the_api() {
 }
 
 async fn token(db: &std::path::Path, tenant: &str, role: motor_phm::app::auth::Role) -> String {
-    let store = motor_phm::store::Store::open(&format!("sqlite://{}", db.display()), 1)
+    let store = motor_phm::store::Store::open(&database_url(db), 1)
         .await
         .unwrap();
     let t = motor_phm::app::auth::create_token(&store, tenant, role, None)
