@@ -29,9 +29,7 @@ fn secure_args(db: &Path) -> motor_phm::server::ServeArgs {
 }
 
 async fn token(db: &Path, tenant: &str, role: Role) -> String {
-    let store = Store::open(&format!("sqlite://{}", db.display()), 1)
-        .await
-        .unwrap();
+    let store = Store::open(&database_url(db), 1).await.unwrap();
     let t = auth::create_token(&store, tenant, role, Some("test"))
         .await
         .unwrap();
@@ -111,9 +109,7 @@ async fn callers(db: &Path, tenant: &str) -> Vec<Caller> {
     out.push(Caller::Forged(format!("{head}_{}", "0".repeat(64))));
     let revoked = token(db, tenant, Role::Admin).await;
     let id: i64 = revoked.split('_').nth(1).unwrap().parse().unwrap();
-    let store = Store::open(&format!("sqlite://{}", db.display()), 1)
-        .await
-        .unwrap();
+    let store = Store::open(&database_url(db), 1).await.unwrap();
     assert!(store.revoke_token(id).await.unwrap());
     store.close().await;
     out.push(Caller::Revoked(revoked));
@@ -588,7 +584,7 @@ fn serve_binary(db: &Path) -> Served {
             "127.0.0.1:0",
             "--database-url",
         ])
-        .arg(format!("sqlite://{}", db.display()))
+        .arg(database_url(db))
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -672,7 +668,7 @@ async fn first_start_prints_one_admin_token_once_and_the_cli_manages_tokens() {
     assert_eq!(r.status().as_u16(), 200);
 
     // The CLI, on the same file while the server runs.
-    let url = format!("sqlite://{}", db.display());
+    let url = database_url(&db);
     let out = bin()
         .args([
             "token", "create", "--tenant", "acme", "--role", "read", "--label", "dash",
@@ -743,10 +739,23 @@ async fn first_start_prints_one_admin_token_once_and_the_cli_manages_tokens() {
     drop(second);
 
     // The database (and its WAL) holds no plaintext token, only 32-byte hashes.
-    let mut bytes = std::fs::read(&db).unwrap();
-    if let Ok(wal) = std::fs::read(dir.path().join("phm.db-wal")) {
-        bytes.extend(wal);
-    }
+    let bytes = match backend() {
+        Backend::Sqlite => {
+            let mut bytes = std::fs::read(&db).unwrap();
+            if let Ok(wal) = std::fs::read(dir.path().join("phm.db-wal")) {
+                bytes.extend(wal);
+            }
+            bytes
+        }
+        // Every row of the token tables, as PostgreSQL prints them (bytea as hex).
+        Backend::Postgres => db_texts(
+            &db,
+            "select t::text from token t union all select k::text from auth_key k",
+        )
+        .await
+        .join("\n")
+        .into_bytes(),
+    };
     for t in [admin.as_str(), read.as_str()] {
         let secret = t.rsplit('_').next().unwrap();
         assert_eq!(secret.len(), 64);

@@ -15,9 +15,7 @@ use tonic::Code;
 use tonic::metadata::MetadataValue;
 
 async fn token(db: &Path, tenant: &str, role: Role) -> String {
-    let store = Store::open(&format!("sqlite://{}", db.display()), 1)
-        .await
-        .unwrap();
+    let store = Store::open(&database_url(db), 1).await.unwrap();
     let t = auth::create_token(&store, tenant, role, None)
         .await
         .unwrap();
@@ -354,6 +352,10 @@ async fn rows_from_before_tenants_belong_to_the_default_tenant() {
     // A database migrated only to the schema before tenants, with a fleet, a motor and a
     // cycle, then opened by the server: the rows move to tenant "default" and keep their
     // cycles (the rebuild must not cascade).
+    if backend() == Backend::Postgres {
+        eprintln!("skipped: a test of the SQLite migration history");
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("phm.db");
     {

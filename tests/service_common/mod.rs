@@ -333,6 +333,11 @@ pub async fn db_i64(db: &Path, sql: &str, binds: &[Bind<'_>]) -> i64 {
         .expect("one row")
 }
 
+/// The first column (text) of every row.
+pub async fn db_texts(db: &Path, sql: &str) -> Vec<String> {
+    db_fetch(db, sql, &[], |r| r.text(0)).await.1
+}
+
 /// A text and an integer column (0 and 1) of the first row.
 pub async fn db_text_i64(db: &Path, sql: &str, binds: &[Bind<'_>]) -> (String, i64) {
     db_fetch(db, sql, binds, |r| (r.text(0), r.int(1)))

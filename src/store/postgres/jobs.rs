@@ -19,7 +19,7 @@ use serde_json::Value;
 use std::sync::atomic::Ordering;
 
 /// The advisory lock that serialises job creation across replicas (the queue capacity check).
-const QUEUE_LOCK: i64 = 0x6d70_686d_6a6f_62; // "mphmjob"
+const QUEUE_LOCK: i64 = 0x006d_7068_6d6a_6f62; // "mphmjob"
 
 impl PgStore {
     pub(crate) async fn create_job(
