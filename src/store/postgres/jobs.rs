@@ -312,11 +312,17 @@ impl PgStore {
             .transpose()
     }
 
-    pub(crate) async fn job_counts(&self) -> Result<Vec<(JobStatus, i64)>, StoreError> {
-        let rows: Vec<JobCountRow> =
-            sqlx::query_as("select status, count(*) as n from job group by status")
-                .fetch_all(&self.pool)
-                .await?;
+    pub(crate) async fn job_counts(
+        &self,
+        tenant: Option<&str>,
+    ) -> Result<Vec<(JobStatus, i64)>, StoreError> {
+        let rows: Vec<JobCountRow> = sqlx::query_as(
+            "select j.status, count(*) as n from job j join motor m on m.motor_id = j.motor_id \
+             where $1::text is null or m.tenant = $1 group by j.status",
+        )
+        .bind(tenant)
+        .fetch_all(&self.pool)
+        .await?;
         Ok(job_counts(rows))
     }
 
