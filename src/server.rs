@@ -313,11 +313,18 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
     health_reporter
         .set_serving::<MotorPhmServer<MotorPhmService>>()
         .await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    // Reflection v1 and v1alpha: Python's grpcio reflection client speaks only v1alpha.
+    let reflection_builder = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection = reflection_builder()
         .build_v1()
         .context("building the reflection service")?;
+    let reflection_v1alpha = reflection_builder()
+        .build_v1alpha()
+        .context("building the v1alpha reflection service")?;
     let service = crate::grpc::auth::Authenticated::new(
         MotorPhmServer::new(MotorPhmService::new(app.clone()))
             .max_decoding_message_size(args.grpc_max_message)
@@ -360,6 +367,7 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
             ))
             .add_service(health_service)
             .add_service(reflection)
+            .add_service(reflection_v1alpha)
             .add_service(service)
             .serve_with_incoming_shutdown(
                 tokio_stream::wrappers::TcpListenerStream::new(grpc_listener),

@@ -300,7 +300,7 @@ async fn call_grpc<F: tonic::service::Interceptor>(
         "ListFleets" => c.list_fleets(pb::ListFleetsRequest {}).await.map(drop),
         "CreateMotor" => c
             .create_motor(pb::CreateMotorRequest {
-                spec_json: "{}".into(),
+                spec: Some(pb::MotorSpec::default()),
                 ..Default::default()
             })
             .await

@@ -177,8 +177,17 @@ async fn scratch_image_round_trip_survives_restart_and_drains_on_sigterm() {
     }
     let last = last.expect("WatchJob sent updates");
     assert_eq!(last.status(), pb::JobStatus::Succeeded, "{last:?}");
-    let eol = last.system_eol.unwrap();
-    assert!((eol.median - 364.0).abs() <= 6.0, "system EOL {eol:?}");
+    let eol = last
+        .result
+        .as_ref()
+        .unwrap()
+        .system
+        .as_ref()
+        .unwrap()
+        .eol
+        .unwrap();
+    let median = f64::from(eol.median.unwrap());
+    assert!((median - 364.0).abs() <= 6.0, "system EOL {eol:?}");
 
     // RUL over both transports: the job's result, age 0.
     let (st, rul) = send(http.get(s.http(&format!("/v1/motors/{m}/rul")))).await;
@@ -199,12 +208,12 @@ async fn scratch_image_round_trip_survives_restart_and_drains_on_sigterm() {
         .into_inner();
     assert_eq!(grpc_rul.job_id, Some(job_id));
     assert_eq!(
-        rul["system_eol"]["median"].as_f64(),
-        Some(grpc_rul.system_eol.unwrap().median)
+        rul["system_eol"]["median"].as_u64(),
+        grpc_rul.system_eol.unwrap().median.map(u64::from)
     );
     assert_eq!(
-        rul["system_rul"]["lower"].as_f64(),
-        Some(grpc_rul.system_rul.unwrap().lower)
+        rul["system_rul"]["lower"].as_u64(),
+        grpc_rul.system_rul.unwrap().lower.map(u64::from)
     );
     let (_, job_before) = send(http.get(s.http(&format!("/v1/jobs/{job_id}")))).await;
     drop(c);

@@ -402,28 +402,36 @@ async fn every_error_kind_over_grpc() {
 
     // InvalidArgument with a BadRequest violation naming the field.
     let e = c
-        .create_motor(pb::CreateMotorRequest {
-            spec_json: "{".into(),
-            ..Default::default()
-        })
+        .create_motor(pb::CreateMotorRequest::default())
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
-    assert_eq!(bad_request_field(&e), "spec_json");
-    let mut doc = motor_doc(json!({}));
-    doc["health_parameters"] = json!(["magnet"]);
+    assert_eq!(bad_request_field(&e), "spec");
+    let mut spec = case3_spec_pb();
+    spec.health_parameters = vec![pb::HealthParameter::Unspecified as i32];
     let e = c
         .create_motor(pb::CreateMotorRequest {
-            spec_json: doc.to_string(),
+            spec: Some(spec),
             ..Default::default()
         })
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
-    assert_eq!(bad_request_field(&e), "health_parameters[0]");
+    assert_eq!(bad_request_field(&e), "spec.health_parameters[0]");
+    let mut spec = case3_spec_pb();
+    spec.model.as_mut().unwrap().resistance = -1.0;
+    let e = c
+        .create_motor(pb::CreateMotorRequest {
+            spec: Some(spec),
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert_eq!(bad_request_field(&e), "spec.model.resistance");
     let m = c
         .create_motor(pb::CreateMotorRequest {
-            spec_json: MOTOR_JSON.into(),
+            spec: Some(case3_spec_pb()),
             fleet: Some("g".into()),
             ..Default::default()
         })
@@ -459,7 +467,7 @@ async fn every_error_kind_over_grpc() {
     let e = c
         .what_if(pb::WhatIfRequest {
             motor_id: m,
-            replace: vec!["magnet".into()],
+            replace: vec![pb::HealthParameter::Unspecified as i32],
             ..Default::default()
         })
         .await

@@ -5,7 +5,7 @@
 mod service_common;
 
 use motor_phm::grpc::pb;
-use serde_json::{Value, json};
+use serde_json::json;
 use service_common::*;
 use tokio_stream::StreamExt;
 
@@ -26,7 +26,7 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
     assert_eq!(fleet.labels["orbit"], "leo");
     let motor = c
         .create_motor(pb::CreateMotorRequest {
-            spec_json: MOTOR_JSON.into(),
+            spec: Some(case3_spec_pb()),
             fleet: Some("sat-2".into()),
             labels: [("axis".to_owned(), "x".to_owned())].into(),
             auto_prognosis: None,
@@ -118,12 +118,22 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
         updates.windows(2).all(|w| w[0].progress <= w[1].progress),
         "progress is monotone"
     );
-    let eol = last.system_eol.unwrap();
+    let result = last.result.as_ref().unwrap();
+    let eol = result.system.as_ref().unwrap().eol.unwrap();
+    let median = f64::from(eol.median.unwrap());
     // 364: the true case-3 EOL (the simulator's noise-free S below 0.7 S0; recomputed by
     // `tests/data/golden.py`). ±6 is about the 95 % interval's half-width at 2000 samples.
-    assert!((eol.median - 364.0).abs() <= 6.0, "system EOL {eol:?}");
-    let result: Value = serde_json::from_str(last.result_json.as_deref().unwrap()).unwrap();
-    assert_eq!(result["system"]["eol"]["median"].as_f64(), Some(eol.median));
+    assert!((median - 364.0).abs() <= 6.0, "system EOL {eol:?}");
+    // The typed report carries the whole document: components, what-if, band, fit.
+    assert_eq!(result.method(), pb::Method::Mcmc);
+    assert_eq!(result.components.len(), 2);
+    assert!(!result.what_if.is_empty() && !result.replacement_ranking.is_empty());
+    assert!(!result.performance_band.as_ref().unwrap().points.is_empty());
+    let fit = result.fit.as_ref().unwrap();
+    assert_eq!((fit.method(), fit.samples), (pb::Method::Mcmc, 2000));
+    assert!(fit.mcmc.is_some() && fit.trend_change.is_some(), "{fit:?}");
+    assert_eq!(last.params.as_ref().unwrap().method(), pb::Method::Mcmc);
+    assert!(last.created_at.is_some_and(|t| t.seconds > 1_700_000_000));
     let polled = c
         .get_job(pb::GetJobRequest { job_id: job.job_id })
         .await
@@ -141,48 +151,46 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
     let wi = c
         .what_if(pb::WhatIfRequest {
             motor_id: m,
-            replace: vec!["torque_constant".into()],
-            mode: Some("frozen".into()),
+            replace: vec![pb::HealthParameter::TorqueConstant as i32],
+            mode: pb::ReplacementMode::Frozen as i32,
             at_cycle: None,
         })
         .await
         .unwrap()
         .into_inner();
-    let wi: Value = serde_json::from_str(&wi.result_json).unwrap();
     // Truth: with the magnet (k_T) new from cycle 109 on, the bearing alone fails the motor at
     // cycle 527 (`tests/prognosis.rs::what_if_truths_come_from_the_simulator`,
     // `tests/data/golden.py`). ±15, as the in-process what-if checks, and inside the interval.
-    let check = |wi: &Value, truth: f64, what: &str| {
-        let e = &wi["system_eol"];
+    let check = |wi: &pb::WhatIfResult, truth: f64, what: &str| {
+        let e = wi.system_eol.unwrap();
         let (med, lo, hi) = (
-            e["median"].as_f64().unwrap(),
-            e["lower"].as_f64().unwrap(),
-            e["upper"].as_f64().unwrap(),
+            f64::from(e.median.unwrap()),
+            f64::from(e.lower.unwrap()),
+            f64::from(e.upper.unwrap()),
         );
         assert!(
             (med - truth).abs() <= 15.0 && lo <= truth && truth <= hi,
-            "{what}: truth {truth}, got {wi}"
+            "{what}: truth {truth}, got {wi:?}"
         );
     };
     check(&wi, 527.0, "k_T replaced at 109 (frozen)");
-    assert!(wi["system_eol"]["median"].as_f64().unwrap() > eol.median);
+    assert!(wi.system_eol.unwrap().median.unwrap() > eol.median.unwrap());
     // Restart mode at a later cycle through the gRPC request fields: a new bearing at cycle
     // 200 that degrades again; the truth is 481.
     let wr = c
         .what_if(pb::WhatIfRequest {
             motor_id: m,
-            replace: vec!["load_torque".into()],
-            mode: Some("restart".into()),
+            replace: vec![pb::HealthParameter::LoadTorque as i32],
+            mode: pb::ReplacementMode::Restart as i32,
             at_cycle: Some(200),
         })
         .await
         .unwrap()
         .into_inner();
-    let wr: Value = serde_json::from_str(&wr.result_json).unwrap();
     assert_eq!(
-        (wr["mode"].as_str(), wr["at_cycle"].as_u64()),
-        (Some("restart"), Some(200)),
-        "{wr}"
+        (wr.mode(), wr.at_cycle),
+        (pb::ReplacementMode::Restart, 200),
+        "{wr:?}"
     );
     check(&wr, 481.0, "T_L replaced at 200 (restart)");
     let rul = c
@@ -191,8 +199,8 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
         .unwrap()
         .into_inner();
     assert_eq!(
-        (rul.source.as_str(), rul.computed_at_cycle, rul.age_cycles),
-        ("job", 109, 0)
+        (rul.source(), rul.computed_at_cycle, rul.age_cycles),
+        (pb::RulSource::Job, 109, 0)
     );
     let list = c
         .list_rul(pb::ListRulRequest {
@@ -230,7 +238,7 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
     let s = &plan.services[0];
     assert_eq!(
         (s.motor_id, s.replace.clone()),
-        (m, vec!["load_torque".to_owned()])
+        (m, vec![pb::HealthParameter::LoadTorque as i32])
     );
     assert!(
         s.risk_before_service <= 0.05 && s.window_end <= 400,

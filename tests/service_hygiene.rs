@@ -216,7 +216,8 @@ async fn every_4xx_has_a_json_body_and_bounded_echo() {
     let mut c = h.grpc().await;
     let err = c
         .create_motor(motor_phm::grpc::pb::CreateMotorRequest {
-            spec_json: doc.to_string(),
+            spec: Some(case3_spec_pb()),
+            labels: [(name.clone(), "v".to_owned())].into(),
             ..Default::default()
         })
         .await
@@ -262,7 +263,10 @@ async fn an_oversize_grpc_message_is_resource_exhausted() {
     // Unary.
     let err = c
         .create_motor(motor_phm::grpc::pb::CreateMotorRequest {
-            spec_json: "x".repeat(100_000),
+            spec: Some(motor_phm::grpc::pb::MotorSpec {
+                name: "x".repeat(100_000),
+                ..case3_spec_pb()
+            }),
             ..Default::default()
         })
         .await

@@ -3,12 +3,12 @@
 //! history) and draws it with [`crate::plots`] on a blocking thread.
 
 use super::overview::MotorOverview;
-use super::{App, AppError, Principal, numerics};
+use super::{App, AppError, Principal, numerics, records};
 use crate::core::characteristic::torque_speed_characteristic;
 use crate::core::degradation::HealthPosterior;
 use crate::core::estimate::estimate_cycle_trace;
 use crate::core::physics::performance::PerformanceModel;
-use crate::core::prognosis::{PrognosisReport, health_bands, system_eol_samples};
+use crate::core::prognosis::{health_bands, system_eol_samples};
 use crate::plots::{self, PlotError, PlotKind, RulHistoryPoint, TorqueSpeedCurve};
 
 /// Posterior samples used for the health bands and the EOL histogram of a chart: enough for
@@ -54,7 +54,7 @@ impl App {
         let mut out = Vec::new();
         for job in self.store().succeeded_jobs(motor_id, 10_000).await? {
             let Some(result) = job.result else { continue };
-            match serde_json::from_value::<PrognosisReport>(result) {
+            match records::report(&format!("result of job {}", job.job_id), result) {
                 Ok(r) => out.push(RulHistoryEntry {
                     source: "job".into(),
                     job_id: Some(job.job_id),
@@ -91,8 +91,7 @@ impl App {
             let Some(v) = self.store().get_posterior(job_id).await? else {
                 return Ok(None);
             };
-            let mut post: HealthPosterior = serde_json::from_value(v)
-                .map_err(|e| AppError::internal(format!("posterior of job {job_id}: {e}")))?;
+            let mut post: HealthPosterior = records::posterior(job_id, v)?;
             if post.samples.len() > CHART_SAMPLES {
                 let n = post.samples.len();
                 post.samples = (0..CHART_SAMPLES)
@@ -126,7 +125,7 @@ impl App {
     ) -> Result<String, AppError> {
         let entry = self.motor_of(caller, motor_id).await?;
         let overview = self.motor_overview(caller, motor_id).await?;
-        let name = format!("{} (motor {motor_id})", entry.row.name);
+        let name = format!("{} (motor {motor_id})", entry.name);
         let report = overview.prognosis.as_ref().map(|p| p.report.clone());
         let spec = entry.spec.clone();
         match kind {

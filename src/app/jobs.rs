@@ -9,9 +9,10 @@
 //! computes the same result, and a job only ever finishes once (the finishing `UPDATE`
 //! requires `status = 'running'`).
 
-use super::numerics::{self, METHODS, PrognosisOutcome, PrognosisParams, ReportSummary};
-use super::{App, AppError, Principal};
-use crate::store::{Job, JobStatus};
+use super::numerics::{self, PrognosisOutcome, PrognosisParams};
+use super::{App, AppError, Principal, records};
+use crate::core::prognosis::{Method, PrognosisReport};
+pub use crate::store::JobStatus;
 use serde::Deserialize;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -20,20 +21,54 @@ use std::time::Duration;
 use tokio::sync::{Notify, Semaphore, broadcast};
 use tokio_util::sync::CancellationToken;
 
-/// The request of `POST /v1/motors/{id}/prognoses`; every field is optional.
-#[derive(Clone, Debug, Default, Deserialize)]
+/// The request of `POST /v1/motors/{id}/prognoses` and gRPC `StartPrognosis`; every field
+/// is optional.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({"method": "pf", "samples": 2000, "seed": 7, "interval": 0.95}))]
 pub struct PrognosisRequest {
-    /// `mcmc` (default), `pf`, `rpf` or `skpf`.
-    pub method: Option<String>,
-    /// Posterior samples (default 10000, 100..=100000).
+    /// The fitter: `mcmc` (default), `pf`, `rpf` or `skpf`.
+    #[schema(value_type = Option<String>)]
+    pub method: Option<Method>,
+    /// Posterior samples or particles (default 10000, 100..=100000).
+    #[schema(minimum = 100, maximum = 100000)]
     pub samples: Option<u32>,
-    /// Seed (default: drawn at creation and stored with the job).
+    /// Seed of every random number of the fit (default: drawn at creation and stored with
+    /// the job, so a rerun is identical).
     pub seed: Option<u64>,
-    /// Interval level (default 0.95).
+    /// Level of the predictive intervals (default 0.95), in (0, 1).
     pub interval: Option<f64>,
-    /// Predict from this cycle (default: the last uploaded).
+    /// Predict from this cycle (default: the last uploaded one).
     pub current_cycle: Option<u32>,
+}
+
+/// A prognosis job, typed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Job {
+    /// Id.
+    pub job_id: i64,
+    /// Motor.
+    pub motor_id: i64,
+    /// Status.
+    pub status: JobStatus,
+    /// 0..1.
+    pub progress: f64,
+    /// Options with the seed fixed.
+    pub params: PrognosisParams,
+    /// The prognosis report (succeeded jobs).
+    pub result: Option<Arc<PrognosisReport>>,
+    /// Why it failed.
+    pub error: Option<String>,
+    /// Times a worker started it.
+    pub attempts: i64,
+    /// Cancellation requested.
+    pub cancel_requested: bool,
+    /// Creation time (RFC 3339).
+    pub created_at: String,
+    /// Last start.
+    pub started_at: Option<String>,
+    /// Finish time.
+    pub finished_at: Option<String>,
 }
 
 impl PrognosisRequest {
@@ -42,13 +77,7 @@ impl PrognosisRequest {
     /// # Errors
     /// [`AppError::InvalidInput`] naming the field.
     pub fn into_params(self) -> Result<PrognosisParams, AppError> {
-        let method = self.method.unwrap_or_else(|| "mcmc".to_owned());
-        if !METHODS.contains(&method.as_str()) {
-            return Err(AppError::invalid(
-                "method",
-                format!("{method:?} is not one of mcmc, pf, rpf, skpf"),
-            ));
-        }
+        let method = self.method.unwrap_or(Method::Mcmc);
         let samples = self.samples.unwrap_or(10_000);
         if !(100..=100_000).contains(&samples) {
             return Err(AppError::invalid(
@@ -188,7 +217,7 @@ impl App {
         request: PrognosisRequest,
     ) -> Result<Job, AppError> {
         let entry = self.motor_of(caller, motor_id).await?;
-        if entry.row.retired_at.is_some() {
+        if entry.retired_at.is_some() {
             return Err(AppError::conflict(
                 None,
                 format!("motor {motor_id} is retired"),
@@ -206,14 +235,14 @@ impl App {
                 "motor {motor_id} has no cycles yet: upload cycles before a prognosis"
             )));
         }
-        let value = serde_json::to_value(&params).map_err(AppError::internal)?;
+        let value = records::encode(&params)?;
         let job = self
             .store()
             .create_job(motor_id, &value, self.jobs().capacity)
             .await?;
         self.jobs().wake.notify_one();
         self.jobs().notify_change(job.job_id);
-        Ok(job)
+        records::job(job)
     }
 
     /// One job.
@@ -230,7 +259,7 @@ impl App {
         self.motor_of(caller, job.motor_id)
             .await
             .map_err(|_| AppError::not_found("job", job_id))?;
-        Ok(job)
+        records::job(job)
     }
 
     /// Jobs of a motor, newest first.
@@ -245,7 +274,12 @@ impl App {
     ) -> Result<Vec<Job>, AppError> {
         super::motors::check_limit(limit)?;
         self.motor_of(caller, motor_id).await?;
-        Ok(self.store().list_jobs(motor_id, limit).await?)
+        self.store()
+            .list_jobs(motor_id, limit)
+            .await?
+            .into_iter()
+            .map(records::job)
+            .collect()
     }
 
     /// Cancels a queued or running job.
@@ -264,7 +298,8 @@ impl App {
             .store()
             .cancel_job(job_id)
             .await?
-            .ok_or_else(|| AppError::not_found("job", job_id))?;
+            .ok_or_else(|| AppError::not_found("job", job_id))
+            .and_then(records::job)?;
         // The job may have finished between the read above and the cancel: a cancel that
         // came too late is refused, never answered 200 on a job that then reads `succeeded`.
         if matches!(job.status, JobStatus::Succeeded | JobStatus::Failed) {
@@ -296,7 +331,7 @@ impl App {
         self.jobs().shutdown.clone()
     }
 
-    async fn run_job(&self, job: Job) {
+    async fn run_job(&self, job: crate::store::Job) {
         let job_id = job.job_id;
         tracing::info!(job_id, attempt = job.attempts, "job started");
         let cancel = Arc::new(AtomicBool::new(job.cancel_requested));
@@ -327,16 +362,18 @@ impl App {
             .remove(&job_id);
         let store = self.store();
         let written = match outcome {
-            Ok(PrognosisOutcome::Done { report, posterior }) => match ReportSummary::of(&report) {
+            Ok(PrognosisOutcome::Done { report, posterior }) => match records::encode(&report)
+                .and_then(|r| Ok((r, records::encode(&posterior)?)))
+            {
                 // A cancel accepted while the fit ran wins over its result: the job ends
                 // `cancelled` (succeed_job refuses a row with cancel_requested).
-                Ok(summary) => match store
+                Ok((report_doc, posterior_doc)) => match store
                     .succeed_job(
                         &job,
-                        &report,
-                        &posterior,
-                        summary.current_cycle,
-                        summary.system.rul.lower,
+                        &report_doc,
+                        &posterior_doc,
+                        report.current_cycle,
+                        records::rul_lower_key(&report),
                     )
                     .await
                 {
@@ -349,7 +386,7 @@ impl App {
                     Err(e) => Err(e),
                 },
                 Err(e) => {
-                    tracing::error!(job_id, error = %e, "prognosis document lacks its summary");
+                    tracing::error!(job_id, error = %e, "the prognosis does not serialise");
                     store
                         .finish_job(job_id, JobStatus::Failed, Some("internal error"))
                         .await
@@ -393,12 +430,11 @@ impl App {
 
     async fn execute(
         &self,
-        job: &Job,
+        job: &crate::store::Job,
         cancel: Arc<AtomicBool>,
         timed_out: Arc<AtomicBool>,
     ) -> Result<PrognosisOutcome, AppError> {
-        let params: PrognosisParams = serde_json::from_value(job.params.clone())
-            .map_err(|e| AppError::internal(format!("job params: {e}")))?;
+        let params = records::params(job.job_id, job.params.clone())?;
         let entry = self.motor_entry(job.motor_id).await?;
         let estimates = self
             .all_estimates(job.motor_id, params.current_cycle)

@@ -13,6 +13,7 @@ pub mod motors;
 pub mod numerics;
 pub mod overview;
 pub mod planning;
+pub(crate) mod records;
 pub mod rul;
 pub mod telemetry;
 pub mod uploads;
@@ -20,8 +21,9 @@ pub mod uploads;
 pub use auth::Principal;
 pub use error::{AppError, ErrorKind};
 
+use crate::core::prognosis::Method;
 use crate::core::spec::MotorSpec;
-use crate::store::{Motor, Store};
+use crate::store::{Labels, Store};
 use jobs::JobRunner;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -67,13 +69,17 @@ impl Default for AppConfig {
 }
 
 /// Live-RUL options of a motor (`"auto_prognosis"` in the create request).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({"method": "rpf", "samples": 2000, "report_samples": 500, "seed": 1, "interval": 0.95}))]
 pub struct AutoPrognosis {
-    /// Particle-filter variant: `pf`, `rpf` or `skpf`.
-    pub method: String,
-    /// Particles (default 2000).
+    /// Particle-filter variant: `pf`, `rpf` or `skpf` (`mcmc` is not incremental and is
+    /// refused).
+    #[schema(value_type = String, example = "rpf")]
+    pub method: Method,
+    /// Particles (default 2000, 100..=100000).
     #[serde(default = "default_particles")]
+    #[schema(minimum = 100, maximum = 100000)]
     pub samples: u32,
     /// Posterior samples drawn from the particle cloud for each live report (default 500,
     /// at most `samples`). The report pushes every sample through the physics, so this sets
@@ -83,7 +89,7 @@ pub struct AutoPrognosis {
     /// Seed (default 1).
     #[serde(default = "default_seed")]
     pub seed: u64,
-    /// Interval level (default 0.95).
+    /// Interval level (default 0.95), in (0, 1).
     #[serde(default = "default_interval")]
     pub interval: f64,
 }
@@ -101,12 +107,24 @@ fn default_interval() -> f64 {
     0.95
 }
 
-/// A motor as the use cases see it: the row plus its parsed spec.
-#[derive(Clone, Debug)]
+/// A motor as the use cases see it: the stored row with its spec and options typed.
+#[derive(Clone, Debug, PartialEq)]
 pub struct MotorEntry {
-    /// The stored row.
-    pub row: Motor,
-    /// The parsed spec.
+    /// Id.
+    pub motor_id: i64,
+    /// Owning tenant.
+    pub tenant: String,
+    /// Fleet.
+    pub fleet: Option<String>,
+    /// Name (from the spec).
+    pub name: String,
+    /// The motor's own labels.
+    pub labels: Labels,
+    /// Creation time (RFC 3339).
+    pub created_at: String,
+    /// Retirement time, if retired.
+    pub retired_at: Option<String>,
+    /// The motor document.
     pub spec: MotorSpec,
     /// Live-RUL options.
     pub auto_prognosis: Option<AutoPrognosis>,
@@ -218,7 +236,7 @@ impl App {
             .get_motor(motor_id)
             .await?
             .ok_or_else(|| AppError::not_found("motor", motor_id))?;
-        let entry = Arc::new(entry_of(row)?);
+        let entry = Arc::new(records::motor_entry(row)?);
         self.inner
             .motors
             .write()
@@ -238,7 +256,7 @@ impl App {
         motor_id: i64,
     ) -> Result<Arc<MotorEntry>, AppError> {
         let e = self.motor_entry(motor_id).await?;
-        if e.row.tenant != caller.tenant {
+        if e.tenant != caller.tenant {
             return Err(AppError::not_found("motor", motor_id));
         }
         Ok(e)
@@ -261,26 +279,4 @@ impl App {
             .or_default()
             .clone()
     }
-}
-
-fn entry_of(row: Motor) -> Result<MotorEntry, AppError> {
-    // Stored specs were validated at creation; a failure here is a corrupt row, not bad input.
-    let spec = MotorSpec::from_value(row.spec.clone())
-        .map_err(|e| AppError::internal(format!("stored spec of motor {}: {e}", row.motor_id)))?;
-    let auto_prognosis = row
-        .auto_prognosis
-        .clone()
-        .map(serde_json::from_value)
-        .transpose()
-        .map_err(|e| {
-            AppError::internal(format!(
-                "stored auto_prognosis of motor {}: {e}",
-                row.motor_id
-            ))
-        })?;
-    Ok(MotorEntry {
-        row,
-        spec,
-        auto_prognosis,
-    })
 }

@@ -1,6 +1,7 @@
 //! Fleets and motors: create, read, list, retire.
 
-use super::{App, AppError, AutoPrognosis, MotorEntry, Principal, entry_of};
+use super::{App, AppError, AutoPrognosis, MotorEntry, Principal, records};
+use crate::core::prognosis::Method;
 use crate::core::spec::MotorSpec;
 use crate::store::{Fleet, Labels, MotorFilter, NewMotor};
 use serde_json::Value;
@@ -29,22 +30,28 @@ pub fn validate_fleet_id(field: &str, id: &str) -> Result<(), AppError> {
     }
 }
 
-/// Parses labels: a JSON object of string values, keys 1-64 characters.
+/// Checks labels (of a motor or a fleet, from either transport): keys 1-64 characters.
 ///
 /// # Errors
 /// [`AppError::InvalidInput`] naming `field.key`.
-pub fn parse_labels(field: &str, v: &Value) -> Result<Labels, AppError> {
-    let obj = v
-        .as_object()
-        .ok_or_else(|| AppError::invalid(field, "must be an object of string values"))?;
-    let mut out = Labels::new();
-    for (k, v) in obj {
+pub fn validate_labels(field: &str, labels: &Labels) -> Result<(), AppError> {
+    for k in labels.keys() {
         if k.is_empty() || k.len() > 64 {
             return Err(AppError::invalid(
                 format!("{field}.{k}"),
                 "label keys must be 1-64 characters",
             ));
         }
+    }
+    Ok(())
+}
+
+fn parse_labels(field: &str, v: &Value) -> Result<Labels, AppError> {
+    let obj = v
+        .as_object()
+        .ok_or_else(|| AppError::invalid(field, "must be an object of string values"))?;
+    let mut out = Labels::new();
+    for (k, v) in obj {
         let s = v.as_str().ok_or_else(|| {
             AppError::invalid(format!("{field}.{k}"), "label values must be strings")
         })?;
@@ -74,11 +81,7 @@ pub fn parse_selector(selectors: &[String]) -> Result<Labels, AppError> {
     Ok(out)
 }
 
-/// Checks live-RUL options.
-///
-/// # Errors
-/// [`AppError::InvalidInput`] on `auto_prognosis.*`.
-pub fn parse_auto_prognosis(v: Value) -> Result<AutoPrognosis, AppError> {
+fn parse_auto_prognosis(v: Value) -> Result<AutoPrognosis, AppError> {
     let a: AutoPrognosis = serde_path_to_error::deserialize(v).map_err(|e| {
         let path = e.path().to_string();
         let field = if path == "." {
@@ -88,13 +91,73 @@ pub fn parse_auto_prognosis(v: Value) -> Result<AutoPrognosis, AppError> {
         };
         AppError::invalid(field, e.into_inner().to_string())
     })?;
-    if !["pf", "rpf", "skpf"].contains(&a.method.as_str()) {
+    Ok(a)
+}
+
+/// Which motors a list shows, as a client asks for them (REST query parameters, gRPC fields):
+/// the app validates it and scopes it to the caller's tenant.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct MotorQuery {
+    /// Only this fleet.
+    pub fleet: Option<String>,
+    /// `key=value` selectors, ANDed, on the motor's or its fleet's labels.
+    pub labels: Vec<String>,
+    /// Include retired motors.
+    pub include_retired: bool,
+}
+
+impl MotorQuery {
+    /// The store filter of this query for the caller's tenant.
+    ///
+    /// # Errors
+    /// [`AppError::InvalidInput`] on `fleet` or `label`.
+    pub fn filter(&self, caller: &Principal) -> Result<MotorFilter, AppError> {
+        if let Some(f) = &self.fleet {
+            validate_fleet_id("fleet", f)?;
+        }
+        Ok(MotorFilter {
+            tenant: caller.tenant.clone(),
+            fleet_id: self.fleet.clone(),
+            labels: parse_selector(&self.labels)?,
+            include_retired: self.include_retired,
+        })
+    }
+}
+
+/// One page of a keyset-paged list: the items and the cursor of the next page (the key of
+/// the last item, when the page is full).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Page<T, C> {
+    /// The items, in list order.
+    pub items: Vec<T>,
+    /// Pass as `after` for the next page; `None` on the last page.
+    pub next_after: Option<C>,
+}
+
+impl<T, C> Page<T, C> {
+    /// A page of at most `limit` items; full pages carry the key of their last item.
+    pub fn of(items: Vec<T>, limit: u32, key: impl Fn(&T) -> C) -> Self {
+        let next_after = (items.len() == limit as usize)
+            .then(|| items.last().map(key))
+            .flatten();
+        Self { items, next_after }
+    }
+
+    /// The same page with a cursor computed elsewhere (rows left out of `items`).
+    pub fn with_cursor(items: Vec<T>, next_after: Option<C>) -> Self {
+        Self { items, next_after }
+    }
+}
+
+/// Checks live-RUL options (from either transport).
+///
+/// # Errors
+/// [`AppError::InvalidInput`] on `auto_prognosis.*`.
+pub fn validate_auto_prognosis(a: &AutoPrognosis) -> Result<(), AppError> {
+    if a.method == Method::Mcmc {
         return Err(AppError::invalid(
             "auto_prognosis.method",
-            format!(
-                "{:?} is not a particle filter: use pf, rpf or skpf",
-                a.method
-            ),
+            "\"mcmc\" is not a particle filter: use pf, rpf or skpf",
         ));
     }
     if !(100..=100_000).contains(&a.samples) {
@@ -115,56 +178,97 @@ pub fn parse_auto_prognosis(v: Value) -> Result<AutoPrognosis, AppError> {
             "must be in (0, 1)",
         ));
     }
-    Ok(a)
+    Ok(())
 }
 
-impl App {
-    /// Creates a motor from a MOTOR.json document with the optional service fields `fleet`,
-    /// `labels` and `auto_prognosis` (removed before the core validates the rest).
+/// What a new motor is made of, parsed by the transport: the motor document and the
+/// service's own fields. The app validates all of it ([`App::create_motor`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct NewMotorInput {
+    /// The MOTOR.json document, decoded (the core validates it).
+    pub spec: MotorSpec,
+    /// Fleet id.
+    pub fleet: Option<String>,
+    /// The motor's labels.
+    pub labels: Labels,
+    /// Live-RUL options.
+    pub auto_prognosis: Option<AutoPrognosis>,
+}
+
+impl NewMotorInput {
+    /// Parses the REST body: a MOTOR.json document with the optional service fields `fleet`,
+    /// `labels` and `auto_prognosis` (removed before the core decodes the rest). The same
+    /// document the CLI reads is accepted unchanged.
     ///
     /// # Errors
-    /// [`AppError::InvalidInput`] naming the field.
-    pub async fn create_motor(
-        &self,
-        caller: &Principal,
-        mut document: Value,
-    ) -> Result<Arc<MotorEntry>, AppError> {
+    /// [`AppError::InvalidInput`] naming the JSON path of the bad field.
+    pub fn from_document(bytes: &[u8]) -> Result<Self, AppError> {
+        let mut document: Value =
+            crate::codec::json::parse(bytes).map_err(|e| AppError::invalid(e.field, e.reason))?;
         let obj = document
             .as_object_mut()
             .ok_or_else(|| AppError::invalid(".", "the motor document must be a JSON object"))?;
         let fleet = match obj.remove("fleet") {
             None | Some(Value::Null) => None,
-            Some(Value::String(s)) => {
-                validate_fleet_id("fleet", &s)?;
-                Some(s)
-            }
+            Some(Value::String(s)) => Some(s),
             Some(_) => return Err(AppError::invalid("fleet", "must be a string")),
         };
         let labels = match obj.remove("labels") {
             None | Some(Value::Null) => Labels::new(),
             Some(v) => parse_labels("labels", &v)?,
         };
-        let auto = match obj.remove("auto_prognosis") {
+        let auto_prognosis = match obj.remove("auto_prognosis") {
             None | Some(Value::Null) => None,
             Some(v) => Some(parse_auto_prognosis(v)?),
         };
-        let spec = MotorSpec::from_value(document.clone())?;
-        self.check_motor_limits(&spec, auto.as_ref())?;
+        let spec = MotorSpec::from_value(document)?;
+        Ok(Self {
+            spec,
+            fleet,
+            labels,
+            auto_prognosis,
+        })
+    }
+}
+
+impl App {
+    /// Creates a motor. The spec is validated by the core (every transport builds the same
+    /// [`MotorSpec`]); the fleet id, labels and live-RUL options here.
+    ///
+    /// # Errors
+    /// [`AppError::InvalidInput`] naming the field.
+    pub async fn create_motor(
+        &self,
+        caller: &Principal,
+        input: NewMotorInput,
+    ) -> Result<Arc<MotorEntry>, AppError> {
+        let NewMotorInput {
+            spec,
+            fleet,
+            labels,
+            auto_prognosis,
+        } = input;
+        if let Some(f) = &fleet {
+            validate_fleet_id("fleet", f)?;
+        }
+        validate_labels("labels", &labels)?;
+        if let Some(a) = &auto_prognosis {
+            validate_auto_prognosis(a)?;
+        }
+        spec.validate()?;
+        self.check_motor_limits(&spec, auto_prognosis.as_ref())?;
         let row = self
             .store()
             .insert_motor(&NewMotor {
                 tenant: caller.tenant.clone(),
                 fleet_id: fleet,
                 name: spec.name.clone(),
-                spec: document,
+                spec: records::encode(&spec)?,
                 labels,
-                auto_prognosis: auto
-                    .as_ref()
-                    .map(|a| serde_json::to_value(a).unwrap_or(Value::Null)),
+                auto_prognosis: auto_prognosis.as_ref().map(records::encode).transpose()?,
             })
             .await?;
-        let entry = Arc::new(entry_of(row)?);
-        Ok(entry)
+        Ok(Arc::new(records::motor_entry(row)?))
     }
 
     /// The service's limits on a (valid) motor document: its cycle has at most
@@ -212,26 +316,25 @@ impl App {
         self.motor_of(caller, motor_id).await
     }
 
-    /// Motors matching `filter`, after id `after`, at most `limit` (≤ [`MAX_PAGE`]).
+    /// Motors matching `query`, after id `after`, at most `limit` (≤ [`MAX_PAGE`]).
     ///
     /// # Errors
-    /// [`AppError::InvalidInput`] for a bad limit or fleet id.
+    /// [`AppError::InvalidInput`] for a bad limit, fleet id or selector.
     pub async fn list_motors(
         &self,
         caller: &Principal,
-        filter: &MotorFilter,
+        query: &MotorQuery,
         after: i64,
         limit: u32,
-    ) -> Result<Vec<crate::store::Motor>, AppError> {
+    ) -> Result<Page<Arc<MotorEntry>, i64>, AppError> {
         check_limit(limit)?;
-        if let Some(f) = &filter.fleet_id {
-            validate_fleet_id("fleet", f)?;
-        }
-        let filter = MotorFilter {
-            tenant: caller.tenant.clone(),
-            ..filter.clone()
-        };
-        Ok(self.store().list_motors(&filter, after, limit).await?)
+        let filter = query.filter(caller)?;
+        let rows = self.store().list_motors(&filter, after, limit).await?;
+        let items = rows
+            .into_iter()
+            .map(|r| records::motor_entry(r).map(Arc::new))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Page::of(items, limit, |m| m.motor_id))
     }
 
     /// Retires a motor: it keeps its history and stops accepting cycles and jobs.
@@ -266,6 +369,7 @@ impl App {
         labels: &Labels,
     ) -> Result<Fleet, AppError> {
         validate_fleet_id("fleet_id", fleet_id)?;
+        validate_labels("labels", labels)?;
         Ok(self
             .store()
             .put_fleet(&caller.tenant, fleet_id, labels)

@@ -3,20 +3,20 @@
 //! Every call from `app` into `crate::core` goes through this module, so the job runner,
 //! the store and both transports depend on a handful of functions whose signatures are
 //! owned here: per-cycle estimation, CSV parsing, the prognosis fit, what-if and the live
-//! particle filter. The prognosis result crosses the seam as the CLI's JSON document
-//! ([`serde_json::Value`]); the service reads only the few fields it indexes
-//! ([`ReportSummary`]).
+//! particle filter. Everything crosses the seam typed: the prognosis result is the core's
+//! [`PrognosisReport`] (the CLI's JSON document when serialised), the posterior a
+//! [`HealthPosterior`], what-if answers [`WhatIfResult`]s.
 
 use super::error::AppError;
 use crate::core::degradation::HealthPosterior;
 use crate::core::degradation::particle::{ParticleFilter, ParticleOptions, PfKind};
 use crate::core::physics::HealthParameter;
 use crate::core::prognosis::{
-    self, FitSummary, Method, PrognosisError, PrognosisOptions, ReplacementMode, WhatIfOptions,
+    self, FitSummary, Method, PrognosisError, PrognosisOptions, PrognosisReport, ReplacementMode,
+    WhatIfOptions, WhatIfResult,
 };
 use crate::core::spec::MotorSpec;
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 use std::collections::BTreeMap;
 
 use crate::core::estimate::EstimateError;
@@ -57,78 +57,6 @@ pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimat
     Ok(crate::core::estimate::estimate_cycle(spec, data)?)
 }
 
-/// Reads a stored estimate document. A row that does not parse or holds a non-finite value
-/// (an older version stored NaN as `null`; a damaged file) is `None` and logged: one bad row
-/// must never fail a page, a prognosis or a re-upload.
-pub fn read_stored_estimate(motor_id: i64, cycle: u32, v: Value) -> Option<CycleEstimate> {
-    let problem = match serde_json::from_value::<CycleEstimate>(v) {
-        Ok(e) => match e.non_finite() {
-            None => return Some(e),
-            Some(what) => what,
-        },
-        Err(e) => e.to_string(),
-    };
-    tracing::warn!(
-        motor_id,
-        cycle,
-        problem = %problem,
-        "skipping an unreadable stored estimate"
-    );
-    None
-}
-
-/// What the service indexes from a prognosis document.
-#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
-pub struct ReportSummary {
-    /// Cycle the prognosis was computed at.
-    pub current_cycle: u32,
-    /// Interval level of the bounds.
-    #[serde(default)]
-    pub interval: Option<f64>,
-    /// System EOL/RUL.
-    pub system: SystemSummary,
-}
-
-/// System part of the summary.
-#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
-pub struct SystemSummary {
-    /// System end of life (cycle).
-    pub eol: Quantiles,
-    /// System remaining useful life (cycles).
-    pub rul: Quantiles,
-}
-
-/// Median and interval bounds of a cycle count. The core writes `null` for "beyond the
-/// search horizon"; here that is `f64::INFINITY` (and serialises back to `null`), so ordering
-/// and risk computations need no special case.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Quantiles {
-    /// Median.
-    #[serde(deserialize_with = "null_is_infinite")]
-    pub median: f64,
-    /// Lower bound.
-    #[serde(deserialize_with = "null_is_infinite")]
-    pub lower: f64,
-    /// Upper bound.
-    #[serde(deserialize_with = "null_is_infinite")]
-    pub upper: f64,
-}
-
-fn null_is_infinite<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
-}
-
-impl ReportSummary {
-    /// Reads the summary out of a prognosis document.
-    ///
-    /// # Errors
-    /// [`AppError::Internal`] if the document lacks the fields (a core/service mismatch).
-    pub fn of(report: &Value) -> Result<Self, AppError> {
-        serde_json::from_value(report.clone())
-            .map_err(|e| AppError::internal(format!("prognosis document: {e}")))
-    }
-}
-
 /// Parses the CLI's cycles CSV (`cycle,time,voltage,current,speed`), the same parser the
 /// `motor-phm estimate` command uses.
 ///
@@ -141,11 +69,12 @@ pub fn parse_cycles_csv(text: &str) -> Result<Vec<(u32, CycleData)>, AppError> {
 
 /// Options of a prognosis fit, as stored with the job (the seed is always fixed before the
 /// job is queued, so a rerun after a restart is bit-identical).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PrognosisParams {
-    /// `mcmc`, `pf`, `rpf` or `skpf`.
-    pub method: String,
+    /// The fitter: `mcmc`, `pf`, `rpf` or `skpf`.
+    #[schema(value_type = String)]
+    pub method: Method,
     /// Posterior samples / particles.
     pub samples: u32,
     /// Seed of the random streams.
@@ -157,24 +86,15 @@ pub struct PrognosisParams {
     pub current_cycle: Option<u32>,
 }
 
-/// The fitting methods the core offers.
-pub const METHODS: [&str; 4] = ["mcmc", "pf", "rpf", "skpf"];
-
-fn options_of(params: &PrognosisParams) -> Result<PrognosisOptions, AppError> {
-    let method = Method::parse(&params.method).ok_or_else(|| {
-        AppError::invalid(
-            "method",
-            format!("{:?} is not one of mcmc, pf, rpf, skpf", params.method),
-        )
-    })?;
-    Ok(PrognosisOptions {
+fn options_of(params: &PrognosisParams) -> PrognosisOptions {
+    PrognosisOptions {
         current_cycle: params.current_cycle,
-        method,
+        method: params.method,
         samples: params.samples as usize,
         seed: params.seed,
         interval: params.interval,
         ..PrognosisOptions::default()
-    })
+    }
 }
 
 impl From<PrognosisError> for AppError {
@@ -205,11 +125,11 @@ pub fn run_prognosis(
             "the motor has no cycle estimates to fit",
         ));
     }
-    let opts = options_of(params)?;
+    let opts = options_of(params);
     match prognosis::prognose(spec, estimates, &opts, progress) {
         Ok(p) => Ok(PrognosisOutcome::Done {
-            report: serde_json::to_value(&p.report).map_err(AppError::internal)?,
-            posterior: serde_json::to_value(&p.posterior).map_err(AppError::internal)?,
+            report: Box::new(p.report),
+            posterior: Box::new(p.posterior),
         }),
         Err(PrognosisError::Cancelled) => Ok(PrognosisOutcome::Stopped),
         Err(e) => Err(e.into()),
@@ -221,10 +141,10 @@ pub fn run_prognosis(
 pub enum PrognosisOutcome {
     /// The prognosis document and the posterior it came from (kept for what-if).
     Done {
-        /// The CLI's prognosis document.
-        report: Value,
+        /// The prognosis report (the CLI's document).
+        report: Box<PrognosisReport>,
         /// The posterior samples.
-        posterior: Value,
+        posterior: Box<HealthPosterior>,
     },
     /// The callback asked to stop.
     Stopped,
@@ -308,7 +228,7 @@ impl LiveState {
 }
 
 /// What [`live_step`] returns: the new binary state and, once the filter predicts, the report.
-pub type LiveOutcome = (Vec<u8>, Option<Value>);
+pub type LiveOutcome = (Vec<u8>, Option<PrognosisReport>);
 
 /// Observations a particle filter needs before it predicts (the core's minimum for a fit).
 const LIVE_MIN_OBSERVATIONS: usize = 4;
@@ -329,11 +249,17 @@ pub fn live_step(
     history: &[(u32, CycleEstimate)],
     new: &[(u32, CycleEstimate)],
 ) -> Result<Option<LiveOutcome>, AppError> {
-    let method = Method::parse(&options.method).unwrap_or(Method::Pf);
+    let method = options.method;
     let kind = match method {
+        Method::Pf => PfKind::Sir,
         Method::Rpf => PfKind::Regularized,
         Method::Skpf => PfKind::ShiftingKernel,
-        _ => PfKind::Sir,
+        // Refused when the motor is created; a stored row saying otherwise is corrupt.
+        Method::Mcmc => {
+            return Err(AppError::internal(
+                "live RUL with method mcmc: only particle filters run incrementally",
+            ));
+        }
     };
     let mut live = match state {
         // Binary (the cloud as raw f64) or a legacy JSON state.
@@ -375,8 +301,13 @@ pub fn live_step(
             what_if_samples: samples.min(100),
             ..PrognosisOptions::default()
         };
-        let report = prognosis::report_from_posterior(spec, &posterior, &opts, fit, &|_| true)?;
-        Some(serde_json::to_value(&report).map_err(AppError::internal)?)
+        Some(prognosis::report_from_posterior(
+            spec,
+            &posterior,
+            &opts,
+            fit,
+            &|_| true,
+        )?)
     } else {
         None
     };
@@ -388,8 +319,8 @@ pub fn live_step(
 pub struct WhatIf {
     /// Components (health parameters) replaced.
     pub replace: Vec<HealthParameter>,
-    /// `frozen` or `restart`.
-    pub mode: String,
+    /// Replacement mode.
+    pub mode: ReplacementMode,
     /// Replacement cycle (default: the fit's current cycle).
     pub at_cycle: Option<u32>,
 }
@@ -402,33 +333,20 @@ pub struct WhatIf {
 /// [`AppError::Internal`] for a corrupt stored posterior.
 pub fn what_if(
     spec: &MotorSpec,
-    posterior: &Value,
+    posterior: &HealthPosterior,
     params: &PrognosisParams,
     request: &WhatIf,
-) -> Result<Value, AppError> {
-    let posterior: HealthPosterior = serde_json::from_value(posterior.clone())
-        .map_err(|e| AppError::internal(format!("stored posterior: {e}")))?;
-    let mode = match request.mode.as_str() {
-        "frozen" => ReplacementMode::Frozen,
-        "restart" => ReplacementMode::Restart,
-        other => {
-            return Err(AppError::invalid(
-                "mode",
-                format!("{other:?} is not one of frozen, restart"),
-            ));
-        }
-    };
+) -> Result<WhatIfResult, AppError> {
     let req = prognosis::WhatIfRequest {
         replace: request.replace.clone(),
-        mode,
+        mode: request.mode,
         at_cycle: request.at_cycle,
     };
     let opts = WhatIfOptions {
         interval: params.interval,
         ..WhatIfOptions::default()
     };
-    let result = prognosis::what_if(spec, &posterior, &req, &opts)?;
-    serde_json::to_value(&result).map_err(AppError::internal)
+    Ok(prognosis::what_if(spec, posterior, &req, &opts)?)
 }
 
 /// Posterior samples (at most `samples`) of a motor's persisted live particle filter, e.g.

@@ -1,11 +1,12 @@
 //! The fleet overview a dashboard shows: every motor (with or without a prognosis), its
 //! status and how much life it has left, riskiest first; and the active jobs.
 
-use super::{App, AppError, Principal};
+use super::jobs::Job;
+use super::{App, AppError, Principal, records};
 use crate::core::physics::HealthParameter;
 use crate::core::prognosis::{CycleInterval, PrognosisReport};
 use crate::store::overview::OverviewRow;
-use crate::store::{Job, Labels, MotorFilter};
+use crate::store::{Labels, MotorFilter};
 use serde::Serialize;
 use std::sync::Arc;
 
@@ -109,9 +110,8 @@ impl MotorOverview {
     fn of(row: OverviewRow) -> Result<Self, AppError> {
         let prognosis = match row.rul {
             Some(r) => {
-                let report: PrognosisReport = serde_json::from_value(r.result).map_err(|e| {
-                    AppError::internal(format!("stored prognosis of motor {}: {e}", row.motor_id))
-                })?;
+                let report: PrognosisReport =
+                    records::report(&format!("prognosis of motor {}", row.motor_id), r.result)?;
                 Some(LatestPrognosis {
                     age_cycles: row
                         .last_cycle
@@ -208,8 +208,8 @@ impl App {
     ) -> Result<MotorOverview, AppError> {
         let entry = self.motor_of(caller, motor_id).await?;
         let filter = MotorFilter {
-            tenant: entry.row.tenant.clone(),
-            fleet_id: entry.row.fleet_id.clone(),
+            tenant: entry.tenant.clone(),
+            fleet_id: entry.fleet.clone(),
             include_retired: true,
             ..MotorFilter::default()
         };
@@ -231,7 +231,7 @@ impl App {
         let mut out = Vec::new();
         for job in self.store().active_jobs(200).await? {
             if self.motor_of(caller, job.motor_id).await.is_ok() {
-                out.push(job);
+                out.push(records::job(job)?);
             }
         }
         Ok(out)

@@ -18,36 +18,99 @@
 //! else its critical component; the risk left after service is the probability that the
 //! what-if system EOL falls within the horizon.
 
-use super::numerics::{Quantiles, ReportSummary};
-use super::{App, AppError, Principal};
-use crate::store::MotorFilter;
+use super::motors::{MAX_PAGE, MotorQuery};
+use super::{App, AppError, Principal, records};
+use crate::core::physics::HealthParameter;
+use crate::core::prognosis::{CycleInterval, PrognosisReport, ReplacementMode};
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 
 /// The request of `POST /v1/fleets/{id}/maintenance-plan` and gRPC `PlanMaintenance`.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({"horizon": 400, "window": 100, "capacity": 1, "risk_tolerance": 0.05}))]
 pub struct PlanRequest {
-    /// Planning horizon (cycles from each motor's last uploaded cycle).
+    /// Planning horizon (cycles from each motor's last uploaded cycle), 1..=1000000.
+    #[schema(minimum = 1, maximum = 1000000)]
     pub horizon: u32,
-    /// Window length (cycles); default: horizon / 4, at least 1.
+    /// Window length (cycles), 1..=horizon; default: horizon / 4, at least 1.
     #[serde(default)]
     pub window: Option<u32>,
-    /// Replacements per window.
+    /// Replacements per window, at least 1.
+    #[schema(minimum = 1)]
     pub capacity: u32,
     /// Largest acceptable probability of failure before service, in (0, 1).
     pub risk_tolerance: f64,
 }
 
+impl PlanRequest {
+    /// Checks the request; returns the window length.
+    ///
+    /// # Errors
+    /// [`AppError::InvalidInput`] naming the field.
+    pub fn window(&self) -> Result<u32, AppError> {
+        if self.horizon == 0 || self.horizon > 1_000_000 {
+            return Err(AppError::invalid(
+                "horizon",
+                "must be within 1..=1000000 cycles",
+            ));
+        }
+        if self.capacity == 0 {
+            return Err(AppError::invalid(
+                "capacity",
+                "must be at least 1 replacement per window",
+            ));
+        }
+        if !(self.risk_tolerance > 0.0 && self.risk_tolerance < 1.0) {
+            return Err(AppError::invalid(
+                "risk_tolerance",
+                format!("must be in (0, 1), got {}", self.risk_tolerance),
+            ));
+        }
+        let window = self.window.unwrap_or((self.horizon / 4).max(1));
+        if window == 0 || window > self.horizon {
+            return Err(AppError::invalid(
+                "window",
+                "must be within 1..=horizon cycles",
+            ));
+        }
+        Ok(window)
+    }
+}
+
+/// Median and interval bounds of a cycle count as numbers, "beyond the search horizon"
+/// (`None` in a [`CycleInterval`]) as `f64::INFINITY`, so the risk computations need no
+/// special case. Internal to planning: nothing infinite is served.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Quantiles {
+    /// Median.
+    pub median: f64,
+    /// Lower bound.
+    pub lower: f64,
+    /// Upper bound.
+    pub upper: f64,
+}
+
+impl From<CycleInterval> for Quantiles {
+    fn from(c: CycleInterval) -> Self {
+        let f = |x: Option<u32>| x.map_or(f64::INFINITY, f64::from);
+        Self {
+            median: f(c.median),
+            lower: f(c.lower),
+            upper: f(c.upper),
+        }
+    }
+}
+
 /// One planned replacement.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct PlannedService {
     /// Motor.
     pub motor_id: i64,
     /// Motor name.
     pub name: String,
     /// Components (health parameters) to replace.
-    pub replace: Vec<String>,
+    #[schema(value_type = Vec<String>)]
+    pub replace: Vec<HealthParameter>,
     /// Window index (0 = the next `window` cycles).
     pub window: u32,
     /// First cycle of the window, relative to the motor's last uploaded cycle.
@@ -66,7 +129,7 @@ pub struct PlannedService {
 }
 
 /// A motor that needs service but found no free window.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Unscheduled {
     /// Motor.
     pub motor_id: i64,
@@ -79,7 +142,7 @@ pub struct Unscheduled {
 }
 
 /// The plan.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct MaintenancePlan {
     /// Fleet.
     pub fleet: String,
@@ -97,7 +160,8 @@ pub struct MaintenancePlan {
     pub services: Vec<PlannedService>,
     /// Motors needing service that did not fit, most at-risk first.
     pub unscheduled: Vec<Unscheduled>,
-    /// Motors within tolerance over the whole horizon, with their risk.
+    /// Motors within tolerance over the whole horizon: `[motor_id, risk]` pairs.
+    #[schema(value_type = Vec<Vec<f64>>)]
     pub no_action: Vec<(i64, f64)>,
     /// Active motors of the fleet without any prognosis (not planned).
     pub without_prognosis: Vec<i64>,
@@ -191,10 +255,25 @@ impl SplitNormal {
     }
 }
 
+/// A motor of the fleet with its latest prognosis, as the planner sees it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlanMotor {
+    /// Motor.
+    pub motor_id: i64,
+    /// Name.
+    pub name: String,
+    /// Its latest prognosis.
+    pub report: std::sync::Arc<PrognosisReport>,
+    /// Cycles uploaded since the prognosis.
+    pub age_cycles: u32,
+    /// Last uploaded cycle.
+    pub last_cycle: Option<u32>,
+}
+
 struct Candidate {
     motor_id: i64,
     name: String,
-    replace: Vec<String>,
+    replace: Vec<HealthParameter>,
     risk_at: Vec<f64>,
     risk_horizon: f64,
     risk_after: Option<f64>,
@@ -203,195 +282,181 @@ struct Candidate {
 }
 
 /// The replacement a prognosis ranks best and its system EOL distribution.
-fn best_replacement(report: &Value) -> (Vec<String>, Option<Quantiles>) {
-    let mut best: Option<(bool, f64, Vec<String>, Quantiles)> = None;
-    if let Some(list) = report.get("what_if").and_then(Value::as_array) {
-        for w in list {
-            let replace: Vec<String> = w
-                .get("replace")
-                .and_then(Value::as_array)
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|x| x.as_str().map(str::to_owned))
-                        .collect()
-                })
-                .unwrap_or_default();
-            let frozen = w.get("mode").and_then(Value::as_str) == Some("frozen");
-            let Some(eol) = w
-                .get("system_eol")
-                .and_then(|e| serde_json::from_value::<Quantiles>(e.clone()).ok())
-            else {
-                continue;
-            };
-            if replace.len() != 1 {
-                continue;
-            }
-            let better = match &best {
-                None => true,
-                Some((bf, bm, _, _)) => (frozen && !bf) || (frozen == *bf && eol.median > *bm),
-            };
-            if better {
-                best = Some((frozen, eol.median, replace, eol));
-            }
+fn best_replacement(report: &PrognosisReport) -> (Vec<HealthParameter>, Option<Quantiles>) {
+    let mut best: Option<(bool, f64, Vec<HealthParameter>, Quantiles)> = None;
+    for w in &report.what_if {
+        if w.replace.len() != 1 {
+            continue;
+        }
+        let frozen = w.mode == ReplacementMode::Frozen;
+        let eol = Quantiles::from(w.system_eol);
+        let better = match &best {
+            None => true,
+            Some((bf, bm, _, _)) => (frozen && !bf) || (frozen == *bf && eol.median > *bm),
+        };
+        if better {
+            best = Some((frozen, eol.median, w.replace.clone(), eol));
         }
     }
     match best {
         Some((_, _, r, q)) => (r, Some(q)),
-        None => {
-            let critical = report
-                .get("critical_component")
-                .and_then(Value::as_str)
-                .map(str::to_owned);
-            (critical.into_iter().collect(), None)
-        }
+        None => (report.critical_component.into_iter().collect(), None),
     }
 }
 
+/// Risk figures of one motor: `None` if it is within tolerance over the whole horizon (with
+/// that risk), else the candidate for a service slot.
+fn assess(
+    m: PlanMotor,
+    req: &PlanRequest,
+    window: u32,
+    windows: u32,
+) -> Result<Candidate, (i64, f64)> {
+    let level = m.report.interval;
+    let dist = SplitNormal::fit(m.report.system.rul.into(), level);
+    let age = f64::from(m.age_cycles);
+    let survived = (1.0 - dist.cdf(age)).max(1e-12);
+    // P(fail within t cycles from now | alive now).
+    let risk = |t: f64| ((dist.cdf(age + t) - dist.cdf(age)) / survived).clamp(0.0, 1.0);
+    let risk_horizon = risk(f64::from(req.horizon));
+    if risk_horizon <= req.risk_tolerance {
+        return Err((m.motor_id, risk_horizon));
+    }
+    let risk_at: Vec<f64> = (0..windows)
+        .map(|w| risk(f64::from(((w + 1) * window).min(req.horizon))))
+        .collect();
+    let safe = risk_at.iter().rposition(|p| *p <= req.risk_tolerance);
+    let (replace, after) = best_replacement(&m.report);
+    let now = f64::from(m.last_cycle.unwrap_or(m.report.current_cycle));
+    let risk_after = after.map(|q| {
+        let d = SplitNormal::fit(q, level);
+        d.cdf(now + f64::from(req.horizon))
+    });
+    Ok(Candidate {
+        motor_id: m.motor_id,
+        name: m.name,
+        replace,
+        risk_at,
+        risk_horizon,
+        risk_after,
+        deadline: safe.map_or(0, |w| w as u32),
+        exceeds: safe.is_none(),
+    })
+}
+
+/// The scheduling itself (see the module docs), a pure function of the fleet's prognoses:
+/// no database, no clock.
+///
+/// # Errors
+/// [`AppError::InvalidInput`] for a bad request ([`PlanRequest::window`]).
+pub fn schedule(
+    fleet: &str,
+    req: &PlanRequest,
+    motors: Vec<PlanMotor>,
+    without_prognosis: Vec<i64>,
+) -> Result<MaintenancePlan, AppError> {
+    let window = req.window()?;
+    let windows = req.horizon.div_ceil(window);
+    let mut candidates = Vec::new();
+    let mut no_action = Vec::new();
+    for m in motors {
+        match assess(m, req, window, windows) {
+            Ok(c) => candidates.push(c),
+            Err(ok) => no_action.push(ok),
+        }
+    }
+    candidates.sort_by(|a, b| {
+        b.risk_horizon
+            .total_cmp(&a.risk_horizon)
+            .then(a.motor_id.cmp(&b.motor_id))
+    });
+    let mut load = vec![0u32; windows as usize];
+    let mut services = Vec::new();
+    let mut unscheduled = Vec::new();
+    for c in candidates {
+        let slot = (0..=c.deadline)
+            .rev()
+            .find(|w| load[*w as usize] < req.capacity);
+        match slot {
+            Some(w) => {
+                load[w as usize] += 1;
+                services.push(PlannedService {
+                    motor_id: c.motor_id,
+                    name: c.name,
+                    replace: c.replace,
+                    window: w,
+                    window_start: w * window,
+                    window_end: ((w + 1) * window).min(req.horizon),
+                    risk_without_service: c.risk_horizon,
+                    risk_before_service: c.risk_at[w as usize],
+                    risk_after_service: c.risk_after,
+                    exceeds_tolerance: c.exceeds,
+                });
+            }
+            None => unscheduled.push(Unscheduled {
+                motor_id: c.motor_id,
+                name: c.name,
+                risk_without_service: c.risk_horizon,
+                deadline_window: c.deadline,
+            }),
+        }
+    }
+    Ok(MaintenancePlan {
+        fleet: fleet.to_owned(),
+        horizon: req.horizon,
+        window,
+        windows,
+        capacity: req.capacity,
+        risk_tolerance: req.risk_tolerance,
+        services,
+        unscheduled,
+        no_action,
+        without_prognosis,
+    })
+}
+
 impl App {
-    /// Plans component replacements for a fleet (see the module docs for the algorithm).
+    /// Plans component replacements for a fleet (see the module docs for the algorithm):
+    /// reads the fleet's motors and latest prognoses, then [`schedule`]s them.
     ///
     /// # Errors
     /// [`AppError::NotFound`] for an unknown fleet; [`AppError::InvalidInput`] naming the
-    /// field for a zero horizon, capacity or window, or a tolerance outside (0, 1).
+    /// field for a zero horizon, capacity or window, or a tolerance outside
+    /// (0, 1).
     pub async fn plan_maintenance(
         &self,
         caller: &Principal,
         fleet_id: &str,
         req: PlanRequest,
     ) -> Result<MaintenancePlan, AppError> {
-        if req.horizon == 0 || req.horizon > 1_000_000 {
-            return Err(AppError::invalid(
-                "horizon",
-                "must be within 1..=1000000 cycles",
-            ));
-        }
-        if req.capacity == 0 {
-            return Err(AppError::invalid(
-                "capacity",
-                "must be at least 1 replacement per window",
-            ));
-        }
-        if !(req.risk_tolerance > 0.0 && req.risk_tolerance < 1.0) {
-            return Err(AppError::invalid(
-                "risk_tolerance",
-                format!("must be in (0, 1), got {}", req.risk_tolerance),
-            ));
-        }
-        let window = req.window.unwrap_or((req.horizon / 4).max(1));
-        if window == 0 || window > req.horizon {
-            return Err(AppError::invalid(
-                "window",
-                "must be within 1..=horizon cycles",
-            ));
-        }
+        req.window()?;
         self.get_fleet(caller, fleet_id).await?;
-        let windows = req.horizon.div_ceil(window);
-        let filter = MotorFilter {
-            tenant: caller.tenant.clone(),
-            fleet_id: Some(fleet_id.to_owned()),
-            ..MotorFilter::default()
-        };
-        let motors = self
-            .store()
-            .list_motors(&filter, 0, super::motors::MAX_PAGE)
-            .await?;
-        let ruls = self
-            .store()
-            .list_rul(&filter, super::motors::MAX_PAGE)
-            .await?;
+        let filter = MotorQuery {
+            fleet: Some(fleet_id.to_owned()),
+            ..MotorQuery::default()
+        }
+        .filter(caller)?;
+        let motors = self.store().list_motors(&filter, 0, MAX_PAGE).await?;
+        let ruls = self.store().list_rul(&filter, MAX_PAGE).await?;
         let without_prognosis = motors
             .iter()
             .map(|m| m.motor_id)
             .filter(|id| !ruls.iter().any(|r| r.motor_id == *id))
             .collect();
-
-        let mut candidates = Vec::new();
-        let mut no_action = Vec::new();
-        for r in ruls {
-            let summary = ReportSummary::of(&r.result)?;
-            let level = summary.interval.unwrap_or(0.95);
-            let dist = SplitNormal::fit(summary.system.rul, level);
-            let age = f64::from(
-                r.last_cycle
-                    .map_or(0, |l| l.saturating_sub(r.current_cycle)),
-            );
-            let survived = (1.0 - dist.cdf(age)).max(1e-12);
-            // P(fail within t cycles from now | alive now).
-            let risk = |t: f64| ((dist.cdf(age + t) - dist.cdf(age)) / survived).clamp(0.0, 1.0);
-            let risk_horizon = risk(f64::from(req.horizon));
-            if risk_horizon <= req.risk_tolerance {
-                no_action.push((r.motor_id, risk_horizon));
-                continue;
-            }
-            let risk_at: Vec<f64> = (0..windows)
-                .map(|w| risk(f64::from(((w + 1) * window).min(req.horizon))))
-                .collect();
-            let safe = risk_at.iter().rposition(|p| *p <= req.risk_tolerance);
-            let (replace, after) = best_replacement(&r.result);
-            let now = f64::from(r.last_cycle.unwrap_or(r.current_cycle));
-            let risk_after = after.map(|q| {
-                let d = SplitNormal::fit(q, level);
-                d.cdf(now + f64::from(req.horizon))
-            });
-            candidates.push(Candidate {
-                motor_id: r.motor_id,
-                name: r.name,
-                replace,
-                risk_at,
-                risk_horizon,
-                risk_after,
-                deadline: safe.map_or(0, |w| w as u32),
-                exceeds: safe.is_none(),
-            });
-        }
-        candidates.sort_by(|a, b| {
-            b.risk_horizon
-                .total_cmp(&a.risk_horizon)
-                .then(a.motor_id.cmp(&b.motor_id))
-        });
-        let mut load = vec![0u32; windows as usize];
-        let mut services = Vec::new();
-        let mut unscheduled = Vec::new();
-        for c in candidates {
-            let slot = (0..=c.deadline)
-                .rev()
-                .find(|w| load[*w as usize] < req.capacity);
-            match slot {
-                Some(w) => {
-                    load[w as usize] += 1;
-                    services.push(PlannedService {
-                        motor_id: c.motor_id,
-                        name: c.name,
-                        replace: c.replace,
-                        window: w,
-                        window_start: w * window,
-                        window_end: ((w + 1) * window).min(req.horizon),
-                        risk_without_service: c.risk_horizon,
-                        risk_before_service: c.risk_at[w as usize],
-                        risk_after_service: c.risk_after,
-                        exceeds_tolerance: c.exceeds,
-                    });
-                }
-                None => unscheduled.push(Unscheduled {
-                    motor_id: c.motor_id,
-                    name: c.name,
-                    risk_without_service: c.risk_horizon,
-                    deadline_window: c.deadline,
-                }),
-            }
-        }
-        Ok(MaintenancePlan {
-            fleet: fleet_id.to_owned(),
-            horizon: req.horizon,
-            window,
-            windows,
-            capacity: req.capacity,
-            risk_tolerance: req.risk_tolerance,
-            services,
-            unscheduled,
-            no_action,
-            without_prognosis,
-        })
+        let motors = ruls
+            .into_iter()
+            .map(|r| {
+                let v = records::rul_view(r)?;
+                Ok(PlanMotor {
+                    motor_id: v.motor_id,
+                    name: v.name,
+                    age_cycles: v.age_cycles,
+                    last_cycle: v.last_cycle,
+                    report: v.result,
+                })
+            })
+            .collect::<Result<Vec<_>, AppError>>()?;
+        schedule(fleet_id, &req, motors, without_prognosis)
     }
 }
 
@@ -421,16 +486,165 @@ mod tests {
         assert!((d.cdf(150.0) - 0.95).abs() < 1e-4);
     }
 
+    /// A prognosis report with this system RUL (at cycle 100) and these what-if scenarios
+    /// (`(replace, mode, system EOL median, lower, upper)`).
+    fn report(
+        rul: (Option<u32>, Option<u32>, Option<u32>),
+        what_if: &[(&str, &str, u32, u32, u32)],
+    ) -> PrognosisReport {
+        let q = |x: Option<u32>| x.map(|v| v + 100);
+        let what_if: Vec<serde_json::Value> = what_if
+            .iter()
+            .map(|(p, mode, m, l, u)| {
+                serde_json::json!({"replace": [p], "mode": mode, "at_cycle": 100,
+                    "system_eol": {"median": m, "lower": l, "upper": u},
+                    "system_rul": {"median": m - 100, "lower": l - 100, "upper": u - 100},
+                    "added_life": null, "samples": 100})
+            })
+            .collect();
+        serde_json::from_value(serde_json::json!({
+            "current_cycle": 100, "interval": 0.9, "method": "mcmc", "seed": 1,
+            "integrator": "euler",
+            "system": {"initial": 1.0, "current": 0.9, "threshold": 0.7,
+                "eol": {"median": q(rul.0), "lower": q(rul.1), "upper": q(rul.2)},
+                "rul": {"median": rul.0, "lower": rul.1, "upper": rul.2},
+                "survival": [], "beyond_horizon": 0.0},
+            "components": [], "critical_component": "load_torque", "what_if": what_if,
+            "replacement_ranking": [],
+            "performance_band": {"samples": 0, "stride": 1, "points": []},
+            "fit": {"method": "mcmc", "fit_start": 0, "observations": 100, "samples": 100,
+                "noise_std": {}}
+        }))
+        .unwrap()
+    }
+
     #[test]
     fn best_replacement_prefers_frozen_and_longest_life() {
-        let report = serde_json::json!({"critical_component": "load_torque", "what_if": [
-            {"replace": ["torque_constant"], "mode": "frozen", "system_eol": {"median": 527, "lower": 510, "upper": 540}},
-            {"replace": ["load_torque"], "mode": "frozen", "system_eol": {"median": 682, "lower": 675, "upper": 690}},
-            {"replace": ["load_torque"], "mode": "restart", "system_eol": {"median": 900, "lower": 800, "upper": 990}}]});
-        let (r, q) = best_replacement(&report);
-        assert_eq!(r, vec!["load_torque".to_owned()]);
+        let r = report(
+            (Some(100), Some(80), Some(150)),
+            &[
+                ("torque_constant", "frozen", 527, 510, 540),
+                ("load_torque", "frozen", 682, 675, 690),
+                ("load_torque", "restart", 900, 800, 990),
+            ],
+        );
+        let (r, q) = best_replacement(&r);
+        assert_eq!(r, vec![HealthParameter::LoadTorque]);
         assert_eq!(q.unwrap().median, 682.0);
-        let (r, q) = best_replacement(&serde_json::json!({"critical_component": "friction"}));
-        assert_eq!((r, q), (vec!["friction".to_owned()], None));
+        let (r, q) = best_replacement(&report((Some(100), Some(80), Some(150)), &[]));
+        assert_eq!((r, q), (vec![HealthParameter::LoadTorque], None));
+    }
+
+    fn motor(id: i64, rul: (Option<u32>, Option<u32>, Option<u32>), age: u32) -> PlanMotor {
+        PlanMotor {
+            motor_id: id,
+            name: format!("m{id}"),
+            report: std::sync::Arc::new(report(
+                rul,
+                &[("load_torque", "frozen", 5000, 4800, 5200)],
+            )),
+            age_cycles: age,
+            last_cycle: Some(100 + age),
+        }
+    }
+
+    #[test]
+    fn schedule_serves_the_riskiest_first_within_capacity_without_a_database() {
+        let req = PlanRequest {
+            horizon: 400,
+            window: Some(100),
+            capacity: 1,
+            risk_tolerance: 0.05,
+        };
+        let plan = schedule(
+            "f",
+            &req,
+            vec![
+                // Fails around cycle 150 from now: must be served in window 0.
+                motor(1, (Some(150), Some(120), Some(180)), 0),
+                // Around 250: deadline window 1.
+                motor(2, (Some(250), Some(220), Some(280)), 0),
+                // Also around 150, but less certain: competes with motor 1 for window 0.
+                motor(3, (Some(160), Some(100), Some(260)), 0),
+                // Beyond the horizon: no action.
+                motor(4, (None, None, None), 0),
+            ],
+            vec![5],
+        )
+        .unwrap();
+        assert_eq!((plan.window, plan.windows), (100, 4));
+        let served: Vec<(i64, u32)> = plan
+            .services
+            .iter()
+            .map(|s| (s.motor_id, s.window))
+            .collect();
+        // Capacity 1 per window: the riskiest (motor 1 or 3) takes window 0 or is pushed to
+        // the latest free window not after its deadline; nothing shares a window.
+        let mut windows: Vec<u32> = served.iter().map(|(_, w)| *w).collect();
+        windows.sort_unstable();
+        windows.dedup();
+        assert_eq!(windows.len(), served.len(), "{served:?}");
+        assert!(served.iter().any(|(id, _)| *id == 2), "{served:?}");
+        assert_eq!(plan.no_action.len(), 1);
+        assert_eq!(plan.no_action[0].0, 4);
+        assert_eq!(plan.no_action[0].1, 0.0);
+        assert_eq!(plan.without_prognosis, vec![5]);
+        for s in &plan.services {
+            assert_eq!(s.replace, vec![HealthParameter::LoadTorque]);
+            assert!(s.risk_before_service <= s.risk_without_service);
+            assert!(s.risk_after_service.is_some_and(|r| r < 1e-6), "{s:?}");
+            assert_eq!(s.window_end - s.window_start, 100);
+        }
+        // Ranking is by risk over the horizon, most at risk first.
+        assert!(
+            plan.services
+                .windows(2)
+                .all(|w| w[0].risk_without_service >= w[1].risk_without_service)
+        );
+        // Every motor that needs service is either served or reported unscheduled.
+        assert_eq!(plan.services.len() + plan.unscheduled.len(), 3);
+    }
+
+    #[test]
+    fn schedule_refuses_a_bad_request_naming_the_field() {
+        let bad = |req: PlanRequest| match schedule("f", &req, vec![], vec![]) {
+            Err(AppError::InvalidInput { field, .. }) => field,
+            other => panic!("{other:?}"),
+        };
+        let ok = PlanRequest {
+            horizon: 100,
+            window: None,
+            capacity: 1,
+            risk_tolerance: 0.1,
+        };
+        assert_eq!(
+            bad(PlanRequest {
+                horizon: 0,
+                ..ok.clone()
+            }),
+            "horizon"
+        );
+        assert_eq!(
+            bad(PlanRequest {
+                capacity: 0,
+                ..ok.clone()
+            }),
+            "capacity"
+        );
+        assert_eq!(
+            bad(PlanRequest {
+                risk_tolerance: 1.0,
+                ..ok.clone()
+            }),
+            "risk_tolerance"
+        );
+        assert_eq!(
+            bad(PlanRequest {
+                window: Some(101),
+                ..ok.clone()
+            }),
+            "window"
+        );
+        assert_eq!(schedule("f", &ok, vec![], vec![]).unwrap().window, 25);
     }
 }

@@ -1,14 +1,42 @@
 //! Latest RUL per motor (from jobs and the live particle filter), fleet RUL lists, what-if.
 
-use super::numerics::{self, CycleEstimate, PrognosisParams, ReportSummary, WhatIf};
-use super::{App, AppError, AutoPrognosis, MotorEntry, Principal, motors::check_limit};
+use super::motors::{MotorQuery, check_limit};
+use super::numerics::{self, CycleEstimate, WhatIf};
+use super::{App, AppError, AutoPrognosis, MotorEntry, Principal, records};
 use crate::core::physics::HealthParameter;
-use crate::store::{MotorFilter, RulRecord};
+use crate::core::prognosis::{CycleInterval, PrognosisReport, ReplacementMode, WhatIfResult};
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
+use std::sync::Arc;
+
+/// Where a motor's latest prognosis came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum RulSource {
+    /// A finished prognosis job.
+    Job,
+    /// The live particle filter (motors with `auto_prognosis`).
+    Live,
+}
+
+impl RulSource {
+    /// The API name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Job => "job",
+            Self::Live => "live",
+        }
+    }
+
+    /// Parses the API (and stored) name.
+    pub fn parse(s: &str) -> Option<Self> {
+        [Self::Job, Self::Live]
+            .into_iter()
+            .find(|v| v.as_str() == s)
+    }
+}
 
 /// A motor's latest prognosis and how old it is.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct RulView {
     /// Motor.
     pub motor_id: i64,
@@ -16,8 +44,8 @@ pub struct RulView {
     pub name: String,
     /// Motor's fleet.
     pub fleet: Option<String>,
-    /// `job` or `live`.
-    pub source: String,
+    /// Where the prognosis came from.
+    pub source: RulSource,
     /// Job that computed it (job results).
     pub job_id: Option<i64>,
     /// Cycle the prognosis was computed at.
@@ -26,61 +54,58 @@ pub struct RulView {
     pub last_cycle: Option<u32>,
     /// Cycles uploaded since (`last_cycle − computed_at_cycle`, 0 if none).
     pub age_cycles: u32,
-    /// System RUL `{median, lower, upper}` (cycles from `computed_at_cycle`; `null` = beyond
-    /// the search horizon), as in the prognosis document.
-    pub system_rul: Value,
-    /// System EOL `{median, lower, upper}` (cycle), as in the prognosis document.
-    pub system_eol: Value,
-    /// The same bounds as numbers (beyond the horizon = infinity), for ranking.
-    #[serde(skip)]
-    pub summary: ReportSummary,
+    /// System RUL (cycles from `computed_at_cycle`; a `null` bound is beyond the search
+    /// horizon), as in the prognosis document.
+    #[schema(value_type = Object)]
+    pub system_rul: CycleInterval,
+    /// System EOL (cycle; `null` = beyond the horizon), as in the prognosis document.
+    #[schema(value_type = Object)]
+    pub system_eol: CycleInterval,
     /// When it was written (RFC 3339).
     pub updated_at: String,
     /// The full prognosis document (the CLI's `prognose` output).
-    pub result: Value,
+    #[schema(value_type = Object)]
+    pub result: Arc<PrognosisReport>,
 }
 
-impl RulView {
-    fn of(r: RulRecord) -> Result<Self, AppError> {
-        let summary = ReportSummary::of(&r.result)?;
-        Ok(Self {
-            motor_id: r.motor_id,
-            name: r.name,
-            fleet: r.fleet_id,
-            source: r.source,
-            job_id: r.job_id,
+/// The live RUL an upload refreshed: the system part of the live filter's new report.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct LiveRul {
+    /// Cycle the prognosis was computed at.
+    pub computed_at_cycle: u32,
+    /// System RUL (cycles from `computed_at_cycle`; `null` bound = beyond the horizon).
+    #[schema(value_type = Object)]
+    pub system_rul: CycleInterval,
+    /// System EOL (cycle; `null` bound = beyond the horizon).
+    #[schema(value_type = Object)]
+    pub system_eol: CycleInterval,
+}
+
+impl LiveRul {
+    /// The summary of a live report.
+    pub fn of(r: &PrognosisReport) -> Self {
+        Self {
             computed_at_cycle: r.current_cycle,
-            last_cycle: r.last_cycle,
-            age_cycles: r
-                .last_cycle
-                .map_or(0, |l| l.saturating_sub(r.current_cycle)),
-            system_rul: r
-                .result
-                .pointer("/system/rul")
-                .cloned()
-                .unwrap_or(Value::Null),
-            system_eol: r
-                .result
-                .pointer("/system/eol")
-                .cloned()
-                .unwrap_or(Value::Null),
-            summary,
-            updated_at: r.updated_at,
-            result: r.result,
-        })
+            system_rul: r.system.rul,
+            system_eol: r.system.eol,
+        }
     }
 }
 
-/// The request of `POST /v1/motors/{id}/what-if`.
-#[derive(Clone, Debug, Deserialize)]
+/// The request of `POST /v1/motors/{id}/what-if` and gRPC `WhatIf`.
+#[derive(Clone, Debug, PartialEq, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({"replace": ["load_torque"], "mode": "frozen"}))]
 pub struct WhatIfRequest {
-    /// Health parameters whose components are replaced.
+    /// Health parameters whose components are replaced: `torque_constant`, `load_torque`,
+    /// `friction` (each one of the motor's, no repeats).
     pub replace: Vec<String>,
-    /// `frozen` (default) or `restart`.
+    /// `frozen` (default: the replaced parameter stays nominal) or `restart` (it degrades
+    /// again from the replacement cycle).
     #[serde(default)]
-    pub mode: Option<String>,
-    /// Replacement cycle (default: the fit's current cycle).
+    #[schema(value_type = Option<String>)]
+    pub mode: Option<ReplacementMode>,
+    /// Replacement cycle (default: the fit's current cycle; not earlier).
     #[serde(default)]
     pub at_cycle: Option<u32>,
 }
@@ -94,8 +119,8 @@ impl App {
         entry: &MotorEntry,
         auto: &AutoPrognosis,
         mut new: Vec<(u32, CycleEstimate)>,
-    ) -> Result<Option<Value>, AppError> {
-        let motor_id = entry.row.motor_id;
+    ) -> Result<Option<LiveRul>, AppError> {
+        let motor_id = entry.motor_id;
         let state = self.store().get_live(motor_id).await?;
         let last = state.as_ref().map(|(c, _)| *c);
         new.retain(|(c, _)| last.is_none_or(|l| *c > l));
@@ -120,12 +145,13 @@ impl App {
         let Some((state, report)) = stepped else {
             return Ok(None);
         };
-        let rul = match &report {
-            Some(r) => Some((r, ReportSummary::of(r)?.system.rul.lower)),
-            None => None,
-        };
+        let doc = report.as_ref().map(records::encode).transpose()?;
+        let rul = doc
+            .as_ref()
+            .zip(report.as_ref())
+            .map(|(d, r)| (d, records::rul_lower_key(r)));
         self.store().put_live(motor_id, newest, &state, rul).await?;
-        Ok(report)
+        Ok(report.as_ref().map(LiveRul::of))
     }
 
     /// The latest prognosis of a motor with its age in cycles.
@@ -139,7 +165,7 @@ impl App {
             .get_rul(motor_id)
             .await?
             .ok_or_else(|| AppError::not_found("prognosis of motor", motor_id))?;
-        RulView::of(r)
+        records::rul_view(r)
     }
 
     /// Latest prognoses of the matching motors, most urgent (lowest system RUL lower bound)
@@ -150,22 +176,19 @@ impl App {
     pub async fn list_rul(
         &self,
         caller: &Principal,
-        filter: &MotorFilter,
+        query: &MotorQuery,
         limit: u32,
     ) -> Result<Vec<RulView>, AppError> {
         check_limit(limit)?;
+        let filter = query.filter(caller)?;
         if let Some(f) = &filter.fleet_id {
             self.get_fleet(caller, f).await?;
         }
-        let filter = MotorFilter {
-            tenant: caller.tenant.clone(),
-            ..filter.clone()
-        };
         self.store()
             .list_rul(&filter, limit)
             .await?
             .into_iter()
-            .map(RulView::of)
+            .map(records::rul_view)
             .collect()
     }
 
@@ -179,7 +202,7 @@ impl App {
         caller: &Principal,
         motor_id: i64,
         request: WhatIfRequest,
-    ) -> Result<Value, AppError> {
+    ) -> Result<WhatIfResult, AppError> {
         let entry = self.motor_of(caller, motor_id).await?;
         if request.replace.is_empty() {
             return Err(AppError::invalid(
@@ -206,13 +229,7 @@ impl App {
             }
             replace.push(p);
         }
-        let mode = request.mode.unwrap_or_else(|| "frozen".to_owned());
-        if mode != "frozen" && mode != "restart" {
-            return Err(AppError::invalid(
-                "mode",
-                format!("{mode:?} is not one of frozen, restart"),
-            ));
-        }
+        let mode = request.mode.unwrap_or(ReplacementMode::Frozen);
         let job = self
             .store()
             .latest_succeeded_job(motor_id)
@@ -222,38 +239,39 @@ impl App {
                     "motor {motor_id} has no finished prognosis: run one first"
                 ))
             })?;
-        let mut params: PrognosisParams = serde_json::from_value(job.params.clone())
-            .map_err(|e| AppError::internal(format!("job params: {e}")))?;
-        let summary = ReportSummary::of(job.result.as_ref().unwrap_or(&Value::Null))?;
-        params.current_cycle = Some(summary.current_cycle);
+        let job_id = job.job_id;
+        let job = records::job(job)?;
+        let mut params = job.params;
+        let current_cycle = job
+            .result
+            .as_ref()
+            .ok_or_else(|| AppError::internal(format!("succeeded job {job_id} has no result")))?
+            .current_cycle;
+        params.current_cycle = Some(current_cycle);
         if let Some(at) = request.at_cycle
-            && at < summary.current_cycle
+            && at < current_cycle
         {
             return Err(AppError::invalid(
                 "at_cycle",
-                format!(
-                    "must not be before the fit's current cycle {}",
-                    summary.current_cycle
-                ),
+                format!("must not be before the fit's current cycle {current_cycle}"),
             ));
         }
-        let posterior = self
-            .store()
-            .get_posterior(job.job_id)
-            .await?
-            .ok_or_else(|| {
-                AppError::infeasible(format!(
-                    "the posterior of job {} is not stored: run a new prognosis",
-                    job.job_id
-                ))
-            })?;
+        let posterior = self.store().get_posterior(job_id).await?.ok_or_else(|| {
+            AppError::infeasible(format!(
+                "the posterior of job {job_id} is not stored: run a new prognosis"
+            ))
+        })?;
         let what = WhatIf {
             replace,
             mode,
             at_cycle: request.at_cycle,
         };
         let spec = entry.spec.clone();
-        tokio::task::spawn_blocking(move || numerics::what_if(&spec, &posterior, &params, &what))
-            .await?
+        // Decoding a stored posterior (10^4 samples) is CPU work too: off the runtime.
+        tokio::task::spawn_blocking(move || {
+            let posterior = records::posterior(job_id, posterior)?;
+            numerics::what_if(&spec, &posterior, &params, &what)
+        })
+        .await?
     }
 }

@@ -1,11 +1,14 @@
 //! Cycle upload (EKF on every new cycle before the answer) and the health history.
 
+use super::motors::{Page, check_limit};
 use super::numerics::{self, CycleData, CycleEstimate};
-use super::{App, AppError, Principal, motors::check_limit};
+use super::rul::LiveRul;
+use super::{App, AppError, MotorEntry, Principal, records};
+use crate::core::physics::HealthParameter;
 use crate::store::{CycleSamples, NewCycle, StoreError, encode_f64s};
 use serde::Serialize;
-use serde_json::Value;
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
 
 /// One uploaded cycle.
 #[derive(Clone, Debug)]
@@ -33,17 +36,19 @@ pub struct CycleResult {
 pub struct UploadOutcome {
     /// Per cycle, in upload order.
     pub cycles: Vec<CycleResult>,
-    /// Fresh live prognosis, when the motor has `auto_prognosis` and the filter advanced.
-    pub rul: Option<Value>,
+    /// Fresh live RUL, when the motor has `auto_prognosis` and the filter predicted.
+    pub rul: Option<LiveRul>,
 }
 
-/// A page of a motor's health history.
+/// One cycle of a motor's health history.
 #[derive(Clone, Debug, PartialEq)]
-pub struct EstimatesPage {
-    /// (cycle, estimate), ascending by cycle. Unreadable stored rows are left out (and logged).
-    pub items: Vec<(u32, CycleEstimate)>,
-    /// Cursor of the next page (`after`), when the page is full; it moves past left-out rows.
-    pub next_after: Option<u32>,
+pub struct EstimateItem {
+    /// Cycle index.
+    pub cycle: u32,
+    /// The stored estimate.
+    pub estimate: CycleEstimate,
+    /// Health index per parameter against the latest prognosis; `None` before any.
+    pub health_index: Option<BTreeMap<HealthParameter, f64>>,
 }
 
 /// Where a batch error points: a single JSON cycle uses plain field names (`speed[3]`), a
@@ -115,10 +120,63 @@ impl App {
         prefix: FieldPrefix,
     ) -> Result<UploadOutcome, AppError> {
         let entry = self.motor_entry(motor_id).await?;
-        if entry.row.retired_at.is_some() {
+        self.check_upload(&entry, &inputs, prefix)?;
+        let (inputs, estimates) = self.estimate_cycles(&entry, inputs, prefix).await?;
+        let lock = self.upload_lock(motor_id);
+        let _guard = lock.lock().await;
+        let stored = self
+            .store_estimated(motor_id, &inputs, &estimates, prefix)
+            .await?;
+
+        // What each cycle answers: the fresh estimate for a new cycle, the stored one for an
+        // identical re-upload. New cycles feed the live filter.
+        let mut cycles = Vec::with_capacity(inputs.len());
+        let mut new_for_filter: Vec<(u32, CycleEstimate)> = Vec::new();
+        for ((c, est), old) in inputs.iter().zip(estimates).zip(stored) {
+            match old {
+                Stored::New => {
+                    new_for_filter.push((c.cycle, est.clone()));
+                    cycles.push(CycleResult {
+                        cycle: c.cycle,
+                        estimate: est,
+                        created: true,
+                    });
+                }
+                Stored::Existing(stored) => {
+                    // Same samples, so the fresh estimate is what the stored one should be;
+                    // it answers when the stored row is unreadable (logged by the reader).
+                    let estimate = stored.unwrap_or(est);
+                    cycles.push(CycleResult {
+                        cycle: c.cycle,
+                        estimate,
+                        created: false,
+                    });
+                }
+            }
+        }
+        let mut rul = None;
+        if let Some(auto) = &entry.auto_prognosis
+            && !new_for_filter.is_empty()
+        {
+            rul = self
+                .advance_live_filter(&entry, auto, new_for_filter)
+                .await?;
+        }
+        Ok(UploadOutcome { cycles, rul })
+    }
+
+    /// The checks before any work: the motor is active, the batch is non-empty and within
+    /// the limits, cycle indices are unique and every cycle's samples are valid.
+    fn check_upload(
+        &self,
+        entry: &MotorEntry,
+        inputs: &[CycleInput],
+        prefix: FieldPrefix,
+    ) -> Result<(), AppError> {
+        if entry.retired_at.is_some() {
             return Err(AppError::conflict(
                 None,
-                format!("motor {motor_id} is retired and accepts no cycles"),
+                format!("motor {} is retired and accepts no cycles", entry.motor_id),
             ));
         }
         if inputs.is_empty() {
@@ -155,10 +213,18 @@ impl App {
             }
             numerics::validate_cycle(&c.data).map_err(|e| prefixed(prefix, i, e))?;
         }
+        Ok(())
+    }
 
-        // Estimate first, then store: for a new cycle (the common case) the insert needs no
-        // prior read; an identical re-upload wastes one EKF run (≈ 0.1 ms) and returns the
-        // stored estimate.
+    /// Runs the EKF on every cycle, on a blocking thread. Estimate first, then store: for a
+    /// new cycle (the common case) the insert needs no prior read; an identical re-upload
+    /// wastes one EKF run (≈ 0.1 ms) and returns the stored estimate.
+    async fn estimate_cycles(
+        &self,
+        entry: &Arc<MotorEntry>,
+        inputs: Vec<CycleInput>,
+        prefix: FieldPrefix,
+    ) -> Result<(Vec<CycleInput>, Vec<CycleEstimate>), AppError> {
         let spec = entry.clone();
         let timer = self.metrics().estimate_seconds.clone();
         let (inputs, estimates) = tokio::task::spawn_blocking(move || {
@@ -176,23 +242,31 @@ impl App {
             (inputs, estimates)
         })
         .await?;
-        let estimates = estimates?;
+        Ok((inputs, estimates?))
+    }
+
+    /// Stores the cycles with their estimates in one transaction (under the motor's upload
+    /// lock). Per cycle: `None` if it was new, the stored estimate document if the same
+    /// samples were already stored; different samples are a conflict naming the cycle.
+    async fn store_estimated(
+        &self,
+        motor_id: i64,
+        inputs: &[CycleInput],
+        estimates: &[CycleEstimate],
+        prefix: FieldPrefix,
+    ) -> Result<Vec<Stored>, AppError> {
         let rows: Vec<NewCycle> = inputs
             .iter()
-            .zip(&estimates)
+            .zip(estimates)
             .map(|(c, est)| {
                 Ok(NewCycle {
                     samples: samples_of(c.cycle, &c.data),
                     performance: est.performance,
-                    estimate: serde_json::to_value(est).map_err(AppError::internal)?,
+                    estimate: records::encode(est)?,
                 })
             })
             .collect::<Result<_, AppError>>()?;
-
-        let lock = self.upload_lock(motor_id);
-        let _guard = lock.lock().await;
-        let stored = self
-            .store()
+        self.store()
             .store_cycles(motor_id, &rows)
             .await
             .map_err(|e| match e {
@@ -207,45 +281,21 @@ impl App {
                     )
                 }
                 other => other.into(),
-            })?;
-        let mut results = Vec::with_capacity(inputs.len());
-        let mut new_for_filter: Vec<(u32, CycleEstimate)> = Vec::new();
-        for ((c, est), old) in inputs.iter().zip(estimates).zip(stored) {
-            match old {
-                None => {
-                    new_for_filter.push((c.cycle, est.clone()));
-                    results.push(CycleResult {
-                        cycle: c.cycle,
-                        estimate: est,
-                        created: true,
-                    });
-                }
-                Some(v) => {
-                    // Same samples, so the fresh estimate is what the stored one should be;
-                    // it answers when the stored row is unreadable (logged by the reader).
-                    let estimate =
-                        numerics::read_stored_estimate(motor_id, c.cycle, v).unwrap_or(est);
-                    results.push(CycleResult {
-                        cycle: c.cycle,
-                        estimate,
-                        created: false,
-                    });
-                }
-            }
-        }
-        let mut rul = None;
-        if let Some(auto) = &entry.auto_prognosis
-            && !new_for_filter.is_empty()
-        {
-            rul = self
-                .advance_live_filter(&entry, auto, new_for_filter)
-                .await?;
-        }
-        let cycles = results;
-        Ok(UploadOutcome { cycles, rul })
+            })
+            .map(|stored| {
+                stored
+                    .into_iter()
+                    .zip(inputs)
+                    .map(|(old, c)| match old {
+                        None => Stored::New,
+                        Some(v) => Stored::Existing(records::estimate(motor_id, c.cycle, v)),
+                    })
+                    .collect()
+            })
     }
 
-    /// Health history of a motor: estimates with cycle > `after`, ascending, at most `limit`.
+    /// Health history of a motor: estimates with cycle > `after`, ascending, at most `limit`,
+    /// each with its health index against the motor's latest prognosis (once there is one).
     ///
     /// # Errors
     /// [`AppError::NotFound`], [`AppError::InvalidInput`] for a bad limit.
@@ -255,20 +305,43 @@ impl App {
         motor_id: i64,
         after: Option<u32>,
         limit: u32,
-    ) -> Result<EstimatesPage, AppError> {
+    ) -> Result<Page<EstimateItem, u32>, AppError> {
         check_limit(limit)?;
         self.motor_of(caller, motor_id).await?;
         let rows = self.store().list_estimates(motor_id, after, limit).await?;
+        // The cursor moves past left-out (unreadable) rows too.
         let next_after = (rows.len() == limit as usize)
             .then(|| rows.last().map(|e| e.cycle))
             .flatten();
+        let scale = self.health_index_scale(motor_id).await?;
         let items = rows
             .into_iter()
             .filter_map(|e| {
-                numerics::read_stored_estimate(motor_id, e.cycle, e.estimate).map(|x| (e.cycle, x))
+                let cycle = e.cycle;
+                records::estimate(motor_id, cycle, e.estimate).map(|estimate| EstimateItem {
+                    cycle,
+                    health_index: scale.as_ref().map(|s| s.index_of(&estimate)),
+                    estimate,
+                })
             })
             .collect();
-        Ok(EstimatesPage { items, next_after })
+        Ok(Page::with_cursor(items, next_after))
+    }
+
+    /// The (initial, threshold) of every component of the motor's latest prognosis that has
+    /// a threshold; `None` before any prognosis.
+    async fn health_index_scale(&self, motor_id: i64) -> Result<Option<HealthScale>, AppError> {
+        let Some(r) = self.store().get_rul(motor_id).await? else {
+            return Ok(None);
+        };
+        let view = records::rul_view(r)?;
+        Ok(Some(HealthScale(
+            view.result
+                .components
+                .iter()
+                .filter_map(|c| Some((c.parameter, (c.initial, c.threshold?))))
+                .collect(),
+        )))
     }
 
     /// Every estimate of a motor up to `until` (inclusive), ascending; unreadable stored rows
@@ -291,11 +364,38 @@ impl App {
                 if until.is_some_and(|u| e.cycle > u) {
                     return Ok(out);
                 }
-                if let Some(est) = numerics::read_stored_estimate(motor_id, e.cycle, e.estimate) {
+                if let Some(est) = records::estimate(motor_id, e.cycle, e.estimate) {
                     out.push((e.cycle, est));
                 }
             }
         }
         Ok(out)
+    }
+}
+
+/// What the store found for one uploaded cycle.
+enum Stored {
+    /// Newly stored.
+    New,
+    /// Already stored with the same samples: the stored estimate (`None`: unreadable row).
+    Existing(Option<CycleEstimate>),
+}
+
+/// Per health parameter: its initial (nominal) value and its failure threshold, from a
+/// prognosis.
+struct HealthScale(BTreeMap<HealthParameter, (f64, f64)>);
+
+impl HealthScale {
+    /// HI = (h₀ − h)/(h₀ − h_threshold) of each estimated parameter with a threshold: 0
+    /// healthy, 1 failed (the report's `health_index`, at this cycle's estimate).
+    fn index_of(&self, e: &CycleEstimate) -> BTreeMap<HealthParameter, f64> {
+        e.health
+            .iter()
+            .filter_map(|(p, v)| {
+                let (h0, thr) = self.0.get(p)?;
+                let d = h0 - thr;
+                (d.abs() > 0.0).then(|| (*p, (h0 - v.mean) / d))
+            })
+            .collect()
     }
 }

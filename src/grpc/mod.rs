@@ -2,18 +2,19 @@
 //! same `App` use cases, plus the standard health service and server reflection.
 
 pub mod auth;
+pub mod convert;
 pub mod error;
 
-use crate::app::jobs::PrognosisRequest;
-use crate::app::motors::{parse_selector, validate_fleet_id};
-use crate::app::numerics::{CycleData, Quantiles, ReportSummary};
+use crate::app::jobs::{JobStatus, PrognosisRequest};
+use crate::app::motors::{MotorQuery, NewMotorInput};
+use crate::app::numerics::CycleData;
 use crate::app::planning::PlanRequest;
-use crate::app::rul::{RulView, WhatIfRequest};
+use crate::app::rul::WhatIfRequest;
 use crate::app::uploads::{CycleInput, FieldPrefix};
-use crate::app::{App, AppError, AutoPrognosis, Principal};
-use crate::store::{Fleet, Job, JobStatus, Labels, MotorFilter};
+use crate::app::{App, AppError, MotorEntry, Principal};
+use crate::store::{Fleet, Labels};
+use convert::{job_pb, rul_pb};
 use error::status_of;
-use serde_json::Value;
 use std::pin::Pin;
 use std::time::Duration;
 use tokio_stream::{Stream, StreamExt};
@@ -63,104 +64,29 @@ fn id(field: &str, v: i64) -> Result<i64, Status> {
     }
 }
 
-fn labels_of(m: std::collections::HashMap<String, String>) -> Result<Labels, AppError> {
-    let mut out = Labels::new();
-    for (k, v) in m {
-        if k.is_empty() || k.len() > 64 {
-            return Err(AppError::invalid(
-                format!("labels.{k}"),
-                "label keys must be 1-64 characters",
-            ));
-        }
-        out.insert(k, v);
-    }
-    Ok(out)
+fn labels_of(m: std::collections::HashMap<String, String>) -> Labels {
+    m.into_iter().collect()
 }
 
 fn fleet_pb(f: Fleet) -> pb::Fleet {
     pb::Fleet {
+        created_at: Some(convert::timestamp(&f.created_at)),
         fleet_id: f.fleet_id,
         labels: f.labels.into_iter().collect(),
         motors: f.motors,
-        created_at: f.created_at,
     }
 }
 
-fn motor_pb(m: &crate::store::Motor) -> pb::Motor {
-    let auto = m
-        .auto_prognosis
-        .as_ref()
-        .and_then(|v| serde_json::from_value::<AutoPrognosis>(v.clone()).ok())
-        .map(|a| pb::AutoPrognosis {
-            method: a.method,
-            samples: Some(a.samples),
-            seed: Some(a.seed),
-            interval: Some(a.interval),
-            report_samples: Some(a.report_samples),
-        });
+fn motor_pb(m: &MotorEntry) -> pb::Motor {
     pb::Motor {
         motor_id: m.motor_id,
         name: m.name.clone(),
-        fleet: m.fleet_id.clone(),
+        fleet: m.fleet.clone(),
         labels: m.labels.clone().into_iter().collect(),
-        auto_prognosis: auto,
-        created_at: m.created_at.clone(),
-        retired_at: m.retired_at.clone(),
-        spec_json: m.spec.to_string(),
-    }
-}
-
-fn interval_pb(q: Quantiles) -> pb::Interval {
-    pb::Interval {
-        median: q.median,
-        lower: q.lower,
-        upper: q.upper,
-    }
-}
-
-fn status_pb(s: JobStatus) -> pb::JobStatus {
-    match s {
-        JobStatus::Queued => pb::JobStatus::Queued,
-        JobStatus::Running => pb::JobStatus::Running,
-        JobStatus::Succeeded => pb::JobStatus::Succeeded,
-        JobStatus::Failed => pb::JobStatus::Failed,
-        JobStatus::Cancelled => pb::JobStatus::Cancelled,
-    }
-}
-
-fn job_pb(j: Job) -> pb::Job {
-    let summary = j.result.as_ref().and_then(|r| ReportSummary::of(r).ok());
-    pb::Job {
-        job_id: j.job_id,
-        motor_id: j.motor_id,
-        status: status_pb(j.status) as i32,
-        progress: j.progress,
-        params_json: j.params.to_string(),
-        result_json: j.result.as_ref().map(Value::to_string),
-        error: j.error,
-        attempts: j.attempts,
-        created_at: j.created_at,
-        started_at: j.started_at,
-        finished_at: j.finished_at,
-        system_eol: summary.as_ref().map(|s| interval_pb(s.system.eol)),
-        system_rul: summary.as_ref().map(|s| interval_pb(s.system.rul)),
-    }
-}
-
-fn rul_pb(r: RulView) -> pb::Rul {
-    pb::Rul {
-        motor_id: r.motor_id,
-        name: r.name,
-        fleet: r.fleet,
-        source: r.source,
-        job_id: r.job_id,
-        computed_at_cycle: r.computed_at_cycle,
-        last_cycle: r.last_cycle,
-        age_cycles: r.age_cycles,
-        system_rul: Some(interval_pb(r.summary.system.rul)),
-        system_eol: Some(interval_pb(r.summary.system.eol)),
-        updated_at: r.updated_at,
-        result_json: r.result.to_string(),
+        auto_prognosis: m.auto_prognosis.as_ref().map(convert::auto_pb),
+        created_at: Some(convert::timestamp(&m.created_at)),
+        retired_at: m.retired_at.as_deref().map(convert::timestamp),
+        spec: Some(convert::spec_pb(&m.spec)),
     }
 }
 
@@ -168,6 +94,7 @@ fn estimate_pb(
     cycle: u32,
     e: &crate::app::numerics::CycleEstimate,
     created: bool,
+    health_index: Option<&std::collections::BTreeMap<crate::core::physics::HealthParameter, f64>>,
 ) -> pb::CycleEstimate {
     pb::CycleEstimate {
         cycle,
@@ -186,18 +113,12 @@ fn estimate_pb(
             .collect(),
         performance: e.performance,
         created,
-        health_index: Default::default(),
+        health_index: health_index
+            .into_iter()
+            .flatten()
+            .map(|(k, v)| (k.as_str().to_owned(), *v))
+            .collect(),
     }
-}
-
-fn live_pb(motor_id: i64, rul: &Value) -> Option<pb::LiveRul> {
-    let s = ReportSummary::of(rul).ok()?;
-    Some(pb::LiveRul {
-        motor_id,
-        computed_at_cycle: s.current_cycle,
-        system_rul: Some(interval_pb(s.system.rul)),
-        system_eol: Some(interval_pb(s.system.eol)),
-    })
 }
 
 fn limit_of(v: u32, default: u32) -> u32 {
@@ -209,7 +130,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
     async fn put_fleet(&self, req: Request<pb::PutFleetRequest>) -> RpcResult<pb::Fleet> {
         let caller = principal(&req)?;
         let r = req.into_inner();
-        let labels = labels_of(r.labels).map_err(status_of)?;
+        let labels = labels_of(r.labels);
         let f = self
             .app
             .put_fleet(&caller, &r.fleet_id, &labels)
@@ -242,59 +163,31 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
     async fn create_motor(&self, req: Request<pb::CreateMotorRequest>) -> RpcResult<pb::Motor> {
         let caller = principal(&req)?;
         let r = req.into_inner();
-        let mut doc: Value = crate::codec::json::parse(r.spec_json.as_bytes()).map_err(|e| {
-            status_of(AppError::invalid(
-                if e.field == "." {
-                    "spec_json".to_owned()
-                } else {
-                    format!("spec_json.{}", e.field)
-                },
-                e.reason,
-            ))
-        })?;
-        let obj = doc
-            .as_object_mut()
-            .ok_or_else(|| status_of(AppError::invalid("spec_json", "must be a JSON object")))?;
-        for k in ["fleet", "labels", "auto_prognosis"] {
-            if obj.contains_key(k) {
-                return Err(status_of(AppError::invalid(
-                    format!("spec_json.{k}"),
-                    format!("set {k} in its own request field"),
-                )));
-            }
-        }
-        if let Some(f) = r.fleet {
-            obj.insert("fleet".into(), Value::String(f));
-        }
-        if !r.labels.is_empty() {
-            obj.insert(
-                "labels".into(),
-                serde_json::to_value(r.labels).map_err(|e| status_of(AppError::internal(e)))?,
-            );
-        }
-        if let Some(a) = r.auto_prognosis {
-            let mut m = serde_json::Map::new();
-            m.insert("method".into(), Value::String(a.method));
-            if let Some(s) = a.samples {
-                m.insert("samples".into(), s.into());
-            }
-            if let Some(s) = a.seed {
-                m.insert("seed".into(), s.into());
-            }
-            if let Some(i) = a.interval {
-                m.insert("interval".into(), i.into());
-            }
-            if let Some(r) = a.report_samples {
-                m.insert("report_samples".into(), r.into());
-            }
-            obj.insert("auto_prognosis".into(), Value::Object(m));
-        }
+        let spec = convert::spec_of(
+            "spec",
+            r.spec
+                .ok_or_else(|| status_of(AppError::invalid("spec", "missing")))?,
+        )
+        .map_err(status_of)?;
+        // The core's checks, with the proto path of the field (`spec.model.resistance`).
+        spec.validate()
+            .map_err(|e| status_of(AppError::invalid(format!("spec.{}", e.field), e.reason)))?;
+        let input = NewMotorInput {
+            spec,
+            fleet: r.fleet,
+            labels: labels_of(r.labels),
+            auto_prognosis: r
+                .auto_prognosis
+                .map(convert::auto_of)
+                .transpose()
+                .map_err(status_of)?,
+        };
         let m = self
             .app
-            .create_motor(&caller, doc)
+            .create_motor(&caller, input)
             .await
             .map_err(status_of)?;
-        Ok(Response::new(motor_pb(&m.row)))
+        Ok(Response::new(motor_pb(&m)))
     }
 
     async fn get_motor(&self, req: Request<pb::GetMotorRequest>) -> RpcResult<pb::Motor> {
@@ -304,7 +197,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
             .get_motor(&caller, id("motor_id", req.into_inner().motor_id)?)
             .await
             .map_err(status_of)?;
-        Ok(Response::new(motor_pb(&m.row)))
+        Ok(Response::new(motor_pb(&m)))
     }
 
     async fn list_motors(
@@ -313,19 +206,15 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
     ) -> RpcResult<pb::ListMotorsResponse> {
         let caller = principal(&req)?;
         let r = req.into_inner();
-        let filter = filter_of(r.fleet, &r.label, r.include_retired).map_err(status_of)?;
-        let limit = limit_of(r.limit, 100);
-        let motors = self
+        let query = query_of(r.fleet, r.label, r.include_retired);
+        let page = self
             .app
-            .list_motors(&caller, &filter, r.after, limit)
+            .list_motors(&caller, &query, r.after, limit_of(r.limit, 100))
             .await
             .map_err(status_of)?;
-        let next_after = (motors.len() == limit as usize)
-            .then(|| motors.last().map(|m| m.motor_id))
-            .flatten();
         Ok(Response::new(pb::ListMotorsResponse {
-            motors: motors.iter().map(motor_pb).collect(),
-            next_after,
+            motors: page.items.iter().map(|m| motor_pb(m)).collect(),
+            next_after: page.next_after,
         }))
     }
 
@@ -336,7 +225,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
             .retire_motor(&caller, id("motor_id", req.into_inner().motor_id)?)
             .await
             .map_err(status_of)?;
-        Ok(Response::new(motor_pb(&m.row)))
+        Ok(Response::new(motor_pb(&m)))
     }
 
     async fn upload_cycles(
@@ -396,16 +285,11 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
             estimates: out
                 .cycles
                 .iter()
-                .map(|c| estimate_pb(c.cycle, &c.estimate, c.created))
+                .map(|c| estimate_pb(c.cycle, &c.estimate, c.created, None))
                 .collect(),
             created,
             unchanged: out.cycles.len() as u32 - created,
-            rul: out
-                .rul
-                .as_ref()
-                .and_then(|r| live_pb(motor_id, r))
-                .into_iter()
-                .collect(),
+            rul: out.rul.map(|l| convert::live_pb(motor_id, l)),
         }))
     }
 
@@ -424,7 +308,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
         let estimates = page
             .items
             .iter()
-            .map(|(cycle, est)| estimate_pb(*cycle, est, false))
+            .map(|i| estimate_pb(i.cycle, &i.estimate, false, i.health_index.as_ref()))
             .collect();
         Ok(Response::new(pb::ListEstimatesResponse {
             estimates,
@@ -436,7 +320,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
         let caller = principal(&req)?;
         let r = req.into_inner();
         let request = PrognosisRequest {
-            method: r.method,
+            method: convert::method_of("method", r.method).map_err(status_of)?,
             samples: r.samples,
             seed: r.seed,
             interval: r.interval,
@@ -546,10 +430,10 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
     async fn list_rul(&self, req: Request<pb::ListRulRequest>) -> RpcResult<pb::ListRulResponse> {
         let caller = principal(&req)?;
         let r = req.into_inner();
-        let filter = filter_of(r.fleet, &r.label, r.include_retired).map_err(status_of)?;
+        let query = query_of(r.fleet, r.label, r.include_retired);
         let items = self
             .app
-            .list_rul(&caller, &filter, limit_of(r.limit, 100))
+            .list_rul(&caller, &query, limit_of(r.limit, 100))
             .await
             .map_err(status_of)?;
         Ok(Response::new(pb::ListRulResponse {
@@ -557,12 +441,21 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
         }))
     }
 
-    async fn what_if(&self, req: Request<pb::WhatIfRequest>) -> RpcResult<pb::WhatIfResponse> {
+    async fn what_if(&self, req: Request<pb::WhatIfRequest>) -> RpcResult<pb::WhatIfResult> {
         let caller = principal(&req)?;
         let r = req.into_inner();
+        let replace = r
+            .replace
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                convert::parameter_of(&format!("replace[{i}]"), *p).map(|p| p.as_str().to_owned())
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(status_of)?;
         let request = WhatIfRequest {
-            replace: r.replace,
-            mode: r.mode,
+            replace,
+            mode: convert::mode_of("mode", r.mode).map_err(status_of)?,
             at_cycle: r.at_cycle,
         };
         let out = self
@@ -570,9 +463,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
             .what_if(&caller, id("motor_id", r.motor_id)?, request)
             .await
             .map_err(status_of)?;
-        Ok(Response::new(pb::WhatIfResponse {
-            result_json: out.to_string(),
-        }))
+        Ok(Response::new(convert::what_if_pb(&out)))
     }
 
     async fn plan_maintenance(
@@ -581,7 +472,6 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
     ) -> RpcResult<pb::MaintenancePlan> {
         let caller = principal(&req)?;
         let r = req.into_inner();
-        validate_fleet_id("fleet", &r.fleet).map_err(status_of)?;
         let plan = self
             .app
             .plan_maintenance(
@@ -596,62 +486,14 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
             )
             .await
             .map_err(status_of)?;
-        Ok(Response::new(pb::MaintenancePlan {
-            fleet: plan.fleet,
-            horizon: plan.horizon,
-            window: plan.window,
-            windows: plan.windows,
-            capacity: plan.capacity,
-            risk_tolerance: plan.risk_tolerance,
-            services: plan
-                .services
-                .into_iter()
-                .map(|s| pb::PlannedService {
-                    motor_id: s.motor_id,
-                    name: s.name,
-                    replace: s.replace,
-                    window: s.window,
-                    window_start: s.window_start,
-                    window_end: s.window_end,
-                    risk_without_service: s.risk_without_service,
-                    risk_before_service: s.risk_before_service,
-                    risk_after_service: s.risk_after_service,
-                    exceeds_tolerance: s.exceeds_tolerance,
-                })
-                .collect(),
-            unscheduled: plan
-                .unscheduled
-                .into_iter()
-                .map(|u| pb::Unscheduled {
-                    motor_id: u.motor_id,
-                    name: u.name,
-                    risk_without_service: u.risk_without_service,
-                    deadline_window: u.deadline_window,
-                })
-                .collect(),
-            no_action: plan
-                .no_action
-                .into_iter()
-                .map(|(motor_id, risk)| pb::MotorRisk { motor_id, risk })
-                .collect(),
-            without_prognosis: plan.without_prognosis,
-        }))
+        Ok(Response::new(convert::plan_pb(plan)))
     }
 }
 
-fn filter_of(
-    fleet: Option<String>,
-    labels: &[String],
-    include_retired: bool,
-) -> Result<MotorFilter, AppError> {
-    if let Some(f) = &fleet {
-        validate_fleet_id("fleet", f)?;
-    }
-    Ok(MotorFilter {
-        // The app scopes every list to the caller's tenant.
-        tenant: String::new(),
-        fleet_id: fleet,
-        labels: parse_selector(labels)?,
+fn query_of(fleet: Option<String>, labels: Vec<String>, include_retired: bool) -> MotorQuery {
+    MotorQuery {
+        fleet,
+        labels,
         include_retired,
-    })
+    }
 }

@@ -239,3 +239,24 @@ mod tests {
         assert_eq!(e.field(), Some("."));
     }
 }
+
+/// The `POST /v1/motors` body: the MOTOR.json document with the optional service fields,
+/// parsed by the app ([`crate::app::motors::NewMotorInput::from_document`]).
+#[derive(Debug)]
+pub struct MotorDocument(pub crate::app::motors::NewMotorInput);
+
+impl<S: Send + Sync> FromRequest<S> for MotorDocument {
+    type Rejection = HttpError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        if let Some(ct) = req.headers().get(header::CONTENT_TYPE)
+            && !is_json(ct.to_str().unwrap_or(""))
+        {
+            return Err(AppError::invalid("content-type", "expected application/json").into());
+        }
+        let bytes = read_body(req, state).await?;
+        Ok(Self(crate::app::motors::NewMotorInput::from_document(
+            &bytes,
+        )?))
+    }
+}

@@ -1,49 +1,48 @@
 //! REST handlers: parse, call one `App` use case, render. One section per resource.
 
 use super::error::{HttpError, HttpResult};
-use super::extract::{JsonBody, Query, is_json, parse_id, parse_json, read_body};
+use super::extract::{JsonBody, MotorDocument, Query, is_json, parse_id, parse_json, read_body};
 use super::views::*;
 use crate::app::Principal;
 use crate::app::jobs::PrognosisRequest;
-use crate::app::motors::{parse_selector, validate_fleet_id};
+use crate::app::motors::MotorQuery;
 use crate::app::numerics::{self, CycleData};
 use crate::app::planning::{MaintenancePlan, PlanRequest};
-use crate::app::rul::WhatIfRequest;
+use crate::app::rul::{RulView, WhatIfRequest};
 use crate::app::uploads::{CycleInput, FieldPrefix, UploadOutcome};
 use crate::app::{App, AppError};
+use crate::core::prognosis::WhatIfResult;
 use crate::store::MotorFilter;
 use axum::extract::{Path, RawQuery, Request, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::{Extension, Json};
-use serde_json::{Value, json};
-use std::collections::BTreeMap;
 
 // ------------------------------------------------------------------ health
 
 /// Liveness and readiness: the database answers.
 #[utoipa::path(get, path = "/healthz", tag = "health",
-    responses((status = 200, description = "Serving"), (status = 500, description = "Database unreachable", body = super::error::ErrorBody)))]
-pub async fn healthz(State(app): State<App>) -> HttpResult<Json<Value>> {
+    responses((status = 200, description = "Serving", body = Health), (status = 500, description = "Database unreachable", body = super::error::ErrorBody)))]
+pub async fn healthz(State(app): State<App>) -> HttpResult<Json<Health>> {
     app.health().await?;
-    Ok(Json(json!({"status": "serving"})))
+    Ok(Json(Health { status: "serving" }))
 }
 
 // ------------------------------------------------------------------ fleets
 
 /// Lists fleets.
-#[utoipa::path(get, path = "/v1/fleets", tag = "fleets", responses((status = 200, description = "Fleets by id", body = Vec<FleetView>)))]
+#[utoipa::path(get, path = "/v1/fleets", tag = "fleets", responses((status = 200, description = "Fleets by id", body = FleetList)))]
 pub async fn list_fleets(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,
-) -> HttpResult<Json<Value>> {
+) -> HttpResult<Json<FleetList>> {
     let items: Vec<FleetView> = app
         .list_fleets(&caller)
         .await?
         .into_iter()
         .map(FleetView::from)
         .collect();
-    Ok(Json(json!({"items": items})))
+    Ok(Json(FleetList { items }))
 }
 
 /// Creates a fleet or replaces its labels.
@@ -84,15 +83,21 @@ pub async fn get_fleet(
 
 /// Creates a motor from the MOTOR.json document plus the optional `fleet`, `labels` and
 /// `auto_prognosis` fields.
-#[utoipa::path(post, path = "/v1/motors", tag = "motors", request_body(content = Object, description = "MOTOR.json + optional fleet, labels, auto_prognosis"),
-    responses((status = 201, description = "Created", body = MotorView), (status = 400, description = "Bad document; `field` names the path", body = super::error::ErrorBody)))]
+#[utoipa::path(post, path = "/v1/motors", tag = "motors",
+    request_body(content = Object, description = "The MOTOR.json document (the CLI's, unchanged) plus the optional service fields `fleet` (fleet id), `labels` (object of strings) and `auto_prognosis` (AutoPrognosis: live RUL on every upload)",
+        example = json!({"name": "sim-case3", "model": {"resistance": 11.2, "inductance": 0.1215, "inertia": 0.022145, "friction": 0.002953, "torque_constant": 1.28, "load_torque": 0.05},
+            "health_parameters": ["torque_constant", "load_torque"], "performance": {"kind": "max_output_torque"}, "failure": {"fraction_of_initial": 0.7},
+            "cycle": {"dt": 0.005, "duration": 3.0, "voltage": {"kind": "step", "level": 10.0, "on_until": 1.5}}, "fleet": "north", "labels": {"line": "2"}})),
+    responses((status = 201, description = "Created", body = MotorView), (status = 400, description = "Bad document; `field` names the path", body = super::error::ErrorBody),
+              (status = 413, description = "Cycle or live filter over the service's limits", body = super::error::ErrorBody),
+              (status = 422, description = "Healthy performance or threshold not finite", body = super::error::ErrorBody)))]
 pub async fn create_motor(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,
-    JsonBody(doc): JsonBody<Value>,
+    MotorDocument(input): MotorDocument,
 ) -> HttpResult<Response> {
-    let m = app.create_motor(&caller, doc).await?;
-    let location = format!("/v1/motors/{}", m.row.motor_id);
+    let m = app.create_motor(&caller, input).await?;
+    let location = format!("/v1/motors/{}", m.motor_id);
     Ok((
         StatusCode::CREATED,
         [(header::LOCATION, location)],
@@ -101,16 +106,10 @@ pub async fn create_motor(
         .into_response())
 }
 
-fn motor_filter(q: &Query, fleet: Option<String>) -> Result<MotorFilter, AppError> {
-    let fleet_id = fleet.or_else(|| q.get("fleet").map(str::to_owned));
-    if let Some(f) = &fleet_id {
-        validate_fleet_id("fleet", f)?;
-    }
-    Ok(MotorFilter {
-        // The app scopes every list to the caller's tenant.
-        tenant: String::new(),
-        fleet_id,
-        labels: parse_selector(&q.all("label"))?,
+fn motor_query(q: &Query, fleet: Option<String>) -> Result<MotorQuery, AppError> {
+    Ok(MotorQuery {
+        fleet: fleet.or_else(|| q.get("fleet").map(str::to_owned)),
+        labels: q.all("label"),
         include_retired: q.parse("include_retired", false)?,
     })
 }
@@ -129,17 +128,14 @@ pub async fn list_motors(
 ) -> HttpResult<Json<MotorPage>> {
     let q = Query::new(raw.as_deref());
     q.only(&["fleet", "label", "include_retired", "after", "limit"])?;
-    let filter = motor_filter(&q, None)?;
+    let query = motor_query(&q, None)?;
     let limit = q.parse("limit", 100u32)?;
-    let motors = app
-        .list_motors(&caller, &filter, q.parse("after", 0i64)?, limit)
+    let page = app
+        .list_motors(&caller, &query, q.parse("after", 0i64)?, limit)
         .await?;
-    let next_after = (motors.len() == limit as usize)
-        .then(|| motors.last().map(|m| m.motor_id))
-        .flatten();
     Ok(Json(MotorPage {
-        items: motors.iter().map(MotorView::from).collect(),
-        next_after,
+        items: page.items.iter().map(|m| MotorView::from(&**m)).collect(),
+        next_after: page.next_after,
     }))
 }
 
@@ -172,19 +168,6 @@ pub async fn retire_motor(
 
 // ------------------------------------------------------------------ cycles
 
-fn live_of(rul: Option<&Value>) -> Option<LiveRul> {
-    let r = rul?;
-    Some(LiveRul {
-        computed_at_cycle: r
-            .get("current_cycle")
-            .and_then(Value::as_u64)
-            .and_then(|c| u32::try_from(c).ok())
-            .unwrap_or(0),
-        system_rul: r.pointer("/system/rul").cloned().unwrap_or(Value::Null),
-        system_eol: r.pointer("/system/eol").cloned().unwrap_or(Value::Null),
-    })
-}
-
 fn input_of(b: CycleBody) -> CycleInput {
     CycleInput {
         cycle: b.cycle,
@@ -197,19 +180,23 @@ fn input_of(b: CycleBody) -> CycleInput {
     }
 }
 
-fn batch_response(out: &UploadOutcome) -> Response {
-    let created = out.cycles.iter().filter(|c| c.created).count();
-    let body = BatchUpload {
-        cycles: out.cycles.iter().map(UploadedCycle::from).collect(),
-        created,
-        unchanged: out.cycles.len() - created,
-        rul: live_of(out.rul.as_ref()),
-    };
-    let status = if created > 0 {
+fn status_of_upload(out: &UploadOutcome) -> StatusCode {
+    if out.cycles.iter().any(|c| c.created) {
         StatusCode::CREATED
     } else {
         StatusCode::OK
-    };
+    }
+}
+
+fn batch_response(out: UploadOutcome) -> Response {
+    let created = out.cycles.iter().filter(|c| c.created).count();
+    let status = status_of_upload(&out);
+    let body = UploadAnswer::Batch(BatchUpload {
+        cycles: out.cycles.iter().map(UploadedCycle::from).collect(),
+        created,
+        unchanged: out.cycles.len() - created,
+        rul: out.rul,
+    });
     (status, Json(body)).into_response()
 }
 
@@ -217,11 +204,12 @@ fn batch_response(out: &UploadOutcome) -> Response {
 /// with the CLI's `cycle,time,voltage,current,speed` columns. The EKF runs on every new
 /// cycle before the answer; a batch is one transaction.
 #[utoipa::path(post, path = "/v1/motors/{motor_id}/cycles", tag = "cycles", params(("motor_id" = i64, Path, description = "Motor id")),
-    request_body(content(
-        (CycleBody = "application/json"),
+    request_body(description = "One cycle (a JSON object), a batch (a JSON array of cycles) or a batch as `text/csv` with the CLI's columns `cycle,time,voltage,current,speed` (s, V, A, rad/s; one row per sample, the rows of a cycle in time order)",
+        content(
+        (CycleUpload = "application/json"),
         (String = "text/csv", example = "cycle,time,voltage,current,speed\n0,0,10,0,0\n0,0.005,10,0.41,0.01\n"))),
-    responses((status = 201, description = "Stored; estimate(s) returned", body = SingleUpload),
-              (status = 200, description = "Identical re-upload: no-op, stored estimate returned", body = SingleUpload),
+    responses((status = 201, description = "Stored; the estimate (one JSON cycle: SingleUpload) or the estimates (a JSON array or CSV: BatchUpload)", body = UploadAnswer),
+              (status = 200, description = "Identical re-upload: no-op, the stored estimate(s) returned (SingleUpload or BatchUpload as for 201)", body = UploadAnswer),
               (status = 400, description = "Bad samples, header or row; `field` names it (`speed[3]`, `line 7`)", body = super::error::ErrorBody),
               (status = 404, description = "Unknown motor", body = super::error::ErrorBody),
               (status = 409, description = "Cycle stored with different samples, or motor retired", body = super::error::ErrorBody),
@@ -257,7 +245,7 @@ pub async fn upload_cycles(
         let out = app
             .upload_cycles(&caller, motor_id, inputs, FieldPrefix::Batch)
             .await?;
-        return Ok(batch_response(&out));
+        return Ok(batch_response(out));
     }
     if !is_json(&ct) {
         return Err(HttpError(AppError::invalid(
@@ -265,60 +253,42 @@ pub async fn upload_cycles(
             "expected application/json or text/csv",
         )));
     }
+    // Parsed by the first character so an error names the path within the shape sent
+    // (`[3].speed` in an array, `speed` in one cycle).
     let first = bytes.iter().find(|b| !b.is_ascii_whitespace()).copied();
-    if first == Some(b'[') {
-        let bodies: Vec<CycleBody> = parse_json(&bytes)?;
-        let out = app
-            .upload_cycles(
-                &caller,
-                motor_id,
-                bodies.into_iter().map(input_of).collect(),
-                FieldPrefix::Batch,
-            )
-            .await?;
-        return Ok(batch_response(&out));
-    }
-    let body: CycleBody = parse_json(&bytes)?;
-    let out = app
-        .upload_cycles(&caller, motor_id, vec![input_of(body)], FieldPrefix::None)
-        .await?;
-    let cycle = out
-        .cycles
-        .first()
-        .ok_or_else(|| AppError::internal("empty upload result"))?;
-    let status = if cycle.created {
-        StatusCode::CREATED
+    let upload = if first == Some(b'[') {
+        CycleUpload::Batch(parse_json(&bytes)?)
     } else {
-        StatusCode::OK
+        CycleUpload::One(parse_json(&bytes)?)
     };
-    Ok((
-        status,
-        Json(SingleUpload {
-            cycle: cycle.into(),
-            rul: live_of(out.rul.as_ref()),
-        }),
-    )
-        .into_response())
-}
-
-/// Components (initial, threshold) of the latest prognosis, for health indices.
-async fn components_of(
-    app: &App,
-    caller: &Principal,
-    motor_id: i64,
-) -> Option<BTreeMap<String, (f64, f64)>> {
-    let rul = app.get_rul(caller, motor_id).await.ok()?;
-    let list = rul.result.get("components")?.as_array()?;
-    Some(
-        list.iter()
-            .filter_map(|c| {
-                Some((
-                    c.get("parameter")?.as_str()?.to_owned(),
-                    (c.get("initial")?.as_f64()?, c.get("threshold")?.as_f64()?),
-                ))
-            })
-            .collect(),
-    )
+    match upload {
+        CycleUpload::Batch(bodies) => {
+            let out = app
+                .upload_cycles(
+                    &caller,
+                    motor_id,
+                    bodies.into_iter().map(input_of).collect(),
+                    FieldPrefix::Batch,
+                )
+                .await?;
+            Ok(batch_response(out))
+        }
+        CycleUpload::One(body) => {
+            let out = app
+                .upload_cycles(&caller, motor_id, vec![input_of(body)], FieldPrefix::None)
+                .await?;
+            let status = status_of_upload(&out);
+            let cycle = out
+                .cycles
+                .first()
+                .ok_or_else(|| AppError::internal("empty upload result"))?;
+            let body = UploadAnswer::Single(SingleUpload {
+                cycle: cycle.into(),
+                rul: out.rul,
+            });
+            Ok((status, Json(body)).into_response())
+        }
+    }
 }
 
 /// Health history: per-cycle estimates (with health indices once a prognosis exists).
@@ -339,14 +309,8 @@ pub async fn list_estimates(
     let page = app
         .list_estimates(&caller, motor_id, q.parse_opt("after")?, limit)
         .await?;
-    let components = components_of(&app, &caller, motor_id).await;
-    let items = page
-        .items
-        .iter()
-        .map(|(cycle, est)| EstimateView::new(*cycle, est, components.as_ref()))
-        .collect();
     Ok(Json(EstimatePage {
-        items,
+        items: page.items.iter().map(EstimateView::from).collect(),
         next_after: page.next_after,
     }))
 }
@@ -355,7 +319,7 @@ pub async fn list_estimates(
 
 /// Starts a prognosis job; poll `GET /v1/jobs/{job_id}`.
 #[utoipa::path(post, path = "/v1/motors/{motor_id}/prognoses", tag = "prognosis", params(("motor_id" = i64, Path, description = "Motor id")),
-    request_body = PrognosisBody,
+    request_body(content = PrognosisRequest, description = "Every field is optional; an empty body takes every default"),
     responses((status = 202, description = "Queued", body = JobCreated), (status = 400, description = "Bad option", body = super::error::ErrorBody),
               (status = 404, description = "Unknown motor", body = super::error::ErrorBody),
               (status = 422, description = "No cycles to fit", body = super::error::ErrorBody),
@@ -443,14 +407,15 @@ pub async fn cancel_job(
 
 /// A motor's latest prognosis and its age in cycles.
 #[utoipa::path(get, path = "/v1/motors/{motor_id}/rul", tag = "rul", params(("motor_id" = i64, Path, description = "Motor id")),
-    responses((status = 200, description = "Latest prognosis", body = RulDoc), (status = 404, description = "Unknown motor or no prognosis yet", body = super::error::ErrorBody)))]
+    responses((status = 200, description = "Latest prognosis", body = RulView), (status = 404, description = "Unknown motor or no prognosis yet", body = super::error::ErrorBody)))]
 pub async fn get_rul(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
-) -> HttpResult<Json<Value>> {
-    let v = app.get_rul(&caller, parse_id("motor_id", &id)?).await?;
-    Ok(Json(serde_json::to_value(v).map_err(AppError::internal)?))
+) -> HttpResult<Json<RulView>> {
+    Ok(Json(
+        app.get_rul(&caller, parse_id("motor_id", &id)?).await?,
+    ))
 }
 
 async fn rul_list(
@@ -458,7 +423,7 @@ async fn rul_list(
     caller: &Principal,
     raw: Option<&str>,
     fleet: Option<String>,
-) -> HttpResult<Json<Value>> {
+) -> HttpResult<Response> {
     let q = Query::new(raw);
     q.only(&if fleet.is_some() {
         vec!["label", "include_retired", "limit", "view", "after"]
@@ -475,7 +440,7 @@ async fn rul_list(
     let path = fleet
         .as_deref()
         .map_or_else(|| "/v1/rul".to_owned(), |f| format!("/v1/fleets/{f}/rul"));
-    let filter = motor_filter(&q, fleet)?;
+    let query = motor_query(&q, fleet)?;
     let limit = q.parse("limit", 100u32)?;
     match q.get("view").unwrap_or("summary") {
         "summary" => {
@@ -485,6 +450,7 @@ async fn rul_list(
                 .split('&')
                 .filter(|p| !p.is_empty() && !p.starts_with("after="))
                 .collect();
+            let filter: MotorFilter = query.filter(caller)?;
             let body = super::dashboard::rul_summary(
                 app,
                 caller,
@@ -495,7 +461,7 @@ async fn rul_list(
                 &rest.join("&"),
             )
             .await?;
-            Ok(Json(body))
+            Ok(Json(body).into_response())
         }
         "full" => {
             if q.get("after").is_some() {
@@ -503,8 +469,12 @@ async fn rul_list(
                     AppError::invalid("after", "the full view is not paged: use limit").into(),
                 );
             }
-            let items = app.list_rul(caller, &filter, limit).await?;
-            Ok(Json(json!({"view": "full", "items": items})))
+            let items = app.list_rul(caller, &query, limit).await?;
+            Ok(Json(RulFullList {
+                view: "full",
+                items,
+            })
+            .into_response())
         }
         other => {
             Err(AppError::invalid("view", format!("{other:?} is not one of summary, full")).into())
@@ -524,7 +494,7 @@ pub async fn list_rul(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,
     RawQuery(raw): RawQuery,
-) -> HttpResult<Json<Value>> {
+) -> HttpResult<Response> {
     rul_list(&app, &caller, raw.as_deref(), None).await
 }
 
@@ -539,13 +509,13 @@ pub async fn fleet_rul(
     Extension(caller): Extension<Principal>,
     Path(fleet_id): Path<String>,
     RawQuery(raw): RawQuery,
-) -> HttpResult<Json<Value>> {
+) -> HttpResult<Response> {
     rul_list(&app, &caller, raw.as_deref(), Some(fleet_id)).await
 }
 
 /// What-if replacement on the latest fit.
 #[utoipa::path(post, path = "/v1/motors/{motor_id}/what-if", tag = "rul", params(("motor_id" = i64, Path, description = "Motor id")),
-    request_body = WhatIfBody,
+    request_body = WhatIfRequest,
     responses((status = 200, description = "New system EOL/RUL distribution", body = Object),
               (status = 400, description = "Unknown health parameter or mode", body = super::error::ErrorBody),
               (status = 404, description = "Unknown motor", body = super::error::ErrorBody),
@@ -555,7 +525,7 @@ pub async fn what_if(
     Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
     JsonBody(body): JsonBody<WhatIfRequest>,
-) -> HttpResult<Json<Value>> {
+) -> HttpResult<Json<WhatIfResult>> {
     Ok(Json(
         app.what_if(&caller, parse_id("motor_id", &id)?, body)
             .await?,
@@ -564,8 +534,8 @@ pub async fn what_if(
 
 /// Plans component replacements for a fleet (algorithm: see `app::planning`).
 #[utoipa::path(post, path = "/v1/fleets/{fleet_id}/maintenance-plan", tag = "rul", params(("fleet_id" = String, Path, description = "Fleet id")),
-    request_body = PlanBody,
-    responses((status = 200, description = "The plan, most at-risk first", body = Object),
+    request_body = PlanRequest,
+    responses((status = 200, description = "The plan, most at-risk first", body = MaintenancePlan),
               (status = 400, description = "Bad horizon, window, capacity or tolerance", body = super::error::ErrorBody),
               (status = 404, description = "Unknown fleet", body = super::error::ErrorBody)))]
 pub async fn plan_maintenance(

@@ -1,13 +1,27 @@
-//! JSON shapes of the REST API (also the OpenAPI schemas).
+//! JSON shapes of the REST answers. The OpenAPI schemas are derived from these types and
+//! from the app's request types the handlers parse: nothing here exists only for the document.
 
-use crate::app::MotorEntry;
-use crate::app::numerics::{CycleEstimate, MeanStd};
-use crate::app::uploads::CycleResult;
-use crate::store::{Fleet, Job, Labels, Motor};
+use crate::app::jobs::Job;
+use crate::app::numerics::{CycleEstimate, PrognosisParams};
+use crate::app::rul::{LiveRul, RulView};
+use crate::app::uploads::{CycleResult, EstimateItem};
+use crate::app::{AutoPrognosis, MotorEntry};
+use crate::core::physics::HealthParameter;
+use crate::core::prognosis::PrognosisReport;
+use crate::core::spec::MotorSpec;
+use crate::store::{Fleet, Labels};
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 use std::collections::BTreeMap;
+use std::sync::Arc;
 use utoipa::ToSchema;
+
+/// `GET /healthz` answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Health {
+    /// Always `serving` (an unreachable database answers 500 instead).
+    #[schema(example = "serving")]
+    pub status: &'static str,
+}
 
 /// A fleet.
 #[derive(Debug, Serialize, ToSchema)]
@@ -15,6 +29,7 @@ pub struct FleetView {
     /// Id.
     pub fleet_id: String,
     /// Labels.
+    #[schema(value_type = BTreeMap<String, String>)]
     pub labels: Labels,
     /// Motors in the fleet (retired included).
     pub motors: i64,
@@ -33,12 +48,21 @@ impl From<Fleet> for FleetView {
     }
 }
 
-/// `PUT /v1/fleets/{fleet_id}` body.
+/// `GET /v1/fleets` answer.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct FleetList {
+    /// Fleets by id.
+    pub items: Vec<FleetView>,
+}
+
+/// `PUT /v1/fleets/{fleet_id}` body (an empty body means no labels).
 #[derive(Debug, Default, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({"labels": {"site": "north", "line": "2"}}))]
 pub struct FleetBody {
-    /// Labels (replaces the existing ones).
+    /// Labels (replace the existing ones); keys 1-64 characters, string values.
     #[serde(default)]
+    #[schema(value_type = BTreeMap<String, String>)]
     pub labels: Labels,
 }
 
@@ -52,25 +76,25 @@ pub struct MotorView {
     /// Fleet.
     pub fleet: Option<String>,
     /// Labels.
+    #[schema(value_type = BTreeMap<String, String>)]
     pub labels: Labels,
     /// Live-RUL options, if enabled.
-    #[schema(value_type = Option<Object>)]
-    pub auto_prognosis: Option<Value>,
+    pub auto_prognosis: Option<AutoPrognosis>,
     /// Creation time (RFC 3339).
     pub created_at: String,
     /// Retirement time, if retired.
     pub retired_at: Option<String>,
-    /// The MOTOR.json document.
+    /// The MOTOR.json document, with its defaults filled in.
     #[schema(value_type = Object)]
-    pub spec: Value,
+    pub spec: MotorSpec,
 }
 
-impl From<&Motor> for MotorView {
-    fn from(m: &Motor) -> Self {
+impl From<&MotorEntry> for MotorView {
+    fn from(m: &MotorEntry) -> Self {
         Self {
             motor_id: m.motor_id,
             name: m.name.clone(),
-            fleet: m.fleet_id.clone(),
+            fleet: m.fleet.clone(),
             labels: m.labels.clone(),
             auto_prognosis: m.auto_prognosis.clone(),
             created_at: m.created_at.clone(),
@@ -80,27 +104,21 @@ impl From<&Motor> for MotorView {
     }
 }
 
-impl From<&MotorEntry> for MotorView {
-    fn from(e: &MotorEntry) -> Self {
-        Self::from(&e.row)
-    }
-}
-
 /// A page of motors.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct MotorPage {
     /// Motors, by id.
     pub items: Vec<MotorView>,
-    /// Pass as `after` for the next page; absent on the last page.
+    /// Pass as `after` for the next page; `null` on the last page.
     pub next_after: Option<i64>,
 }
 
 /// Mean and standard deviation.
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct MeanStdView {
-    /// Mean.
+    /// Mean (the parameter's unit: N·m/A, N·m or N·m·s/rad).
     pub mean: f64,
-    /// Standard deviation.
+    /// Standard deviation (same unit).
     pub std: f64,
 }
 
@@ -109,9 +127,10 @@ pub struct MeanStdView {
 pub struct EstimateView {
     /// Cycle index.
     pub cycle: u32,
-    /// Health parameters (`torque_constant`, `load_torque`, `friction`) with std.
+    /// Health parameters (`torque_constant` N·m/A, `load_torque` N·m, `friction`
+    /// N·m·s/rad) with std.
     pub health: BTreeMap<String, MeanStdView>,
-    /// Performance S of the cycle.
+    /// Performance S of the cycle (the motor's performance unit, e.g. N·m).
     pub performance: f64,
     /// Health index per parameter from the motor's latest prognosis:
     /// (h₀ − h)/(h₀ − h_threshold), 0 healthy, 1 failed. Absent before any prognosis.
@@ -119,51 +138,50 @@ pub struct EstimateView {
     pub health_index: Option<BTreeMap<String, f64>>,
 }
 
-fn health_of(
-    h: &BTreeMap<crate::core::physics::HealthParameter, MeanStd>,
-) -> BTreeMap<String, MeanStdView> {
-    h.iter()
-        .map(|(k, v)| {
-            (
-                k.as_str().to_owned(),
-                MeanStdView {
-                    mean: v.mean,
-                    std: v.std,
-                },
-            )
-        })
+fn names<V: Clone>(m: &BTreeMap<HealthParameter, V>) -> BTreeMap<String, V> {
+    m.iter()
+        .map(|(k, v)| (k.as_str().to_owned(), v.clone()))
         .collect()
 }
 
 impl EstimateView {
-    /// From a stored estimate, with health indices from `components` (initial, threshold).
+    /// A stored or fresh estimate with its health indices, if any.
     pub fn new(
         cycle: u32,
         e: &CycleEstimate,
-        components: Option<&BTreeMap<String, (f64, f64)>>,
+        health_index: Option<&BTreeMap<HealthParameter, f64>>,
     ) -> Self {
-        let health_index = components.map(|c| {
-            e.health
-                .iter()
-                .filter_map(|(p, v)| {
-                    let (h0, thr) = c.get(p.as_str())?;
-                    let d = h0 - thr;
-                    (d.abs() > 0.0).then(|| (p.as_str().to_owned(), (h0 - v.mean) / d))
-                })
-                .collect()
-        });
         Self {
             cycle,
-            health: health_of(&e.health),
+            health: e
+                .health
+                .iter()
+                .map(|(k, v)| {
+                    (
+                        k.as_str().to_owned(),
+                        MeanStdView {
+                            mean: v.mean,
+                            std: v.std,
+                        },
+                    )
+                })
+                .collect(),
             performance: e.performance,
-            health_index,
+            health_index: health_index.map(names),
         }
     }
 }
 
-/// `POST /v1/motors/{id}/cycles` JSON body: one cycle.
+impl From<&EstimateItem> for EstimateView {
+    fn from(i: &EstimateItem) -> Self {
+        Self::new(i.cycle, &i.estimate, i.health_index.as_ref())
+    }
+}
+
+/// `POST /v1/motors/{id}/cycles` JSON body: one cycle (an array of these uploads a batch).
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({"cycle": 0, "dt": 0.005, "voltage": [10.0, 10.0, 10.0], "current": [0.0, 0.41, 0.79], "speed": [0.0, 0.01, 0.05]}))]
 pub struct CycleBody {
     /// Cycle index (≥ 0). Cycles may arrive in any order.
     pub cycle: u32,
@@ -196,19 +214,6 @@ impl From<&CycleResult> for UploadedCycle {
     }
 }
 
-/// A live-RUL refresh carried by an upload answer.
-#[derive(Debug, Serialize, ToSchema)]
-pub struct LiveRul {
-    /// Cycle the prognosis was computed at.
-    pub computed_at_cycle: u32,
-    /// System RUL.
-    #[schema(value_type = Object)]
-    pub system_rul: Value,
-    /// System EOL.
-    #[schema(value_type = Object)]
-    pub system_eol: Value,
-}
-
 /// Answer of a single-cycle JSON upload.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct SingleUpload {
@@ -239,24 +244,8 @@ pub struct BatchUpload {
 pub struct EstimatePage {
     /// Estimates, by cycle.
     pub items: Vec<EstimateView>,
-    /// Pass as `after` for the next page; absent on the last page.
+    /// Pass as `after` for the next page; `null` on the last page.
     pub next_after: Option<u32>,
-}
-
-/// `POST /v1/motors/{id}/prognoses` body; every field is optional.
-#[derive(Debug, Deserialize, ToSchema)]
-#[allow(dead_code)]
-pub struct PrognosisBody {
-    /// `mcmc` (default), `pf`, `rpf`, `skpf`.
-    pub method: Option<String>,
-    /// Posterior samples (default 10000).
-    pub samples: Option<u32>,
-    /// Seed (default: drawn and stored with the job).
-    pub seed: Option<u64>,
-    /// Interval level (default 0.95).
-    pub interval: Option<f64>,
-    /// Predict from this cycle (default: the last uploaded).
-    pub current_cycle: Option<u32>,
 }
 
 /// Answer of `POST /v1/motors/{id}/prognoses`.
@@ -265,6 +254,7 @@ pub struct JobCreated {
     /// The job.
     pub job_id: i64,
     /// `queued`.
+    #[schema(example = "queued")]
     pub status: &'static str,
 }
 
@@ -275,17 +265,16 @@ pub struct JobView {
     pub job_id: i64,
     /// Motor.
     pub motor_id: i64,
-    /// `queued`, `running`, `succeeded`, `failed`, `cancelled`.
+    /// `queued`, `running`, `succeeded`, `failed` or `cancelled`.
     pub status: &'static str,
     /// 0..1.
     pub progress: f64,
     /// Options with the seed fixed.
-    #[schema(value_type = Object)]
-    pub params: Value,
+    pub params: PrognosisParams,
     /// The CLI's prognosis document (succeeded jobs).
     #[serde(skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
-    pub result: Option<Value>,
+    pub result: Option<Arc<PrognosisReport>>,
     /// Why it failed.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
@@ -293,11 +282,11 @@ pub struct JobView {
     pub attempts: i64,
     /// Cancellation requested.
     pub cancel_requested: bool,
-    /// Creation time.
+    /// Creation time (RFC 3339).
     pub created_at: String,
-    /// Last start.
+    /// Last start (RFC 3339).
     pub started_at: Option<String>,
-    /// Finish time.
+    /// Finish time (RFC 3339).
     pub finished_at: Option<String>,
 }
 
@@ -327,69 +316,33 @@ pub struct JobList {
     pub items: Vec<JobView>,
 }
 
-/// A motor's latest prognosis.
+/// `GET /v1/rul?view=full` answer: the latest prognosis documents, most urgent first.
 #[derive(Debug, Serialize, ToSchema)]
-#[allow(dead_code)]
-pub struct RulDoc {
-    /// Motor.
-    pub motor_id: i64,
-    /// Name.
-    pub name: String,
-    /// Fleet.
-    pub fleet: Option<String>,
-    /// `job` or `live`.
-    pub source: String,
-    /// Job that computed it.
-    pub job_id: Option<i64>,
-    /// Cycle it was computed at.
-    pub computed_at_cycle: u32,
-    /// Last uploaded cycle.
-    pub last_cycle: Option<u32>,
-    /// Cycles since.
-    pub age_cycles: u32,
-    /// System RUL {median, lower, upper}.
-    #[schema(value_type = Object)]
-    pub system_rul: Value,
-    /// System EOL {median, lower, upper}.
-    #[schema(value_type = Object)]
-    pub system_eol: Value,
-    /// When it was written.
-    pub updated_at: String,
-    /// The full prognosis document.
-    #[schema(value_type = Object)]
-    pub result: Value,
+pub struct RulFullList {
+    /// `full`.
+    #[schema(example = "full")]
+    pub view: &'static str,
+    /// Ordered by the lower bound of the system RUL (beyond the horizon last).
+    pub items: Vec<RulView>,
 }
 
-/// A RUL list, most urgent first.
+/// The JSON body of `POST /v1/motors/{id}/cycles`: one cycle, or a batch as an array.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(untagged)]
+pub enum CycleUpload {
+    /// One cycle (answered with [`SingleUpload`]).
+    One(CycleBody),
+    /// A batch, stored in one transaction (answered with [`BatchUpload`]).
+    Batch(Vec<CycleBody>),
+}
+
+/// The answer of `POST /v1/motors/{id}/cycles`: [`SingleUpload`] for one JSON cycle,
+/// [`BatchUpload`] for a JSON array or a CSV.
 #[derive(Debug, Serialize, ToSchema)]
-#[allow(dead_code)]
-pub struct RulList {
-    /// Ordered by the lower bound of the system RUL.
-    pub items: Vec<RulDoc>,
-}
-
-/// `POST /v1/motors/{id}/what-if` body.
-#[derive(Debug, Deserialize, ToSchema)]
-#[allow(dead_code)]
-pub struct WhatIfBody {
-    /// Health parameters whose components are replaced.
-    pub replace: Vec<String>,
-    /// `frozen` (default) or `restart`.
-    pub mode: Option<String>,
-    /// Replacement cycle (default: the fit's current cycle).
-    pub at_cycle: Option<u32>,
-}
-
-/// `POST /v1/fleets/{id}/maintenance-plan` body.
-#[derive(Debug, Deserialize, ToSchema)]
-#[allow(dead_code)]
-pub struct PlanBody {
-    /// Horizon (cycles).
-    pub horizon: u32,
-    /// Window length (cycles; default horizon/4).
-    pub window: Option<u32>,
-    /// Replacements per window.
-    pub capacity: u32,
-    /// Max probability of failure before service, in (0, 1).
-    pub risk_tolerance: f64,
+#[serde(untagged)]
+pub enum UploadAnswer {
+    /// One JSON cycle.
+    Single(SingleUpload),
+    /// A JSON array or a CSV.
+    Batch(BatchUpload),
 }

@@ -29,6 +29,16 @@ pub fn motor_doc(extra: Value) -> Value {
     doc
 }
 
+/// A MOTOR.json document as the typed gRPC message.
+pub fn spec_pb(doc: &str) -> pb::MotorSpec {
+    motor_phm::grpc::convert::spec_pb(&motor_phm::core::spec::MotorSpec::from_json(doc).unwrap())
+}
+
+/// The case-3 motor as the typed gRPC message.
+pub fn case3_spec_pb() -> pb::MotorSpec {
+    spec_pb(MOTOR_JSON)
+}
+
 /// Cycles 0..n of the paper's case 3 (seed 1).
 pub fn case3_cycles(n: u32) -> Vec<(u32, CycleData)> {
     simulate_cycles(

@@ -1,0 +1,145 @@
+//! The one place where the store's documents become typed domain values, and back.
+//!
+//! The store keeps JSON documents in its columns (the motor spec, live-RUL options, per-cycle
+//! estimates, job parameters, prognosis reports and posteriors) and hands them over as
+//! [`serde_json::Value`]. Every use case works on the typed values instead: this module is
+//! the only code in `app` that sees a `Value`, so no use-case signature carries one. A stored
+//! document that does not decode is a corrupt row ([`AppError::Internal`]), never bad input.
+
+use super::error::AppError;
+use super::jobs::Job;
+use super::numerics::PrognosisParams;
+use super::rul::{RulSource, RulView};
+use super::{AutoPrognosis, MotorEntry};
+use crate::core::degradation::HealthPosterior;
+use crate::core::estimate::CycleEstimate;
+use crate::core::prognosis::PrognosisReport;
+use crate::core::spec::MotorSpec;
+use crate::store::{Motor, RulRecord};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use serde_json::Value;
+use std::sync::Arc;
+
+fn decode<T: DeserializeOwned>(what: &str, v: Value) -> Result<T, AppError> {
+    serde_json::from_value(v).map_err(|e| AppError::internal(format!("stored {what}: {e}")))
+}
+
+/// A typed value as the document the store keeps.
+pub(crate) fn encode<T: Serialize>(v: &T) -> Result<Value, AppError> {
+    serde_json::to_value(v).map_err(AppError::internal)
+}
+
+/// A stored motor row with its spec and live-RUL options decoded.
+pub(crate) fn motor_entry(row: Motor) -> Result<MotorEntry, AppError> {
+    // Stored specs were validated at creation; a failure here is a corrupt row, not bad input.
+    let spec = MotorSpec::from_value(row.spec.clone())
+        .map_err(|e| AppError::internal(format!("stored spec of motor {}: {e}", row.motor_id)))?;
+    let auto_prognosis: Option<AutoPrognosis> = row
+        .auto_prognosis
+        .clone()
+        .map(|v| decode(&format!("auto_prognosis of motor {}", row.motor_id), v))
+        .transpose()?;
+    Ok(MotorEntry {
+        motor_id: row.motor_id,
+        tenant: row.tenant,
+        fleet: row.fleet_id,
+        name: row.name,
+        labels: row.labels,
+        created_at: row.created_at,
+        retired_at: row.retired_at,
+        spec,
+        auto_prognosis,
+    })
+}
+
+/// Reads a stored estimate document. A row that does not parse or holds a non-finite value
+/// (an older version stored NaN as `null`; a damaged file) is `None` and logged: one bad row
+/// must never fail a page, a prognosis or a re-upload.
+pub(crate) fn estimate(motor_id: i64, cycle: u32, v: Value) -> Option<CycleEstimate> {
+    let problem = match serde_json::from_value::<CycleEstimate>(v) {
+        Ok(e) => match e.non_finite() {
+            None => return Some(e),
+            Some(what) => what,
+        },
+        Err(e) => e.to_string(),
+    };
+    tracing::warn!(
+        motor_id,
+        cycle,
+        problem = %problem,
+        "skipping an unreadable stored estimate"
+    );
+    None
+}
+
+/// The parameters stored with a job.
+pub(crate) fn params(job_id: i64, v: Value) -> Result<PrognosisParams, AppError> {
+    decode(&format!("params of job {job_id}"), v)
+}
+
+/// A stored prognosis report.
+pub(crate) fn report(what: &str, v: Value) -> Result<PrognosisReport, AppError> {
+    decode(what, v)
+}
+
+/// A job's stored posterior.
+pub(crate) fn posterior(job_id: i64, v: Value) -> Result<HealthPosterior, AppError> {
+    decode(&format!("posterior of job {job_id}"), v)
+}
+
+/// A stored job with its parameters and result decoded.
+pub(crate) fn job(j: crate::store::Job) -> Result<Job, AppError> {
+    let params = params(j.job_id, j.params)?;
+    let result = j
+        .result
+        .map(|v| report(&format!("result of job {}", j.job_id), v).map(Arc::new))
+        .transpose()?;
+    Ok(Job {
+        job_id: j.job_id,
+        motor_id: j.motor_id,
+        status: j.status,
+        progress: j.progress,
+        params,
+        result,
+        error: j.error,
+        attempts: j.attempts,
+        cancel_requested: j.cancel_requested,
+        created_at: j.created_at,
+        started_at: j.started_at,
+        finished_at: j.finished_at,
+    })
+}
+
+/// A motor's latest prognosis row, typed.
+pub(crate) fn rul_view(r: RulRecord) -> Result<RulView, AppError> {
+    let source = RulSource::parse(&r.source).ok_or_else(|| {
+        AppError::internal(format!(
+            "stored RUL source {:?} of motor {}",
+            r.source, r.motor_id
+        ))
+    })?;
+    let report = report(&format!("prognosis of motor {}", r.motor_id), r.result)?;
+    Ok(RulView {
+        motor_id: r.motor_id,
+        name: r.name,
+        fleet: r.fleet_id,
+        source,
+        job_id: r.job_id,
+        computed_at_cycle: r.current_cycle,
+        last_cycle: r.last_cycle,
+        age_cycles: r
+            .last_cycle
+            .map_or(0, |l| l.saturating_sub(r.current_cycle)),
+        system_rul: report.system.rul,
+        system_eol: report.system.eol,
+        updated_at: r.updated_at,
+        result: Arc::new(report),
+    })
+}
+
+/// The system RUL lower bound as the store's ranking column (beyond the horizon = +∞, so such
+/// motors sort last; the column is never served).
+pub(crate) fn rul_lower_key(report: &PrognosisReport) -> f64 {
+    report.system.rul.lower.map_or(f64::INFINITY, f64::from)
+}
