@@ -28,7 +28,6 @@ use tokio_util::sync::CancellationToken;
 #[schema(example = json!({"method": "pf", "samples": 2000, "seed": 7, "interval": 0.95}))]
 pub struct PrognosisRequest {
     /// The fitter: `mcmc` (default), `pf`, `rpf` or `skpf`.
-    #[schema(value_type = Option<String>)]
     pub method: Option<Method>,
     /// Posterior samples or particles (default 10000, 100..=100000).
     #[schema(minimum = 100, maximum = 100000)]

@@ -75,7 +75,7 @@ impl Default for AppConfig {
 pub struct AutoPrognosis {
     /// Particle-filter variant: `pf`, `rpf` or `skpf` (`mcmc` is not incremental and is
     /// refused).
-    #[schema(value_type = String, example = "rpf")]
+    #[schema(example = "rpf")]
     pub method: Method,
     /// Particles (default 2000, 100..=100000).
     #[serde(default = "default_particles")]

@@ -73,7 +73,6 @@ pub fn parse_cycles_csv(text: &str) -> Result<Vec<(u32, CycleData)>, AppError> {
 #[serde(deny_unknown_fields)]
 pub struct PrognosisParams {
     /// The fitter: `mcmc`, `pf`, `rpf` or `skpf`.
-    #[schema(value_type = String)]
     pub method: Method,
     /// Posterior samples / particles.
     pub samples: u32,

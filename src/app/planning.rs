@@ -109,7 +109,6 @@ pub struct PlannedService {
     /// Motor name.
     pub name: String,
     /// Components (health parameters) to replace.
-    #[schema(value_type = Vec<String>)]
     pub replace: Vec<HealthParameter>,
     /// Window index (0 = the next `window` cycles).
     pub window: u32,
@@ -617,31 +616,19 @@ mod tests {
             capacity: 1,
             risk_tolerance: 0.1,
         };
-        assert_eq!(
-            bad(PlanRequest {
-                horizon: 0,
-                ..ok.clone()
-            }),
-            "horizon"
-        );
-        assert_eq!(
-            bad(PlanRequest {
-                capacity: 0,
-                ..ok.clone()
-            }),
-            "capacity"
-        );
+        assert_eq!(bad(PlanRequest { horizon: 0, ..ok }), "horizon");
+        assert_eq!(bad(PlanRequest { capacity: 0, ..ok }), "capacity");
         assert_eq!(
             bad(PlanRequest {
                 risk_tolerance: 1.0,
-                ..ok.clone()
+                ..ok
             }),
             "risk_tolerance"
         );
         assert_eq!(
             bad(PlanRequest {
                 window: Some(101),
-                ..ok.clone()
+                ..ok
             }),
             "window"
         );

@@ -56,15 +56,13 @@ pub struct RulView {
     pub age_cycles: u32,
     /// System RUL (cycles from `computed_at_cycle`; a `null` bound is beyond the search
     /// horizon), as in the prognosis document.
-    #[schema(value_type = Object)]
     pub system_rul: CycleInterval,
     /// System EOL (cycle; `null` = beyond the horizon), as in the prognosis document.
-    #[schema(value_type = Object)]
     pub system_eol: CycleInterval,
     /// When it was written (RFC 3339).
     pub updated_at: String,
     /// The full prognosis document (the CLI's `prognose` output).
-    #[schema(value_type = Object)]
+    #[schema(value_type = PrognosisReport)]
     pub result: Arc<PrognosisReport>,
 }
 
@@ -74,10 +72,8 @@ pub struct LiveRul {
     /// Cycle the prognosis was computed at.
     pub computed_at_cycle: u32,
     /// System RUL (cycles from `computed_at_cycle`; `null` bound = beyond the horizon).
-    #[schema(value_type = Object)]
     pub system_rul: CycleInterval,
     /// System EOL (cycle; `null` bound = beyond the horizon).
-    #[schema(value_type = Object)]
     pub system_eol: CycleInterval,
 }
 
@@ -103,7 +99,6 @@ pub struct WhatIfRequest {
     /// `frozen` (default: the replaced parameter stays nominal) or `restart` (it degrades
     /// again from the replacement cycle).
     #[serde(default)]
-    #[schema(value_type = Option<String>)]
     pub mode: Option<ReplacementMode>,
     /// Replacement cycle (default: the fit's current cycle; not earlier).
     #[serde(default)]

@@ -32,7 +32,7 @@ impl SpecError {
 }
 
 /// Which online estimator runs on each cycle.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum EstimatorKind {
     /// Extended Kalman filter on the augmented state (eqs 12-13) with fixed Q and R.
@@ -44,7 +44,7 @@ pub enum EstimatorKind {
 }
 
 /// Settings of the per-cycle health estimator. Every field is optional.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorSettings {
     /// `ekf` (default) or `adaptive_ekf`.
@@ -90,7 +90,7 @@ impl Default for EstimatorSettings {
 }
 
 /// A motor: the MOTOR.json document.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MotorSpec {
     /// Human-readable name.

@@ -6,7 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 /// A median with a central predictive interval `[lower, upper]` at some level.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Interval {
     /// The median (50 % quantile).
     pub median: f64,

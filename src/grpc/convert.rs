@@ -56,7 +56,7 @@ fn parse_rfc3339(s: &str) -> Option<prost_types::Timestamp> {
     if let Some(frac) = rest.strip_prefix('.') {
         let digits: String = frac.chars().take_while(char::is_ascii_digit).collect();
         rest = &frac[digits.len()..];
-        let mut padded = digits.clone();
+        let mut padded = digits;
         padded.truncate(9);
         while padded.len() < 9 {
             padded.push('0');

@@ -206,7 +206,7 @@ fn batch_response(out: UploadOutcome) -> Response {
 #[utoipa::path(post, path = "/v1/motors/{motor_id}/cycles", tag = "cycles", params(("motor_id" = i64, Path, description = "Motor id")),
     request_body(description = "One cycle (a JSON object), a batch (a JSON array of cycles) or a batch as `text/csv` with the CLI's columns `cycle,time,voltage,current,speed` (s, V, A, rad/s; one row per sample, the rows of a cycle in time order)",
         content(
-        (CycleUpload = "application/json"),
+        (CycleUpload = "application/json", example = json!([{"cycle": 0, "dt": 0.005, "voltage": [10.0, 10.0, 10.0], "current": [0.0, 0.41, 0.79], "speed": [0.0, 0.01, 0.05]}])),
         (String = "text/csv", example = "cycle,time,voltage,current,speed\n0,0,10,0,0\n0,0.005,10,0.41,0.01\n"))),
     responses((status = 201, description = "Stored; the estimate (one JSON cycle: SingleUpload) or the estimates (a JSON array or CSV: BatchUpload)", body = UploadAnswer),
               (status = 200, description = "Identical re-upload: no-op, the stored estimate(s) returned (SingleUpload or BatchUpload as for 201)", body = UploadAnswer),
@@ -489,7 +489,7 @@ async fn rul_list(
     params(("fleet" = Option<String>, Query, description = "Only this fleet"), ("label" = Option<String>, Query, description = "key=value; repeat to AND"),
            ("include_retired" = Option<bool>, Query, description = "Default false"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100"),
            ("view" = Option<String>, Query, description = "summary (default) or full"), ("after" = Option<String>, Query, description = "Cursor (summary view): a row's `cursor`")),
-    responses((status = 200, description = "summary: `{view, items: [RulSummaryRow], next}`; full: `{view, items: [RulDoc]}`", body = Object), (status = 400, description = "Bad parameter", body = super::error::ErrorBody)))]
+    responses((status = 200, description = "`view=summary` (default): `{\"view\": \"summary\", \"items\": [RulSummaryRow], \"next\": link or null}`; `view=full`: RulFullList (`{\"view\": \"full\", \"items\": [RulView]}`)", body = Object), (status = 400, description = "Bad parameter", body = super::error::ErrorBody)))]
 pub async fn list_rul(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,
@@ -503,7 +503,7 @@ pub async fn list_rul(
     params(("fleet_id" = String, Path, description = "Fleet id"), ("label" = Option<String>, Query, description = "key=value; repeat to AND"),
            ("include_retired" = Option<bool>, Query, description = "Default false"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100"),
            ("view" = Option<String>, Query, description = "summary (default) or full"), ("after" = Option<String>, Query, description = "Cursor (summary view)")),
-    responses((status = 200, description = "As GET /v1/rul", body = Object), (status = 404, description = "Unknown fleet", body = super::error::ErrorBody)))]
+    responses((status = 200, description = "As `GET /v1/rul`: `view=summary` (default) `{view, items: [RulSummaryRow], next}`, `view=full` RulFullList", body = Object), (status = 400, description = "Bad parameter", body = super::error::ErrorBody), (status = 404, description = "Unknown fleet", body = super::error::ErrorBody)))]
 pub async fn fleet_rul(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,
@@ -516,7 +516,7 @@ pub async fn fleet_rul(
 /// What-if replacement on the latest fit.
 #[utoipa::path(post, path = "/v1/motors/{motor_id}/what-if", tag = "rul", params(("motor_id" = i64, Path, description = "Motor id")),
     request_body = WhatIfRequest,
-    responses((status = 200, description = "New system EOL/RUL distribution", body = Object),
+    responses((status = 200, description = "New system EOL/RUL distribution", body = WhatIfResult),
               (status = 400, description = "Unknown health parameter or mode", body = super::error::ErrorBody),
               (status = 404, description = "Unknown motor", body = super::error::ErrorBody),
               (status = 422, description = "No finished prognosis", body = super::error::ErrorBody)))]

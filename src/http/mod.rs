@@ -39,7 +39,7 @@ use utoipa_swagger_ui::SwaggerUi;
         handlers::get_rul, handlers::list_rul, handlers::what_if,
         dashboard::motor_plot, dashboard::rul_history, stream::job_events,
     ),
-    components(schemas(error::ErrorBody, error::ErrorDetail)),
+    components(schemas(error::ErrorBody, error::ErrorDetail, views::RulFullList, crate::app::rul::RulView, dashboard::RulSummaryRow)),
     tags((name = "motors"), (name = "fleets"), (name = "cycles"), (name = "prognosis"), (name = "rul"), (name = "health"))
 )]
 pub struct ApiDoc;

@@ -85,7 +85,6 @@ pub struct MotorView {
     /// Retirement time, if retired.
     pub retired_at: Option<String>,
     /// The MOTOR.json document, with its defaults filled in.
-    #[schema(value_type = Object)]
     pub spec: MotorSpec,
 }
 
@@ -273,7 +272,7 @@ pub struct JobView {
     pub params: PrognosisParams,
     /// The CLI's prognosis document (succeeded jobs).
     #[serde(skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<Object>)]
+    #[schema(value_type = Option<PrognosisReport>)]
     pub result: Option<Arc<PrognosisReport>>,
     /// Why it failed.
     #[serde(skip_serializing_if = "Option::is_none")]

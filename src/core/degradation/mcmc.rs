@@ -61,7 +61,7 @@ impl Default for McmcOptions {
 }
 
 /// Convergence diagnostics of a fit.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct McmcDiagnostics {
     /// Number of chains.
     pub chains: usize,

@@ -304,7 +304,7 @@ impl DegradationModel for DoubleExponential {
 
 /// The built-in degradation models, by name (serde `linear`, `exponential`,
 /// `double_exponential`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ModelKind {
     /// [`Linear`], eq 7.

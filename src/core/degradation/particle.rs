@@ -145,7 +145,7 @@ impl ComponentPrior {
 }
 
 /// One value of the decision function.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct DecisionPoint {
     /// Cycle.
     pub cycle: u32,

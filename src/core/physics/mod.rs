@@ -35,7 +35,19 @@ use serde::{Deserialize, Serialize};
 pub use zoh::{Dual, Real, ZohMaps, zoh_discretization, zoh_maps};
 
 /// A health parameter: a motor parameter that degrades with a component.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    utoipa::ToSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum HealthParameter {
     /// k_T, the electromechanical coupling (magnet flux). Degrades by decreasing.
@@ -90,7 +102,7 @@ impl std::fmt::Display for HealthParameter {
 pub type HealthVector = [f64; 3];
 
 /// Parameters of the DC motor model (eqs 5-6), SI units.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MotorParams {
     /// Armature resistance R (Ω).
@@ -223,7 +235,9 @@ impl MotorParams {
 }
 
 /// How the continuous model is turned into a sampled one.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Integrator {
     /// Forward Euler at the sample period: `x_{k+1} = (I + A dt) x_k + c_k dt` (eq 12, fixed).
@@ -246,7 +260,7 @@ impl Integrator {
 }
 
 /// The input voltage over one cycle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum VoltageProfile {
     /// `level` volts while `t < on_until` seconds, then 0 (the paper's Sect. 3 cycle:
@@ -371,7 +385,7 @@ impl VoltageSampler<'_> {
 }
 
 /// One operating cycle: sample period, length and voltage.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CycleConfig {
     /// Sample period (s).

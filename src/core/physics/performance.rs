@@ -10,7 +10,7 @@ use super::{
 use serde::{Deserialize, Serialize};
 
 /// Where the maximum of the output torque is taken.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum PeakMode {
     /// The largest sampled value (default; what a controller logging at dt sees).
@@ -22,7 +22,7 @@ pub enum PeakMode {
 }
 
 /// The scalar system performance S of one cycle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum PerformanceModel {
     /// Max output torque max(k_T i − T_L) over the cycle (eq 9), N·m.
@@ -87,7 +87,7 @@ impl PerformanceModel {
 }
 
 /// When the system has failed.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum FailureCriterion {
     /// S below this fraction of the initial (healthy) S; the paper's Sect. 3 uses 0.7.

@@ -100,7 +100,7 @@ impl DegradationScenario {
 }
 
 /// Standard deviations of the measurement noise.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NoiseStd {
     /// Speed noise σ_ω (rad/s).

@@ -33,7 +33,7 @@ use serde::{Deserialize, Serialize};
 pub const MISFIT_Z: f64 = 5.0;
 
 /// The result of the residual check of one fit.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ResidualCheck {
     /// The component with the largest |z|.
     pub parameter: HealthParameter,
@@ -47,7 +47,7 @@ pub struct ResidualCheck {
 }
 
 /// What the trend-change check did (the report's `fit.trend_change`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct TrendChange {
     /// The residual check of the fit on the whole history.
     pub initial_check: ResidualCheck,

@@ -44,7 +44,9 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// The degradation fitter.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Method {
     /// Joint MCMC (default; Sect. 3.3).
@@ -92,7 +94,9 @@ pub enum FirstPredictionTime {
 }
 
 /// Replacement mode of a what-if scenario.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, utoipa::ToSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum ReplacementMode {
     /// The replaced parameter returns to its initial value and stays there.
@@ -184,7 +188,7 @@ impl Default for PrognosisOptions {
 }
 
 /// Median and central interval of a cycle count. `None` means beyond the search horizon.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CycleInterval {
     /// Median.
     pub median: Option<u32>,
@@ -233,7 +237,7 @@ impl CycleInterval {
 }
 
 /// P(no failure in the next `cycles` cycles).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Survival {
     /// N.
     pub cycles: u32,
@@ -242,7 +246,7 @@ pub struct Survival {
 }
 
 /// The system part of a report.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SystemPrognosis {
     /// S of the healthy (nominal) motor.
     pub initial: f64,
@@ -261,7 +265,7 @@ pub struct SystemPrognosis {
 }
 
 /// One component of a report.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ComponentPrognosis {
     /// The health parameter.
     pub parameter: HealthParameter,
@@ -282,7 +286,7 @@ pub struct ComponentPrognosis {
 }
 
 /// One what-if replacement scenario.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct WhatIfResult {
     /// Replaced components.
     pub replace: Vec<HealthParameter>,
@@ -302,7 +306,7 @@ pub struct WhatIfResult {
 }
 
 /// Single-component replacements ranked by the median life they add.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ReplacementRanking {
     /// Mode.
     pub mode: ReplacementMode,
@@ -313,7 +317,7 @@ pub struct ReplacementRanking {
 }
 
 /// S quantiles at one future cycle.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct BandPoint {
     /// Cycle.
     pub cycle: u32,
@@ -326,7 +330,7 @@ pub struct BandPoint {
 }
 
 /// The S band for plotting.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct PerformanceBand {
     /// Samples used (evenly spaced through the posterior).
     pub samples: usize,
@@ -337,7 +341,7 @@ pub struct PerformanceBand {
 }
 
 /// What the fitter did.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct FitSummary {
     /// The fitter.
     pub method: Method,
@@ -436,7 +440,7 @@ impl FitSummary {
 }
 
 /// The prognosis document (the CLI's JSON output).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct PrognosisReport {
     /// The cycle the prognosis is made at.
     pub current_cycle: u32,
