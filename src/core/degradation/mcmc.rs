@@ -11,9 +11,12 @@
 //! nearly uncorrelated there), then ln L_jj, then the strictly-lower entries of L. Priors are
 //! flat in these coordinates (so Jeffreys-like on the noise scales).
 //!
-//! Sampler: `chains` chains run in lockstep. Burn-in: random-walk Metropolis started from a
-//! Gauss-Newton/Laplace approximation, adapting its scale (Robbins-Monro to acceptance 0.234)
-//! and covariance (pooled over chains, Haario et al. 2001). Kept draws: a fixed mixture kernel,
+//! Sampler: `chains` chains, each on its own ChaCha8 stream of the seed (stream c + 1 for chain
+//! c; stream 0 draws the starting points), run on the rayon pool. Burn-in: random-walk
+//! Metropolis started from a Gauss-Newton/Laplace approximation, adapting its scale
+//! (Robbins-Monro to acceptance 0.234) and covariance (pooled over chains, Haario et al. 2001)
+//! at fixed sync points every 50 iterations, from the pooled draws in a fixed order; so a seed
+//! gives bit-identical draws whatever the number of threads. Kept draws: a fixed mixture kernel,
 //! half random-walk, half independence Metropolis-Hastings from a multivariate t₅ fitted to the
 //! burn-in; both leave the posterior invariant, and the independence move gives nearly
 //! independent draws when the posterior is close to Gaussian (linear and exponential models).
@@ -30,7 +33,9 @@ use nalgebra::{DMatrix, DVector};
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{ChiSquared, Distribution, StandardNormal};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::ops::Range;
 
 /// MCMC settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -305,6 +310,8 @@ pub fn fit_mcmc(
     }
     let proposal_cov = laplace_covariance(&target, &x0, &l);
 
+    // Random streams: stream 0 of the seed draws the starting points; chain c then runs on its
+    // own stream c + 1, so the chains can run on any number of threads with the same draws.
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let chains = opts.chains;
     let per_chain = opts.samples.div_ceil(chains);
@@ -312,9 +319,8 @@ pub fn fit_mcmc(
 
     // Overdispersed starts: Laplace draws at twice the scale.
     let chol0 = robust_cholesky(&proposal_cov);
-    let mut state: Vec<Vec<f64>> = Vec::with_capacity(chains);
-    let mut logp: Vec<f64> = Vec::with_capacity(chains);
-    for _ in 0..chains {
+    let mut chain_states: Vec<Chain> = Vec::with_capacity(chains);
+    for c in 0..chains {
         let mut best = (x0.clone(), lp0);
         for _ in 0..20 {
             let z = std_normal_vec(&mut rng, d);
@@ -327,25 +333,41 @@ pub fn fit_mcmc(
                 break;
             }
         }
-        state.push(best.0);
-        logp.push(best.1);
+        let mut chain_rng = ChaCha8Rng::seed_from_u64(opts.seed);
+        chain_rng.set_stream(c as u64 + 1);
+        chain_states.push(Chain {
+            x: best.0,
+            lp: best.1,
+            rng: chain_rng,
+            z: vec![0.0; d],
+            y: vec![0.0; d],
+            block: Vec::new(),
+            window_accepts: 0,
+            kept: Vec::with_capacity(per_chain),
+            accepts: 0,
+            proposals: 0,
+        });
     }
 
-    let mut scale = 2.38 / (d as f64).sqrt();
-    let mut chol = chol0;
+    let mut kernel = Kernel {
+        scale: 2.38 / (d as f64).sqrt(),
+        chol: chol0,
+        indep: None,
+    };
     let mut history: Vec<Vec<f64>> = Vec::new();
-    let mut window_accepts = 0usize;
-    let mut window_total = 0usize;
-    let mut kept: Vec<Vec<Vec<f64>>> = vec![Vec::with_capacity(per_chain); chains];
-    let mut accepts = 0usize;
-    let mut proposals = 0usize;
-    let mut indep: Option<(Vec<f64>, DMatrix<f64>, f64)> = None; // (mean, chol, log det)
-    let nu = 5.0;
-    let chi = ChiSquared::new(nu).expect("ν > 0");
 
-    for iter in 0..total_iter {
-        if iter % 256 == 0 && !progress(iter as f64 / total_iter as f64) {
-            return Err(McmcError::Cancelled);
+    // Burn-in in windows of ADAPT_WINDOW iterations: the chains run a window in parallel with
+    // a fixed kernel, then the pooled window adapts it (a sync point at a fixed iteration, so
+    // the adaptation sees the same draws whatever the thread count). The kept phase runs in
+    // blocks only so that `progress` is called from this thread between them.
+    let mut iter = 0;
+    let mut next_report = 0;
+    while iter < total_iter {
+        if iter >= next_report {
+            if !progress(iter as f64 / total_iter as f64) {
+                return Err(McmcError::Cancelled);
+            }
+            next_report = (iter / 256 + 1) * 256;
         }
         let burning = iter < opts.burn_in;
         if iter == opts.burn_in {
@@ -354,67 +376,67 @@ pub fn fit_mcmc(
             if tail.len() > 2 * d {
                 let (mean, c) = mean_cov(tail);
                 let c_chol = robust_cholesky(&c);
-                chol = c_chol.clone();
+                kernel.chol = c_chol.clone();
                 let big = &c_chol * 1.2;
-                let log_det = (0..d).map(|i| big[(i, i)].ln()).sum::<f64>();
-                indep = Some((mean, big, log_det));
+                kernel.indep = Some(Independence { mean, chol: big });
             }
-            scale = scale.clamp(0.3 / (d as f64).sqrt(), 3.0);
+            kernel.scale = kernel.scale.clamp(0.3 / (d as f64).sqrt(), 3.0);
         }
-        for c in 0..chains {
-            let use_indep = !burning && indep.is_some() && rng.random::<bool>();
-            let (y, log_q_ratio) = if use_indep {
-                let (mean, big, _) = indep.as_ref().expect("checked");
-                let z = std_normal_vec(&mut rng, d);
-                let w: f64 = chi.sample(&mut rng);
-                let f = (nu / w).sqrt();
-                let y: Vec<f64> = (0..d)
-                    .map(|i| mean[i] + f * (0..=i).map(|j| big[(i, j)] * z[j]).sum::<f64>())
-                    .collect();
-                let lq = |x: &[f64]| t_log_density(x, mean, big, nu);
-                (y.clone(), lq(&state[c]) - lq(&y))
-            } else {
-                let z = std_normal_vec(&mut rng, d);
-                let y: Vec<f64> = (0..d)
-                    .map(|i| {
-                        state[c][i] + scale * (0..=i).map(|j| chol[(i, j)] * z[j]).sum::<f64>()
-                    })
-                    .collect();
-                (y, 0.0)
-            };
-            let lp = target.log_density(&y);
-            let accept = lp.is_finite() && (lp - logp[c] + log_q_ratio) >= rng.random::<f64>().ln();
-            if accept {
-                state[c] = y;
-                logp[c] = lp;
+        let end = if burning {
+            (iter + ADAPT_WINDOW).min(opts.burn_in)
+        } else {
+            (iter + 256).min(total_iter)
+        };
+        let phase = if burning {
+            Phase::BurnIn
+        } else {
+            Phase::Kept {
+                burn_in: opts.burn_in,
+                thin: opts.thin,
+                per_chain,
             }
-            if burning {
-                window_total += 1;
-                window_accepts += usize::from(accept);
-                history.push(state[c].clone());
-            } else {
-                proposals += 1;
-                accepts += usize::from(accept);
-                if (iter - opts.burn_in).is_multiple_of(opts.thin) && kept[c].len() < per_chain {
-                    kept[c].push(state[c].clone());
+        };
+        let (target, kernel_ref) = (&target, &kernel);
+        chain_states
+            .par_iter_mut()
+            .for_each(|ch| ch.run(target, kernel_ref, iter..end, phase));
+        if burning {
+            // Pooled history in iteration-major order (the order is fixed, so are the sums).
+            let mut blocks: Vec<std::vec::IntoIter<Vec<f64>>> = chain_states
+                .iter_mut()
+                .map(|ch| std::mem::take(&mut ch.block).into_iter())
+                .collect();
+            for _ in iter..end {
+                for b in &mut blocks {
+                    history.push(b.next().expect("one state per iteration"));
+                }
+            }
+            let last = end - 1;
+            if end - iter == ADAPT_WINDOW {
+                // Robbins-Monro on log scale toward acceptance 0.234.
+                let accepted: usize = chain_states
+                    .iter_mut()
+                    .map(|ch| std::mem::take(&mut ch.window_accepts))
+                    .sum();
+                let rate = accepted as f64 / (ADAPT_WINDOW * chains) as f64;
+                let gain = 1.0 / ((last / ADAPT_WINDOW + 1) as f64).sqrt();
+                kernel.scale *= ((rate - 0.234) * 2.0 * gain).exp();
+                // Covariance adaptation from the pooled history once it is informative.
+                if history.len() > 20 * d * chains && last % 200 < ADAPT_WINDOW {
+                    let tail = &history[history.len() / 2..];
+                    let (_, c) = mean_cov(tail);
+                    kernel.chol = robust_cholesky(&c);
                 }
             }
         }
-        if burning && window_total >= 50 * chains {
-            // Robbins-Monro on log scale toward acceptance 0.234.
-            let rate = window_accepts as f64 / window_total as f64;
-            let gain = 1.0 / ((iter / 50 + 1) as f64).sqrt();
-            scale *= ((rate - 0.234) * 2.0 * gain).exp();
-            window_accepts = 0;
-            window_total = 0;
-            // Covariance adaptation from the pooled history once it is informative.
-            if history.len() > 20 * d * chains && iter % 200 < 50 {
-                let tail = &history[history.len() / 2..];
-                let (_, c) = mean_cov(tail);
-                chol = robust_cholesky(&c);
-            }
-        }
+        iter = end;
     }
+    let kept: Vec<Vec<Vec<f64>>> = chain_states
+        .iter_mut()
+        .map(|ch| std::mem::take(&mut ch.kept))
+        .collect();
+    let accepts: usize = chain_states.iter().map(|ch| ch.accepts).sum();
+    let proposals: usize = chain_states.iter().map(|ch| ch.proposals).sum();
     if !progress(1.0) {
         return Err(McmcError::Cancelled);
     }
@@ -503,6 +525,109 @@ pub fn fit_mcmc(
             .collect(),
         diagnostics,
     })
+}
+
+/// Burn-in iterations between two adaptations of the proposal (the sync points of the chains).
+const ADAPT_WINDOW: usize = 50;
+
+/// Degrees of freedom of the independence proposal.
+const NU: f64 = 5.0;
+
+/// The independence proposal: a multivariate t_ν with location `mean` and scale L Lᵀ.
+struct Independence {
+    mean: Vec<f64>,
+    chol: DMatrix<f64>,
+}
+
+/// The proposal all chains share during a block.
+struct Kernel {
+    scale: f64,
+    chol: DMatrix<f64>,
+    indep: Option<Independence>,
+}
+
+#[derive(Clone, Copy)]
+enum Phase {
+    BurnIn,
+    Kept {
+        burn_in: usize,
+        thin: usize,
+        per_chain: usize,
+    },
+}
+
+/// One chain: its state, its own random stream and what it records.
+struct Chain {
+    x: Vec<f64>,
+    lp: f64,
+    rng: ChaCha8Rng,
+    /// Scratch: normal draws and the proposal.
+    z: Vec<f64>,
+    y: Vec<f64>,
+    /// States of the current burn-in block, one per iteration.
+    block: Vec<Vec<f64>>,
+    /// Accepted proposals of the current burn-in window.
+    window_accepts: usize,
+    kept: Vec<Vec<f64>>,
+    accepts: usize,
+    proposals: usize,
+}
+
+impl Chain {
+    /// Runs iterations `iters` with a fixed kernel.
+    fn run(&mut self, target: &Target<'_>, kernel: &Kernel, iters: Range<usize>, phase: Phase) {
+        let d = self.x.len();
+        let chi = ChiSquared::new(NU).expect("ν > 0");
+        for iter in iters {
+            let indep = match phase {
+                Phase::Kept { .. } => kernel.indep.as_ref().filter(|_| self.rng.random::<bool>()),
+                Phase::BurnIn => None,
+            };
+            for zi in &mut self.z {
+                *zi = StandardNormal.sample(&mut self.rng);
+            }
+            let log_q_ratio = if let Some(ind) = indep {
+                let w: f64 = chi.sample(&mut self.rng);
+                let f = (NU / w).sqrt();
+                for i in 0..d {
+                    let dz: f64 = (0..=i).map(|j| ind.chol[(i, j)] * self.z[j]).sum();
+                    self.y[i] = ind.mean[i] + f * dz;
+                }
+                let lq = |x: &[f64]| t_log_density(x, &ind.mean, &ind.chol, NU);
+                lq(&self.x) - lq(&self.y)
+            } else {
+                for i in 0..d {
+                    let dz: f64 = (0..=i).map(|j| kernel.chol[(i, j)] * self.z[j]).sum();
+                    self.y[i] = self.x[i] + kernel.scale * dz;
+                }
+                0.0
+            };
+            let lp = target.log_density(&self.y);
+            let accept =
+                lp.is_finite() && (lp - self.lp + log_q_ratio) >= self.rng.random::<f64>().ln();
+            if accept {
+                std::mem::swap(&mut self.x, &mut self.y);
+                self.lp = lp;
+            }
+            match phase {
+                Phase::BurnIn => {
+                    self.window_accepts += usize::from(accept);
+                    self.block.push(self.x.clone());
+                }
+                Phase::Kept {
+                    burn_in,
+                    thin,
+                    per_chain,
+                } => {
+                    self.proposals += 1;
+                    self.accepts += usize::from(accept);
+                    if (iter - burn_in).is_multiple_of(thin) && self.kept.len() < per_chain {
+                        self.kept.push(self.x.clone());
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// Gauss-Newton covariance of the model block (with the residual covariance as the noise),
@@ -732,6 +857,45 @@ mod tests {
             "ρ {}",
             fit.noise_correlation[0][1]
         );
+    }
+
+    #[test]
+    fn seeded_fit_is_bit_identical_with_one_two_and_three_threads() {
+        // The chains run on the rayon pool with their own streams and sync at fixed iterations:
+        // the draws, diagnostics and noise summaries must not depend on the thread count.
+        let data = synthetic(7, 0.5);
+        let opts = McmcOptions {
+            samples: 2000,
+            burn_in: 600,
+            ..Default::default()
+        };
+        let run_with = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| fit_mcmc(&case3_components(), &data, &opts, &|_| true).unwrap())
+        };
+        let one = run_with(1);
+        let bits = |f: &McmcFit| -> Vec<u64> {
+            f.posterior
+                .samples
+                .iter()
+                .flatten()
+                .map(|v| v.to_bits())
+                .collect()
+        };
+        for threads in [2, 3] {
+            let other = run_with(threads);
+            assert_eq!(bits(&one), bits(&other), "{threads} threads");
+            assert_eq!(one, other, "{threads} threads");
+        }
+        // Distinct chains: each has its own stream, so no two chains repeat each other's draws.
+        let per = one.diagnostics.draws_per_chain;
+        assert_eq!(one.diagnostics.chains, 4);
+        let chain0: Vec<&Vec<f64>> = one.posterior.samples.iter().step_by(4).take(per).collect();
+        let chain1: Vec<&Vec<f64>> = one.posterior.samples[1..].iter().step_by(4).take(per).collect();
+        assert_ne!(chain0, chain1);
     }
 
     #[test]
