@@ -228,7 +228,6 @@ impl<const N: usize> MotorFilter<N> {
     /// # Errors
     /// [`FilterError`] if S is not positive definite or the state becomes non-finite.
     #[inline(always)]
-    #[allow(clippy::eq_op)] // v − v below is the finiteness test, not a mistake
     pub fn step(
         &self,
         s: &mut FilterState<N>,
@@ -238,8 +237,28 @@ impl<const N: usize> MotorFilter<N> {
         r: &[[f64; 2]; 2],
         step: usize,
     ) -> Result<StepInfo<N>, FilterError> {
-        // Rows 0 and 1 of P⁻; the rows r ≥ 2 stay in s.p, whose columns 0 and 1 are p0[r] and
-        // p1[r] by symmetry (they are rewritten at the end).
+        let mut packed = Packed::from_state(s);
+        let info = self.step_packed(&mut packed, v_prev, z, &pack(q), r, step)?;
+        *s = packed.state();
+        Ok(info)
+    }
+
+    /// [`step`](Self::step) on the packed upper triangle of P (and of Q): the hot loop of
+    /// [`run_cycle`]. Bit-for-bit the same arithmetic as a full-matrix step that computes the
+    /// upper triangle and mirrors it.
+    #[inline(always)]
+    #[allow(clippy::eq_op)] // v − v below is the finiteness test, not a mistake
+    fn step_packed(
+        &self,
+        s: &mut Packed<N>,
+        v_prev: Option<f64>,
+        z: [f64; 2],
+        q: &[f64; PACKED],
+        r: &[[f64; 2]; 2],
+        step: usize,
+    ) -> Result<StepInfo<N>, FilterError> {
+        // Rows 0 and 1 of P⁻; the rows r ≥ 2 (from the diagonal on) stay in s.p, and their
+        // entries in columns 0 and 1 are p0[r] and p1[r] by symmetry.
         let (p0, p1) = if let Some(v) = v_prev {
             let (x, f0, f1) = self.transition_rows(&s.x, v);
             s.x = x;
@@ -248,13 +267,14 @@ impl<const N: usize> MotorFilter<N> {
             let mut m0 = [0.0; N];
             let mut m1 = [0.0; N];
             for c in 0..N {
-                m0[c] = f0[0] * p[0][c];
-                m1[c] = f1[0] * p[0][c];
+                m0[c] = f0[0] * p[up::<N>(0, c)];
+                m1[c] = f1[0] * p[up::<N>(0, c)];
             }
             for j in 1..N {
                 for c in 0..N {
-                    m0[c] += f0[j] * p[j][c];
-                    m1[c] += f1[j] * p[j][c];
+                    let pjc = p[up::<N>(j.min(c), j.max(c))];
+                    m0[c] += f0[j] * pjc;
+                    m1[c] += f1[j] * pjc;
                 }
             }
             // P⁻ = M Fᵀ + Q. By symmetry (F P)[a][r] = (P Fᵀ)[r][a], so for r ≥ 2 the entries
@@ -271,17 +291,19 @@ impl<const N: usize> MotorFilter<N> {
             m1[0] = b01;
             m1[1] = b11;
             for c in 0..N {
-                m0[c] += q[0][c];
-                m1[c] += q[1][c];
+                m0[c] += q[up::<N>(0, c)];
+                m1[c] += q[up::<N>(c.min(1), c.max(1))];
             }
             for row in 2..N {
-                for c in 2..N {
-                    s.p[row][c] += q[row][c];
+                for c in row..N {
+                    s.p[up::<N>(row, c)] += q[up::<N>(row, c)];
                 }
             }
             (m0, m1)
         } else {
-            (s.p[0], s.p[1])
+            let row0: [f64; N] = std::array::from_fn(|c| s.p[up::<N>(0, c)]);
+            let row1: [f64; N] = std::array::from_fn(|c| s.p[up::<N>(c.min(1), c.max(1))]);
+            (row0, row1)
         };
         // S = H P⁻ Hᵀ + R, K = P⁻ Hᵀ S⁻¹; the columns P⁻ Hᵀ are the rows p0, p1.
         let s00 = p0[0] + r[0][0];
@@ -313,35 +335,28 @@ impl<const N: usize> MotorFilter<N> {
             t0[c] = s00 * k0[c] + s01 * k1[c] - p0[c];
             t1[c] = s01 * k0[c] + s11 * k1[c] - p1[c];
         }
-        // The upper triangle (in pairs of columns), in place: row r needs p0, p1 and its own
-        // old row; then the lower triangle is mirrored, so P is exactly symmetric.
+        // The upper triangle only, in place: row r needs p0, p1 and its own old row from the
+        // diagonal on (P is stored once per pair, so it is exactly symmetric).
         for row in 0..N {
-            let prow = match row {
-                0 => p0,
-                1 => p1,
-                _ => s.p[row],
-            };
             let (c0, c1, g0, g1) = (p0[row], p1[row], k0[row], k1[row]);
-            for c in (row & !1)..N {
-                s.p[row][c] = prow[c] - (c0 * k0[c] + c1 * k1[c]) + (g0 * t0[c] + g1 * t1[c]);
+            for c in row..N {
+                let prev = match row {
+                    0 => p0[c],
+                    1 => p1[c],
+                    _ => s.p[up::<N>(row, c)],
+                };
+                s.p[up::<N>(row, c)] = prev - (c0 * k0[c] + c1 * k1[c]) + (g0 * t0[c] + g1 * t1[c]);
             }
         }
-        for row in 1..N {
-            for c in 0..row {
-                s.p[row][c] = s.p[c][row];
-            }
-        }
-        // v − v is 0 for a finite v and NaN otherwise: one comparison per column.
-        let mut acc = [0.0; N];
+        // v − v is 0 for a finite v and NaN otherwise: one comparison for the lot.
+        let mut acc = 0.0;
         for c in 0..N {
-            acc[c] = s.x[c] - s.x[c];
+            acc += s.x[c] - s.x[c];
         }
-        for row in 0..N {
-            for c in 0..N {
-                acc[c] += s.p[row][c] - s.p[row][c];
-            }
+        for e in &s.p[..N * (N + 1) / 2] {
+            acc += e - e;
         }
-        if !acc.iter().fold(true, |ok, a| ok & (*a == 0.0)) {
+        if acc != 0.0 {
             return Err(FilterError::NonFinite { step });
         }
         let mut gain = [[0.0; 2]; N];
@@ -352,6 +367,55 @@ impl<const N: usize> MotorFilter<N> {
             innovation: d,
             gain,
         })
+    }
+}
+
+/// Entries of the packed upper triangle of the largest state (N = 5).
+const PACKED: usize = 15;
+
+/// Index of entry (r, c), r ≤ c, of the row-major packed upper triangle of an N×N matrix.
+#[inline(always)]
+const fn up<const N: usize>(r: usize, c: usize) -> usize {
+    r * (2 * N + 1 - r) / 2 + c - r
+}
+
+/// The upper triangle of a symmetric N×N matrix, packed (entries beyond N(N+1)/2 unused).
+fn pack<const N: usize>(m: &Mat<N>) -> [f64; PACKED] {
+    let mut out = [0.0; PACKED];
+    for r in 0..N {
+        for c in r..N {
+            out[up::<N>(r, c)] = m[r][c];
+        }
+    }
+    out
+}
+
+/// Filter state with P as its packed upper triangle (what the hot loop carries).
+#[derive(Clone, Copy)]
+struct Packed<const N: usize> {
+    x: [f64; N],
+    p: [f64; PACKED],
+}
+
+impl<const N: usize> Packed<N> {
+    fn from_state(s: &FilterState<N>) -> Self {
+        Self {
+            x: s.x,
+            p: pack(&s.p),
+        }
+    }
+
+    /// The full state; P mirrored from the upper triangle.
+    fn state(&self) -> FilterState<N> {
+        FilterState {
+            x: self.x,
+            p: std::array::from_fn(|r| std::array::from_fn(|c| self.p[up::<N>(r.min(c), r.max(c))])),
+        }
+    }
+
+    /// P[a][b], a, b ∈ {0, 1}.
+    fn p_state_block(&self, a: usize, b: usize) -> f64 {
+        self.p[up::<N>(a.min(b), a.max(b))]
     }
 }
 
@@ -385,22 +449,22 @@ pub fn run_cycle<const N: usize>(
     speed: &[f64],
     current: &[f64],
 ) -> Result<FilterState<N>, FilterError> {
-    let mut s = FilterState {
+    let mut s = Packed::from_state(&FilterState {
         x: settings.x0,
         p: settings.p0,
-    };
-    let mut q = settings.q;
+    });
+    let mut q = pack(&settings.q);
     let mut r = settings.r;
     let last = settings.stop_at.min(speed.len().saturating_sub(1));
     for k in 0..=last {
         let z = [speed[k], current[k]];
         let v_prev = if k == 0 { None } else { Some(voltage[k - 1]) };
-        let info = filter.step(&mut s, v_prev, z, &q, &r, k)?;
+        let info = filter.step_packed(&mut s, v_prev, z, &q, &r, k)?;
         if let Some(alpha) = settings.adaptive {
             adapt(&mut q, &mut r, &s, &info, alpha, z);
         }
     }
-    Ok(s)
+    Ok(s.state())
 }
 
 /// Runs the filter over samples `0..=last` (clamped to the data) and returns the posterior after
@@ -417,22 +481,22 @@ pub fn run_cycle_trace<const N: usize>(
     current: &[f64],
     last: usize,
 ) -> Result<Vec<FilterState<N>>, FilterError> {
-    let mut s = FilterState {
+    let mut s = Packed::from_state(&FilterState {
         x: settings.x0,
         p: settings.p0,
-    };
-    let mut q = settings.q;
+    });
+    let mut q = pack(&settings.q);
     let mut r = settings.r;
     let last = last.min(speed.len().saturating_sub(1));
     let mut trace = Vec::with_capacity(last + 1);
     for k in 0..=last {
         let z = [speed[k], current[k]];
         let v_prev = if k == 0 { None } else { Some(voltage[k - 1]) };
-        let info = filter.step(&mut s, v_prev, z, &q, &r, k)?;
+        let info = filter.step_packed(&mut s, v_prev, z, &q, &r, k)?;
         if let Some(alpha) = settings.adaptive {
             adapt(&mut q, &mut r, &s, &info, alpha, z);
         }
-        trace.push(s);
+        trace.push(s.state());
     }
     Ok(trace)
 }
@@ -450,9 +514,9 @@ pub fn run_cycle_trace<const N: usize>(
 /// spread of 0.08 over 10 seeds, against 0.0023 with the state-only adaptation
 /// (`tests/ekf.rs::adaptive_ekf_copes_with_misstated_noise`).
 fn adapt<const N: usize>(
-    q: &mut Mat<N>,
+    q: &mut [f64; PACKED],
     r: &mut [[f64; 2]; 2],
-    s: &FilterState<N>,
+    s: &Packed<N>,
     info: &StepInfo<N>,
     alpha: f64,
     z: [f64; 2],
@@ -460,16 +524,16 @@ fn adapt<const N: usize>(
     let e = [z[0] - s.x[0], z[1] - s.x[1]];
     for a in 0..2 {
         for b in 0..2 {
-            r[a][b] = alpha * r[a][b] + (1.0 - alpha) * (e[a] * e[b] + s.p[a][b]);
+            r[a][b] = alpha * r[a][b] + (1.0 - alpha) * (e[a] * e[b] + s.p_state_block(a, b));
         }
     }
     let kd: [f64; N] = std::array::from_fn(|row| {
         info.gain[row][0] * info.innovation[0] + info.gain[row][1] * info.innovation[1]
     });
-    for a in 0..2 {
-        for b in 0..2 {
-            q[a][b] = alpha * q[a][b] + (1.0 - alpha) * kd[a] * kd[b];
-        }
+    // The upper triangle of the 2×2 state block of Q (Q is stored packed, so symmetric).
+    for (a, b) in [(0, 0), (0, 1), (1, 1)] {
+        let i = up::<N>(a, b);
+        q[i] = alpha * q[i] + (1.0 - alpha) * kd[a] * kd[b];
     }
 }
 
