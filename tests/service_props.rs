@@ -467,7 +467,7 @@ fn every_answer_is_2xx_or_a_json_4xx_and_the_motor_keeps_working() {
                 estimates_ok(&h, *id).await?;
             }
             // A prognosis every 16 cases (a fit costs far more than a request).
-            if case % 16 == 0 {
+            if case.is_multiple_of(16) {
                 prognosis_ok(&h, m).await?;
             }
             Ok(())

@@ -356,7 +356,7 @@ impl App {
         };
         if let Ok(entry) = self.motor_entry(job.motor_id).await {
             self.metrics()
-                .observe_job(&entry.row.tenant, status, started.elapsed().as_secs_f64());
+                .observe_job(&entry.tenant, status, started.elapsed().as_secs_f64());
         }
         self.jobs()
             .cancel_flags

@@ -225,7 +225,7 @@ impl App {
         prefix: FieldPrefix,
     ) -> Result<(Vec<CycleInput>, Vec<CycleEstimate>), AppError> {
         let spec = entry.clone();
-        let timer = self.metrics().estimate_timer(&entry.row.tenant);
+        let timer = self.metrics().estimate_timer(&entry.tenant);
         let (inputs, estimates) = tokio::task::spawn_blocking(move || {
             let estimates: Result<Vec<CycleEstimate>, AppError> = inputs
                 .iter()
