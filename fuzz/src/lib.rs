@@ -23,7 +23,7 @@
 use motor_phm::app::numerics;
 use motor_phm::app::{AppError, ErrorKind};
 use motor_phm::codec::{csv, json};
-use motor_phm::core::estimate::CycleData;
+use motor_phm::core::estimate::{CycleData, CycleEstimate};
 use motor_phm::core::physics::{CycleConfig, simulate_cycle};
 use motor_phm::core::spec::MotorSpec;
 use motor_phm::http::views::CycleBody;
@@ -93,11 +93,13 @@ fn upload_cycle(spec: &MotorSpec, cycle: u32, data: &CycleData) -> Result<(), Ap
         est.performance.is_finite(),
         "accepted S is not finite: {est:?}"
     );
-    // The store keeps the estimate as JSON; every reader goes through read_stored_estimate.
+    // The store keeps the estimate as JSON; its reader (app::records::estimate) decodes it
+    // and skips a row with a non-finite value: an accepted cycle's row must read back.
     let stored = serde_json::to_value(&est).expect("estimate serialises");
-    let back = numerics::read_stored_estimate(0, cycle, stored).unwrap_or_else(|| {
-        panic!("stored estimate of an accepted cycle does not read back: {est:?}")
+    let back: CycleEstimate = serde_json::from_value(stored).unwrap_or_else(|e| {
+        panic!("stored estimate of accepted cycle {cycle} does not read back ({e}): {est:?}")
     });
+    assert_eq!(back.non_finite(), None, "stored estimate of cycle {cycle}");
     assert_eq!(back.performance.to_bits(), est.performance.to_bits());
     Ok(())
 }
