@@ -1,7 +1,7 @@
 //! Durable prognosis jobs and the bounded worker pool that runs them.
 //!
-//! A job is a row in SQLite. The dispatcher claims the oldest queued job with one atomic
-//! `UPDATE … RETURNING` whenever a worker permit is free, runs the fit on a blocking thread,
+//! A job is a row in the database. The dispatcher claims the oldest queued job atomically
+//! (see `Store::claim_next_job`) whenever a worker permit is free, runs the fit on a blocking thread,
 //! streams progress back to the row, and finishes the row with the result. Cancellation is a
 //! flag the fit sees at its next progress report. On shutdown the dispatcher stops claiming
 //! and running fits are stopped and put back in the queue; after a crash, [`App::start`]
@@ -9,9 +9,10 @@
 //! computes the same result, and a job only ever finishes once (the finishing `UPDATE`
 //! requires `status = 'running'`).
 
-use super::numerics::{self, METHODS, PrognosisOutcome, PrognosisParams, ReportSummary};
-use super::{App, AppError, Principal};
-use crate::store::{Job, JobStatus};
+use super::numerics::{self, PrognosisOutcome, PrognosisParams};
+use super::{App, AppError, Principal, records};
+use crate::core::prognosis::{Method, PrognosisReport};
+pub use crate::store::JobStatus;
 use serde::Deserialize;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -20,20 +21,53 @@ use std::time::Duration;
 use tokio::sync::{Notify, Semaphore, broadcast};
 use tokio_util::sync::CancellationToken;
 
-/// The request of `POST /v1/motors/{id}/prognoses`; every field is optional.
-#[derive(Clone, Debug, Default, Deserialize)]
+/// The request of `POST /v1/motors/{id}/prognoses` and gRPC `StartPrognosis`; every field
+/// is optional.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({"method": "pf", "samples": 2000, "seed": 7, "interval": 0.95}))]
 pub struct PrognosisRequest {
-    /// `mcmc` (default), `pf`, `rpf` or `skpf`.
-    pub method: Option<String>,
-    /// Posterior samples (default 10000, 100..=100000).
+    /// The fitter: `mcmc` (default), `pf`, `rpf` or `skpf`.
+    pub method: Option<Method>,
+    /// Posterior samples or particles (default 10000, 100..=100000).
+    #[schema(minimum = 100, maximum = 100000)]
     pub samples: Option<u32>,
-    /// Seed (default: drawn at creation and stored with the job).
+    /// Seed of every random number of the fit (default: drawn at creation and stored with
+    /// the job, so a rerun is identical).
     pub seed: Option<u64>,
-    /// Interval level (default 0.95).
+    /// Level of the predictive intervals (default 0.95), in (0, 1).
     pub interval: Option<f64>,
-    /// Predict from this cycle (default: the last uploaded).
+    /// Predict from this cycle (default: the last uploaded one).
     pub current_cycle: Option<u32>,
+}
+
+/// A prognosis job, typed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Job {
+    /// Id.
+    pub job_id: i64,
+    /// Motor.
+    pub motor_id: i64,
+    /// Status.
+    pub status: JobStatus,
+    /// 0..1.
+    pub progress: f64,
+    /// Options with the seed fixed.
+    pub params: PrognosisParams,
+    /// The prognosis report (succeeded jobs).
+    pub result: Option<Arc<PrognosisReport>>,
+    /// Why it failed.
+    pub error: Option<String>,
+    /// Times a worker started it.
+    pub attempts: i64,
+    /// Cancellation requested.
+    pub cancel_requested: bool,
+    /// Creation time (RFC 3339).
+    pub created_at: String,
+    /// Last start.
+    pub started_at: Option<String>,
+    /// Finish time.
+    pub finished_at: Option<String>,
 }
 
 impl PrognosisRequest {
@@ -42,13 +76,7 @@ impl PrognosisRequest {
     /// # Errors
     /// [`AppError::InvalidInput`] naming the field.
     pub fn into_params(self) -> Result<PrognosisParams, AppError> {
-        let method = self.method.unwrap_or_else(|| "mcmc".to_owned());
-        if !METHODS.contains(&method.as_str()) {
-            return Err(AppError::invalid(
-                "method",
-                format!("{method:?} is not one of mcmc, pf, rpf, skpf"),
-            ));
-        }
+        let method = self.method.unwrap_or(Method::Mcmc);
         let samples = self.samples.unwrap_or(10_000);
         if !(100..=100_000).contains(&samples) {
             return Err(AppError::invalid(
@@ -188,7 +216,7 @@ impl App {
         request: PrognosisRequest,
     ) -> Result<Job, AppError> {
         let entry = self.motor_of(caller, motor_id).await?;
-        if entry.row.retired_at.is_some() {
+        if entry.retired_at.is_some() {
             return Err(AppError::conflict(
                 None,
                 format!("motor {motor_id} is retired"),
@@ -206,14 +234,14 @@ impl App {
                 "motor {motor_id} has no cycles yet: upload cycles before a prognosis"
             )));
         }
-        let value = serde_json::to_value(&params).map_err(AppError::internal)?;
+        let value = records::encode(&params)?;
         let job = self
             .store()
             .create_job(motor_id, &value, self.jobs().capacity)
             .await?;
         self.jobs().wake.notify_one();
         self.jobs().notify_change(job.job_id);
-        Ok(job)
+        records::job(job)
     }
 
     /// One job.
@@ -230,7 +258,7 @@ impl App {
         self.motor_of(caller, job.motor_id)
             .await
             .map_err(|_| AppError::not_found("job", job_id))?;
-        Ok(job)
+        records::job(job)
     }
 
     /// Jobs of a motor, newest first.
@@ -245,7 +273,12 @@ impl App {
     ) -> Result<Vec<Job>, AppError> {
         super::motors::check_limit(limit)?;
         self.motor_of(caller, motor_id).await?;
-        Ok(self.store().list_jobs(motor_id, limit).await?)
+        self.store()
+            .list_jobs(motor_id, limit)
+            .await?
+            .into_iter()
+            .map(records::job)
+            .collect()
     }
 
     /// Cancels a queued or running job.
@@ -264,7 +297,8 @@ impl App {
             .store()
             .cancel_job(job_id)
             .await?
-            .ok_or_else(|| AppError::not_found("job", job_id))?;
+            .ok_or_else(|| AppError::not_found("job", job_id))
+            .and_then(records::job)?;
         // The job may have finished between the read above and the cancel: a cancel that
         // came too late is refused, never answered 200 on a job that then reads `succeeded`.
         if matches!(job.status, JobStatus::Succeeded | JobStatus::Failed) {
@@ -296,7 +330,7 @@ impl App {
         self.jobs().shutdown.clone()
     }
 
-    async fn run_job(&self, job: Job) {
+    async fn run_job(&self, job: crate::store::Job) {
         let job_id = job.job_id;
         tracing::info!(job_id, attempt = job.attempts, "job started");
         let cancel = Arc::new(AtomicBool::new(job.cancel_requested));
@@ -306,9 +340,13 @@ impl App {
             .unwrap_or_else(|p| p.into_inner())
             .insert(job_id, cancel.clone());
         self.jobs().notify_change(job_id);
+        let heartbeat = self.lease_heartbeat(job_id, cancel.clone());
         let timed_out = Arc::new(AtomicBool::new(false));
         let started = std::time::Instant::now();
         let outcome = self.execute(&job, cancel.clone(), timed_out.clone()).await;
+        if let Some(h) = heartbeat {
+            h.abort();
+        }
         let status = match &outcome {
             Ok(PrognosisOutcome::Done { .. }) => "succeeded",
             Ok(PrognosisOutcome::Stopped) if cancel.load(Ordering::Relaxed) => "cancelled",
@@ -316,10 +354,10 @@ impl App {
             Ok(PrognosisOutcome::Stopped) => "requeued",
             Err(_) => "failed",
         };
-        self.metrics()
-            .job_seconds
-            .with_label_values(&[status])
-            .observe(started.elapsed().as_secs_f64());
+        if let Ok(entry) = self.motor_entry(job.motor_id).await {
+            self.metrics()
+                .observe_job(&entry.row.tenant, status, started.elapsed().as_secs_f64());
+        }
         self.jobs()
             .cancel_flags
             .lock()
@@ -327,16 +365,18 @@ impl App {
             .remove(&job_id);
         let store = self.store();
         let written = match outcome {
-            Ok(PrognosisOutcome::Done { report, posterior }) => match ReportSummary::of(&report) {
+            Ok(PrognosisOutcome::Done { report, posterior }) => match records::encode(&report)
+                .and_then(|r| Ok((r, records::encode(&posterior)?)))
+            {
                 // A cancel accepted while the fit ran wins over its result: the job ends
                 // `cancelled` (succeed_job refuses a row with cancel_requested).
-                Ok(summary) => match store
+                Ok((report_doc, posterior_doc)) => match store
                     .succeed_job(
                         &job,
-                        &report,
-                        &posterior,
-                        summary.current_cycle,
-                        summary.system.rul.lower,
+                        &report_doc,
+                        &posterior_doc,
+                        report.current_cycle,
+                        records::rul_lower_key(&report),
                     )
                     .await
                 {
@@ -349,7 +389,7 @@ impl App {
                     Err(e) => Err(e),
                 },
                 Err(e) => {
-                    tracing::error!(job_id, error = %e, "prognosis document lacks its summary");
+                    tracing::error!(job_id, error = %e, "the prognosis does not serialise");
                     store
                         .finish_job(job_id, JobStatus::Failed, Some("internal error"))
                         .await
@@ -391,14 +431,47 @@ impl App {
         self.jobs().notify_change(job_id);
     }
 
+    /// With a store that leases claimed jobs (PostgreSQL, several replicas): renews the
+    /// job's lease every third of it while the fit runs, so other replicas leave the job
+    /// alone; a cancel accepted by another replica reaches the fit through the renewal. A
+    /// lost lease (this replica paused longer than the lease and the job was re-queued)
+    /// stops the fit; its writes are fenced off in the store anyway.
+    fn lease_heartbeat(
+        &self,
+        job_id: i64,
+        cancel: Arc<AtomicBool>,
+    ) -> Option<tokio::task::JoinHandle<()>> {
+        let lease = self.store().job_lease()?;
+        let app = self.clone();
+        Some(tokio::spawn(async move {
+            let mut tick = tokio::time::interval(lease / 3);
+            tick.tick().await;
+            loop {
+                tick.tick().await;
+                match app.store().renew_job_lease(job_id).await {
+                    Ok(Some(cancel_requested)) => {
+                        if cancel_requested {
+                            cancel.store(true, Ordering::Relaxed);
+                        }
+                    }
+                    Ok(None) => {
+                        tracing::warn!(job_id, "the job's lease was lost; stopping its fit");
+                        cancel.store(true, Ordering::Relaxed);
+                        return;
+                    }
+                    Err(e) => tracing::warn!(job_id, error = %e, "renewing the job lease failed"),
+                }
+            }
+        }))
+    }
+
     async fn execute(
         &self,
-        job: &Job,
+        job: &crate::store::Job,
         cancel: Arc<AtomicBool>,
         timed_out: Arc<AtomicBool>,
     ) -> Result<PrognosisOutcome, AppError> {
-        let params: PrognosisParams = serde_json::from_value(job.params.clone())
-            .map_err(|e| AppError::internal(format!("job params: {e}")))?;
+        let params = records::params(job.job_id, job.params.clone())?;
         let entry = self.motor_entry(job.motor_id).await?;
         let estimates = self
             .all_estimates(job.motor_id, params.current_cycle)
