@@ -75,10 +75,12 @@ async fn create_motor(http: &reqwest::Client, base: &str, extra: Value) -> i64 {
 /// Bytes the database holds (pages in use, WAL included, as a reader sees it).
 async fn db_bytes(url: &str) -> i64 {
     let mut c = sqlx::SqliteConnection::connect(url).await.unwrap();
-    let pages: i64 = sqlx::query_scalar("select page_count - freelist_count from pragma_page_count(), pragma_freelist_count()")
-        .fetch_one(&mut c)
-        .await
-        .unwrap();
+    let pages: i64 = sqlx::query_scalar(
+        "select page_count - freelist_count from pragma_page_count(), pragma_freelist_count()",
+    )
+    .fetch_one(&mut c)
+    .await
+    .unwrap();
     let size: i64 = sqlx::query_scalar("select page_size from pragma_page_size()")
         .fetch_one(&mut c)
         .await

@@ -894,7 +894,11 @@ mod tests {
         let per = one.diagnostics.draws_per_chain;
         assert_eq!(one.diagnostics.chains, 4);
         let chain0: Vec<&Vec<f64>> = one.posterior.samples.iter().step_by(4).take(per).collect();
-        let chain1: Vec<&Vec<f64>> = one.posterior.samples[1..].iter().step_by(4).take(per).collect();
+        let chain1: Vec<&Vec<f64>> = one.posterior.samples[1..]
+            .iter()
+            .step_by(4)
+            .take(per)
+            .collect();
         assert_ne!(chain0, chain1);
     }
 

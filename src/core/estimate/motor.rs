@@ -409,7 +409,9 @@ impl<const N: usize> Packed<N> {
     fn state(&self) -> FilterState<N> {
         FilterState {
             x: self.x,
-            p: std::array::from_fn(|r| std::array::from_fn(|c| self.p[up::<N>(r.min(c), r.max(c))])),
+            p: std::array::from_fn(|r| {
+                std::array::from_fn(|c| self.p[up::<N>(r.min(c), r.max(c))])
+            }),
         }
     }
 
