@@ -492,7 +492,7 @@ mod tests {
         what_if: &[(&str, &str, u32, u32, u32)],
     ) -> PrognosisReport {
         let q = |x: Option<u32>| x.map(|v| v + 100);
-        let what_if: Vec<serde_json::Value> = what_if
+        let what_if = what_if
             .iter()
             .map(|(p, mode, m, l, u)| {
                 serde_json::json!({"replace": [p], "mode": mode, "at_cycle": 100,
@@ -500,7 +500,7 @@ mod tests {
                     "system_rul": {"median": m - 100, "lower": l - 100, "upper": u - 100},
                     "added_life": null, "samples": 100})
             })
-            .collect();
+            .collect::<Vec<_>>();
         serde_json::from_value(serde_json::json!({
             "current_cycle": 100, "interval": 0.9, "method": "mcmc", "seed": 1,
             "integrator": "euler",
