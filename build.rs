@@ -2,7 +2,10 @@
 use protox::prost::Message;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let fds = protox::compile(["motor_phm/v1/motor_phm.proto"], ["proto"])?;
+    let fds = protox::compile(
+        ["motor_phm/v1/motor_phm.proto", "motor_phm/v1/systems.proto"],
+        ["proto"],
+    )?;
     let out = std::path::PathBuf::from(std::env::var("OUT_DIR")?);
     // `compile_fds` does not write the descriptor set itself; reflection needs it.
     std::fs::write(out.join("motor_phm_descriptor.bin"), fds.encode_to_vec())?;

@@ -324,6 +324,14 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
             .max_encoding_message_size(args.grpc_max_message),
         authenticator.clone(),
     );
+    let systems_service = crate::grpc::systems::SystemsAuth::new(
+        crate::grpc::systems::SystemsServiceServer::new(crate::grpc::systems::SystemsGrpc::new(
+            app.clone(),
+        ))
+        .max_decoding_message_size(args.grpc_max_message)
+        .max_encoding_message_size(args.grpc_max_message),
+        authenticator.clone(),
+    );
 
     let token = CancellationToken::new();
     let grace = Duration::from_secs(args.shutdown_grace_secs);
@@ -361,6 +369,7 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
             .add_service(health_service)
             .add_service(reflection)
             .add_service(service)
+            .add_service(systems_service)
             .serve_with_incoming_shutdown(
                 tokio_stream::wrappers::TcpListenerStream::new(grpc_listener),
                 async move {

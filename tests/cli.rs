@@ -69,7 +69,16 @@ fn bad_inputs_are_clear_errors_naming_field_or_line() {
 #[test]
 fn demo_runs_the_pipeline_on_the_embedded_default() {
     let out = Command::new(BIN)
-        .args(["demo", "--case", "2", "--samples", "2000"])
+        .args([
+            "demo",
+            "--study",
+            "sect3",
+            "--json",
+            "--case",
+            "2",
+            "--samples",
+            "2000",
+        ])
         .output()
         .unwrap();
     assert!(

@@ -14,8 +14,10 @@ pub mod numerics;
 pub mod overview;
 pub mod planning;
 pub mod rul;
+pub mod systems;
 pub mod telemetry;
 pub mod uploads;
+pub mod vehicles;
 
 pub use auth::Principal;
 pub use error::{AppError, ErrorKind};
@@ -162,6 +164,7 @@ impl App {
             tracing::info!(requeued, "re-queued jobs interrupted by the previous run");
         }
         self.inner.jobs.start(self.clone());
+        self.resume_vehicle_jobs().await?;
         Ok(())
     }
 

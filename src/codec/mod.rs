@@ -4,4 +4,5 @@
 //! `http` and `grpc` use it; it uses none of them (`tests/architecture.rs` checks it).
 
 pub mod csv;
+pub mod flights;
 pub mod json;

@@ -3,6 +3,7 @@
 
 pub mod auth;
 pub mod error;
+pub mod systems;
 
 use crate::app::jobs::PrognosisRequest;
 use crate::app::motors::{parse_selector, validate_fleet_id};

@@ -73,6 +73,44 @@ pub const OPERATIONS: &[(&str, &str, Operation)] = &[
         Operation::GetRul,
     ),
     ("get", "/v1/jobs/{job_id}/events", Operation::GetJob),
+    // Systems and vehicles reuse the motor operations' roles: defining a system or a vehicle
+    // and uploading flights is ingest, reading them and their RUL is read, a vehicle
+    // prognosis is plan; a characteristic is estimate data, a decision trace job data.
+    ("post", "/v1/systems", Operation::CreateMotor),
+    ("get", "/v1/systems", Operation::ListMotors),
+    ("get", "/v1/systems/{system_id}", Operation::GetMotor),
+    ("get", "/v1/systems/{system_id}/rul", Operation::GetRul),
+    ("post", "/v1/vehicles", Operation::CreateMotor),
+    ("get", "/v1/vehicles", Operation::ListMotors),
+    ("get", "/v1/vehicles/{vehicle_id}", Operation::GetMotor),
+    (
+        "post",
+        "/v1/vehicles/{vehicle_id}/flights",
+        Operation::UploadCycles,
+    ),
+    (
+        "get",
+        "/v1/vehicles/{vehicle_id}/estimates",
+        Operation::ListEstimates,
+    ),
+    (
+        "get",
+        "/v1/vehicles/{vehicle_id}/rotors/{rotor}/estimates",
+        Operation::ListEstimates,
+    ),
+    (
+        "post",
+        "/v1/vehicles/{vehicle_id}/prognoses",
+        Operation::StartPrognosis,
+    ),
+    ("get", "/v1/vehicle-jobs/{job_id}", Operation::GetJob),
+    ("get", "/v1/vehicles/{vehicle_id}/rul", Operation::GetRul),
+    (
+        "get",
+        "/v1/motors/{motor_id}/cycles/{cycle}/characteristic",
+        Operation::ListEstimates,
+    ),
+    ("get", "/v1/jobs/{job_id}/decision", Operation::GetJob),
     // The dashboard pages and the metrics show what the RUL reads show.
     ("get", "/", Operation::ListRul),
     ("get", "/motors/{motor_id}", Operation::GetRul),

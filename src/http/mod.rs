@@ -11,6 +11,7 @@ pub mod error;
 pub mod extract;
 pub mod handlers;
 pub mod stream;
+pub mod systems;
 pub mod views;
 
 use crate::app::auth::Authenticator;
@@ -38,9 +39,10 @@ use utoipa_swagger_ui::SwaggerUi;
         handlers::start_prognosis, handlers::list_jobs, handlers::get_job, handlers::cancel_job,
         handlers::get_rul, handlers::list_rul, handlers::what_if,
         dashboard::motor_plot, dashboard::rul_history, stream::job_events,
+        systems::create_system, systems::list_systems, systems::get_system, systems::system_rul, systems::create_vehicle, systems::list_vehicles, systems::get_vehicle, systems::upload_flights, systems::list_flight_estimates, systems::rotor_estimates, systems::start_vehicle_prognosis, systems::get_vehicle_job, systems::vehicle_rul, systems::cycle_characteristic, systems::decision_trace,
     ),
     components(schemas(error::ErrorBody, error::ErrorDetail)),
-    tags((name = "motors"), (name = "fleets"), (name = "cycles"), (name = "prognosis"), (name = "rul"), (name = "health"))
+    tags((name = "motors"), (name = "fleets"), (name = "cycles"), (name = "prognosis"), (name = "rul"), (name = "health"), (name = "systems"), (name = "vehicles"))
 )]
 pub struct ApiDoc;
 
@@ -89,6 +91,22 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("get", "/v1/motors/{motor_id}/plots/{file}"),
     ("get", "/v1/motors/{motor_id}/rul/history"),
     ("get", "/v1/jobs/{job_id}/events"),
+    // Systems, vehicles and the figure data of issue 9 (`http::systems`).
+    ("post", "/v1/systems"),
+    ("get", "/v1/systems"),
+    ("get", "/v1/systems/{system_id}"),
+    ("get", "/v1/systems/{system_id}/rul"),
+    ("post", "/v1/vehicles"),
+    ("get", "/v1/vehicles"),
+    ("get", "/v1/vehicles/{vehicle_id}"),
+    ("post", "/v1/vehicles/{vehicle_id}/flights"),
+    ("get", "/v1/vehicles/{vehicle_id}/estimates"),
+    ("get", "/v1/vehicles/{vehicle_id}/rotors/{rotor}/estimates"),
+    ("post", "/v1/vehicles/{vehicle_id}/prognoses"),
+    ("get", "/v1/vehicle-jobs/{job_id}"),
+    ("get", "/v1/vehicles/{vehicle_id}/rul"),
+    ("get", "/v1/motors/{motor_id}/cycles/{cycle}/characteristic"),
+    ("get", "/v1/jobs/{job_id}/decision"),
     // The dashboard pages and the Prometheus scrape (not part of the JSON API document).
     ("get", "/"),
     ("get", "/motors/{motor_id}"),
@@ -163,6 +181,7 @@ pub fn router(app: App, limits: &HttpLimits, security: RestSecurity) -> Router {
             get(dashboard::rul_history),
         )
         .route("/v1/jobs/{job_id}/events", get(stream::job_events))
+        .merge(systems::routes())
         // What people look at (not part of the JSON API): pages and metrics.
         .route("/", get(dashboard::index))
         .route("/motors/{motor_id}", get(dashboard::motor_page))

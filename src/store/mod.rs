@@ -9,8 +9,10 @@
 mod blob;
 mod group;
 pub mod overview;
+pub mod systems;
 mod tokens;
 
+pub use systems::{SystemRow, VehicleJobRow, VehicleJobStatus, VehicleRow};
 pub use tokens::TokenRow;
 
 pub use blob::{decode_f64s, encode_f64s};

@@ -1,0 +1,386 @@
+//! REST adapters of issue 9: systems of motors, quadcopter vehicles and their hover flights,
+//! vehicle prognosis jobs, a cycle's torque-speed characteristic and a prognosis's decision
+//! trace. Parse, call one `App` use case, render; the rules live in `app::systems` and
+//! `app::vehicles`.
+
+use super::error::{HttpError, HttpResult};
+use super::extract::{JsonBody, Query, is_json, parse_id, parse_json, read_body};
+use crate::app::systems::{CreateSystem, SystemRulOptions};
+use crate::app::vehicles::VehiclePrognosisRequest;
+use crate::app::{App, AppError, Principal};
+use crate::core::vehicle::{HoverFlight, VehicleSpec};
+use axum::extract::{Path, RawQuery, Request, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::{Extension, Json};
+use serde_json::{Value, json};
+
+type Caller = Extension<Principal>;
+
+fn to_json<T: serde::Serialize>(v: &T) -> Result<Value, AppError> {
+    serde_json::to_value(v).map_err(AppError::internal)
+}
+
+fn paging(q: &Query) -> Result<(i64, u32), AppError> {
+    Ok((q.parse("after", 0i64)?, q.parse("limit", 100u32)?))
+}
+
+fn page<T: serde::Serialize>(items: &[T], limit: u32, id: impl Fn(&T) -> i64) -> Value {
+    let next_after = (items.len() == limit as usize)
+        .then(|| items.last().map(&id))
+        .flatten();
+    json!({"items": items, "next_after": next_after})
+}
+
+fn created<T: serde::Serialize>(location: String, body: &T) -> Response {
+    (
+        StatusCode::CREATED,
+        [(header::LOCATION, location)],
+        Json(body),
+    )
+        .into_response()
+}
+
+// ------------------------------------------------------------------ systems
+
+/// Creates a system of motors: `{"name", "members": [motor ids], "criterion": {"kind":
+/// "series"} | {"kind": "sum_below", "requirement": R} | {"kind": "k_of_n", "k": K}}`.
+#[utoipa::path(post, path = "/v1/systems", tag = "systems", request_body(content = Object, description = "name, members, criterion"),
+    responses((status = 201, description = "Created", body = Object), (status = 400, description = "Bad name, members or criterion", body = super::error::ErrorBody),
+              (status = 404, description = "A member is not one of the tenant's motors", body = super::error::ErrorBody)))]
+pub async fn create_system(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    JsonBody(req): JsonBody<CreateSystem>,
+) -> HttpResult<Response> {
+    let s = app.create_system(&caller, req).await?;
+    Ok(created(format!("/v1/systems/{}", s.system_id), &s))
+}
+
+/// Lists the tenant's systems (keyset paging by id).
+#[utoipa::path(get, path = "/v1/systems", tag = "systems",
+    params(("after" = Option<i64>, Query, description = "System id cursor"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100")),
+    responses((status = 200, description = "A page", body = Object)))]
+pub async fn list_systems(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    RawQuery(raw): RawQuery,
+) -> HttpResult<Json<Value>> {
+    let q = Query::new(raw.as_deref());
+    q.only(&["after", "limit"])?;
+    let (after, limit) = paging(&q)?;
+    let items = app.list_systems(&caller, after, limit).await?;
+    Ok(Json(page(&items, limit, |s| s.system_id)))
+}
+
+/// Reads a system.
+#[utoipa::path(get, path = "/v1/systems/{system_id}", tag = "systems", params(("system_id" = i64, Path, description = "System id")),
+    responses((status = 200, description = "The system", body = Object), (status = 404, description = "Unknown system", body = super::error::ErrorBody)))]
+pub async fn get_system(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    Path(id): Path<String>,
+) -> HttpResult<Json<Value>> {
+    let s = app.get_system(&caller, parse_id("system_id", &id)?).await?;
+    Ok(Json(to_json(&s)?))
+}
+
+/// The system EOL/RUL with interval from the members' latest posteriors, per member, the
+/// critical member and replace-one-member what-ifs.
+#[utoipa::path(get, path = "/v1/systems/{system_id}/rul", tag = "systems",
+    params(("system_id" = i64, Path, description = "System id"), ("interval" = Option<f64>, Query, description = "Default 0.95"),
+           ("horizon" = Option<u32>, Query, description = "Cycles searched, default 5000"), ("samples" = Option<usize>, Query, description = "Joint samples, default 1000")),
+    responses((status = 200, description = "System prognosis", body = Object), (status = 404, description = "Unknown system", body = super::error::ErrorBody),
+              (status = 422, description = "A member has no prognosis", body = super::error::ErrorBody)))]
+pub async fn system_rul(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    Path(id): Path<String>,
+    RawQuery(raw): RawQuery,
+) -> HttpResult<Json<Value>> {
+    let system_id = parse_id("system_id", &id)?;
+    let q = Query::new(raw.as_deref());
+    q.only(&["interval", "horizon", "samples"])?;
+    let opts = SystemRulOptions {
+        interval: q.parse_opt("interval")?,
+        horizon: q.parse_opt("horizon")?,
+        samples: q.parse_opt("samples")?,
+    };
+    Ok(Json(to_json(
+        &app.system_rul(&caller, system_id, opts).await?,
+    )?))
+}
+
+// ------------------------------------------------------------------ vehicles
+
+/// Creates a vehicle from the VEHICLE.json document (`examples/quadcopter_vehicle.json`).
+#[utoipa::path(post, path = "/v1/vehicles", tag = "vehicles", request_body(content = Object, description = "VEHICLE.json"),
+    responses((status = 201, description = "Created", body = Object), (status = 400, description = "Bad document; `field` names the path", body = super::error::ErrorBody)))]
+pub async fn create_vehicle(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    JsonBody(spec): JsonBody<VehicleSpec>,
+) -> HttpResult<Response> {
+    let v = app.create_vehicle(&caller, spec).await?;
+    Ok(created(format!("/v1/vehicles/{}", v.vehicle_id), &v))
+}
+
+/// Lists the tenant's vehicles.
+#[utoipa::path(get, path = "/v1/vehicles", tag = "vehicles",
+    params(("after" = Option<i64>, Query, description = "Vehicle id cursor"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100")),
+    responses((status = 200, description = "A page", body = Object)))]
+pub async fn list_vehicles(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    RawQuery(raw): RawQuery,
+) -> HttpResult<Json<Value>> {
+    let q = Query::new(raw.as_deref());
+    q.only(&["after", "limit"])?;
+    let (after, limit) = paging(&q)?;
+    let items = app.list_vehicles(&caller, after, limit).await?;
+    Ok(Json(page(&items, limit, |v| v.vehicle_id)))
+}
+
+/// Reads a vehicle (its document, F_hov, the per-motor threshold, a healthy max thrust).
+#[utoipa::path(get, path = "/v1/vehicles/{vehicle_id}", tag = "vehicles", params(("vehicle_id" = i64, Path, description = "Vehicle id")),
+    responses((status = 200, description = "The vehicle", body = Object), (status = 404, description = "Unknown vehicle", body = super::error::ErrorBody)))]
+pub async fn get_vehicle(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    Path(id): Path<String>,
+) -> HttpResult<Json<Value>> {
+    let v = app
+        .get_vehicle(&caller, parse_id("vehicle_id", &id)?)
+        .await?;
+    Ok(Json(to_json(&v)?))
+}
+
+/// Uploads hover flights: one flight as a JSON object `{flight, dt, altitude, roll, pitch, yaw,
+/// altitude_rate, roll_rate, pitch_rate, yaw_rate, voltage: [[v1..v4], …]}`, several as a JSON
+/// array, or `text/csv` (`flight,time,altitude,roll,pitch,yaw,altitude_rate,roll_rate,
+/// pitch_rate,yaw_rate,v1,v2,v3,v4`). Stage-1 KF, mixer, per-rotor friction EKF and max thrust
+/// run on every new flight before the answer; a batch is one transaction.
+#[utoipa::path(post, path = "/v1/vehicles/{vehicle_id}/flights", tag = "vehicles", params(("vehicle_id" = i64, Path, description = "Vehicle id")),
+    request_body(content = Object, description = "A flight, an array of flights, or text/csv"),
+    responses((status = 201, description = "Stored; per-flight estimates", body = Object), (status = 200, description = "Identical re-upload", body = Object),
+              (status = 400, description = "Bad flight; `field` names it", body = super::error::ErrorBody), (status = 404, description = "Unknown vehicle", body = super::error::ErrorBody),
+              (status = 409, description = "Flight stored with a different log", body = super::error::ErrorBody)))]
+pub async fn upload_flights(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    req: Request,
+) -> HttpResult<Response> {
+    let vehicle_id = parse_id("vehicle_id", &id)?;
+    let ct = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("application/json")
+        .to_owned();
+    let mime = ct
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
+    let bytes = read_body(req, &()).await?;
+    let (flights, batch): (Vec<HoverFlight>, bool) = if mime == "text/csv" {
+        let text = std::str::from_utf8(&bytes)
+            .map_err(|_| AppError::invalid("body", "the CSV is not UTF-8"))?;
+        let f = crate::codec::flights::parse_flights_csv(text)
+            .map_err(|e| AppError::invalid(format!("line {}", e.line), e.reason))?;
+        (f, true)
+    } else if is_json(&ct) {
+        if bytes.iter().find(|b| !b.is_ascii_whitespace()) == Some(&b'[') {
+            (parse_json(&bytes)?, true)
+        } else {
+            (vec![parse_json(&bytes)?], false)
+        }
+    } else {
+        return Err(HttpError(AppError::invalid(
+            "content-type",
+            "expected application/json or text/csv",
+        )));
+    };
+    let out = app
+        .upload_flights(&caller, vehicle_id, flights, batch)
+        .await?;
+    let new = out.iter().filter(|f| f.created).count();
+    let status = if new > 0 {
+        StatusCode::CREATED
+    } else {
+        StatusCode::OK
+    };
+    Ok((
+        status,
+        Json(json!({"vehicle_id": vehicle_id, "created": new, "unchanged": out.len() - new, "flights": out})),
+    )
+        .into_response())
+}
+
+/// Per-flight estimates (forces, rotor speeds, per-rotor friction and max thrust), by flight.
+#[utoipa::path(get, path = "/v1/vehicles/{vehicle_id}/estimates", tag = "vehicles",
+    params(("vehicle_id" = i64, Path, description = "Vehicle id"), ("after" = Option<u32>, Query, description = "Flight cursor"),
+           ("limit" = Option<u32>, Query, description = "1..=1000, default 100")),
+    responses((status = 200, description = "A page", body = Object), (status = 404, description = "Unknown vehicle", body = super::error::ErrorBody)))]
+pub async fn list_flight_estimates(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    Path(id): Path<String>,
+    RawQuery(raw): RawQuery,
+) -> HttpResult<Json<Value>> {
+    let vehicle_id = parse_id("vehicle_id", &id)?;
+    let q = Query::new(raw.as_deref());
+    q.only(&["after", "limit"])?;
+    let limit = q.parse("limit", 100u32)?;
+    let items = app
+        .list_flight_estimates(&caller, vehicle_id, q.parse_opt("after")?, limit)
+        .await?;
+    Ok(Json(page(&items, limit, |e| i64::from(e.flight))))
+}
+
+/// One rotor's estimates per flight: friction (mean, std) and max thrust.
+#[utoipa::path(get, path = "/v1/vehicles/{vehicle_id}/rotors/{rotor}/estimates", tag = "vehicles",
+    params(("vehicle_id" = i64, Path, description = "Vehicle id"), ("rotor" = u8, Path, description = "Rotor 1-4")),
+    responses((status = 200, description = "By flight", body = Object), (status = 404, description = "Unknown vehicle", body = super::error::ErrorBody)))]
+pub async fn rotor_estimates(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    Path((id, rotor)): Path<(String, String)>,
+) -> HttpResult<Json<Value>> {
+    let vehicle_id = parse_id("vehicle_id", &id)?;
+    let rotor: u8 = rotor
+        .parse()
+        .map_err(|_| AppError::invalid("rotor", format!("{rotor:?} is not a rotor 1-4")))?;
+    let items = app.rotor_estimates(&caller, vehicle_id, rotor).await?;
+    Ok(Json(
+        json!({"vehicle_id": vehicle_id, "rotor": rotor, "items": items}),
+    ))
+}
+
+/// Starts a vehicle prognosis job (`{current_flight, particles, interval, seed, horizon}`, all
+/// optional) → 202 with the job.
+#[utoipa::path(post, path = "/v1/vehicles/{vehicle_id}/prognoses", tag = "vehicles", params(("vehicle_id" = i64, Path, description = "Vehicle id")),
+    request_body(content = Object, description = "current_flight, particles, interval, seed, horizon"),
+    responses((status = 202, description = "Queued", body = Object), (status = 404, description = "Unknown vehicle", body = super::error::ErrorBody),
+              (status = 422, description = "Fewer than 12 flights", body = super::error::ErrorBody)))]
+pub async fn start_vehicle_prognosis(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    Path(id): Path<String>,
+    req: Request,
+) -> HttpResult<Response> {
+    let vehicle_id = parse_id("vehicle_id", &id)?;
+    let bytes = read_body(req, &()).await?;
+    let body: VehiclePrognosisRequest = if bytes.iter().all(u8::is_ascii_whitespace) {
+        VehiclePrognosisRequest::default()
+    } else {
+        parse_json(&bytes)?
+    };
+    let job = app
+        .start_vehicle_prognosis(&caller, vehicle_id, body)
+        .await?;
+    Ok((
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, format!("/v1/vehicle-jobs/{}", job.job_id))],
+        Json(job),
+    )
+        .into_response())
+}
+
+/// A vehicle prognosis job: status and, once succeeded, the prognosis.
+#[utoipa::path(get, path = "/v1/vehicle-jobs/{job_id}", tag = "vehicles", params(("job_id" = i64, Path, description = "Vehicle job id")),
+    responses((status = 200, description = "The job", body = Object), (status = 404, description = "Unknown job", body = super::error::ErrorBody)))]
+pub async fn get_vehicle_job(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    Path(id): Path<String>,
+) -> HttpResult<Json<Value>> {
+    let job = app
+        .get_vehicle_job(&caller, parse_id("job_id", &id)?)
+        .await?;
+    Ok(Json(to_json(&job)?))
+}
+
+/// The vehicle's latest prognosis: per rotor FPT, healthy flag, EOL/RUL; the vehicle's EOL/RUL
+/// under the sum criterion, its critical rotor and replace-one-rotor what-ifs.
+#[utoipa::path(get, path = "/v1/vehicles/{vehicle_id}/rul", tag = "vehicles", params(("vehicle_id" = i64, Path, description = "Vehicle id")),
+    responses((status = 200, description = "Latest prognosis", body = Object), (status = 404, description = "Unknown vehicle or no prognosis yet", body = super::error::ErrorBody)))]
+pub async fn vehicle_rul(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    Path(id): Path<String>,
+) -> HttpResult<Json<Value>> {
+    let r = app
+        .vehicle_rul(&caller, parse_id("vehicle_id", &id)?)
+        .await?;
+    Ok(Json(to_json(&r)?))
+}
+
+// ------------------------------------------------------------------ figures as data
+
+/// The torque-speed characteristic of a stored cycle (Fig. 9a): measured J·Δω/Δt points, the
+/// model curve at the cycle's estimated health and the continuous model torque.
+#[utoipa::path(get, path = "/v1/motors/{motor_id}/cycles/{cycle}/characteristic", tag = "cycles",
+    params(("motor_id" = i64, Path, description = "Motor id"), ("cycle" = u32, Path, description = "Cycle")),
+    responses((status = 200, description = "The characteristic", body = Object), (status = 404, description = "Unknown motor or cycle", body = super::error::ErrorBody)))]
+pub async fn cycle_characteristic(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    Path((id, cycle)): Path<(String, String)>,
+) -> HttpResult<Json<Value>> {
+    let motor_id = parse_id("motor_id", &id)?;
+    let cycle: u32 = cycle
+        .parse()
+        .map_err(|_| AppError::invalid("cycle", format!("{cycle:?} is not a cycle index")))?;
+    let c = app.cycle_characteristic(&caller, motor_id, cycle).await?;
+    Ok(Json(to_json(&c)?))
+}
+
+/// A finished prognosis's decision-function trace (eq 18; SKPF fits), its threshold, the
+/// flagged cycles and the trend-change check.
+#[utoipa::path(get, path = "/v1/jobs/{job_id}/decision", tag = "prognosis", params(("job_id" = i64, Path, description = "Job id")),
+    responses((status = 200, description = "The trace", body = Object), (status = 404, description = "Unknown job", body = super::error::ErrorBody),
+              (status = 422, description = "The job has no result yet", body = super::error::ErrorBody)))]
+pub async fn decision_trace(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    Path(id): Path<String>,
+) -> HttpResult<Json<Value>> {
+    let d = app
+        .decision_trace(&caller, parse_id("job_id", &id)?)
+        .await?;
+    Ok(Json(to_json(&d)?))
+}
+
+/// The routes of this module (registered by [`super::router`] inside its auth layer).
+pub fn routes() -> axum::Router<App> {
+    use axum::routing::{get, post};
+    axum::Router::new()
+        .route("/v1/systems", post(create_system).get(list_systems))
+        .route("/v1/systems/{system_id}", get(get_system))
+        .route("/v1/systems/{system_id}/rul", get(system_rul))
+        .route("/v1/vehicles", post(create_vehicle).get(list_vehicles))
+        .route("/v1/vehicles/{vehicle_id}", get(get_vehicle))
+        .route("/v1/vehicles/{vehicle_id}/flights", post(upload_flights))
+        .route(
+            "/v1/vehicles/{vehicle_id}/estimates",
+            get(list_flight_estimates),
+        )
+        .route(
+            "/v1/vehicles/{vehicle_id}/rotors/{rotor}/estimates",
+            get(rotor_estimates),
+        )
+        .route(
+            "/v1/vehicles/{vehicle_id}/prognoses",
+            post(start_vehicle_prognosis),
+        )
+        .route("/v1/vehicle-jobs/{job_id}", get(get_vehicle_job))
+        .route("/v1/vehicles/{vehicle_id}/rul", get(vehicle_rul))
+        .route(
+            "/v1/motors/{motor_id}/cycles/{cycle}/characteristic",
+            get(cycle_characteristic),
+        )
+        .route("/v1/jobs/{job_id}/decision", get(decision_trace))
+}
