@@ -19,7 +19,7 @@ use crate::core::degradation::particle::DecisionPoint;
 use crate::core::estimate::CycleEstimate;
 use crate::core::physics::MotorParams;
 use crate::core::physics::performance::Performance;
-use crate::core::prognosis::{PrognosisReport, TrendChange};
+use crate::core::prognosis::{Method, TrendChange};
 use crate::core::spec::MotorSpec;
 use crate::core::system::{self, Member, MemberForecast, SystemCriterion, SystemPrognosis};
 use crate::store::SystemRow;
@@ -178,6 +178,27 @@ fn thin(mut p: HealthPosterior, n: usize) -> HealthPosterior {
         p.samples = (0..n).map(|i| p.samples[i * k / n].clone()).collect();
     }
     p
+}
+
+/// The part of a prognosis document the decision trace reads. Only these fields: a document
+/// may hold `null` where the core wrote a non-finite number it does not use here (an added
+/// life that is not defined), which the full report type would not read back.
+#[derive(Deserialize)]
+struct DecisionPart {
+    method: Method,
+    fit: FitPart,
+}
+
+#[derive(Deserialize)]
+struct FitPart {
+    #[serde(default)]
+    decision: Option<Vec<DecisionPoint>>,
+    #[serde(default)]
+    anomalies: Option<Vec<u32>>,
+    #[serde(default)]
+    trend_change: Option<TrendChange>,
+    #[serde(default)]
+    warnings: Vec<String>,
 }
 
 /// The trace of a prognosis's decision function (eq 18) and what the fit flagged.
@@ -434,7 +455,7 @@ impl App {
                 job.status.as_str()
             ))
         })?;
-        let report: PrognosisReport = serde_json::from_value(result)
+        let report: DecisionPart = serde_json::from_value(result)
             .map_err(|e| AppError::internal(format!("job result: {e}")))?;
         let points = report.fit.decision.unwrap_or_default();
         let mut flagged: Vec<u32> = report.fit.anomalies.unwrap_or_else(|| {
@@ -511,5 +532,229 @@ fn criterion_field(c: &SystemCriterion) -> &'static str {
         SystemCriterion::Series => "criterion",
         SystemCriterion::SumBelow { .. } => "criterion.requirement",
         SystemCriterion::KOfN { .. } => "criterion.k",
+    }
+}
+
+/// The request of `POST /v1/systems/maintenance-plan`: the fleet plan's parameters
+/// ([`super::planning::PlanRequest`]) over systems instead of motors.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SystemPlanRequest {
+    /// Systems to plan (default: every system of the tenant, at most 1000).
+    #[serde(default)]
+    pub systems: Option<Vec<i64>>,
+    /// Planning horizon (cycles from each system's current cycle).
+    pub horizon: u32,
+    /// Window length (cycles); default horizon / 4, at least 1.
+    #[serde(default)]
+    pub window: Option<u32>,
+    /// Member replacements per window.
+    pub capacity: u32,
+    /// Largest acceptable probability of the system failing before service, in (0, 1).
+    pub risk_tolerance: f64,
+}
+
+/// One planned member replacement of a system.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PlannedSystemService {
+    /// The system.
+    pub system_id: i64,
+    /// Its name.
+    pub name: String,
+    /// The member motor to replace (the critical member).
+    pub replace_motor: Option<i64>,
+    /// Window index.
+    pub window: u32,
+    /// First cycle of the window (relative to the system's current cycle).
+    pub window_start: u32,
+    /// One past its last cycle.
+    pub window_end: u32,
+    /// P(system fails within the horizon) without service.
+    pub risk_without_service: f64,
+    /// P(system fails before the end of the assigned window).
+    pub risk_before_service: f64,
+    /// P(system fails within the horizon with the member replaced now).
+    pub risk_after_service: Option<f64>,
+    /// True if even the first window is riskier than the tolerance.
+    pub exceeds_tolerance: bool,
+}
+
+/// A maintenance plan over systems.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SystemMaintenancePlan {
+    /// Horizon (cycles).
+    pub horizon: u32,
+    /// Window length.
+    pub window: u32,
+    /// Number of windows.
+    pub windows: u32,
+    /// Capacity per window.
+    pub capacity: u32,
+    /// Tolerance.
+    pub risk_tolerance: f64,
+    /// Planned replacements, most at-risk first.
+    pub services: Vec<PlannedSystemService>,
+    /// Systems needing service that found no free window: (system, risk, deadline window).
+    pub unscheduled: Vec<(i64, f64, u32)>,
+    /// Systems within tolerance over the horizon, with their risk.
+    pub no_action: Vec<(i64, f64)>,
+    /// Systems with a member without a prognosis (not planned).
+    pub without_prognosis: Vec<i64>,
+}
+
+/// P(EOL − current ≤ t) from the system RUL quantiles (a split normal through the median and
+/// the interval bounds, as the motor plan does); an unbounded upper quantile is far away.
+fn rul_risk(rul: &crate::core::prognosis::CycleInterval, level: f64) -> impl Fn(f64) -> f64 {
+    let big = 1e9;
+    let q = super::numerics::Quantiles {
+        median: rul.median.map_or(big, f64::from),
+        lower: rul.lower.map_or(big, f64::from),
+        upper: rul.upper.map_or(big, f64::from),
+    };
+    let d = super::planning::SplitNormal::fit(q, level);
+    move |t| d.cdf(t).clamp(0.0, 1.0)
+}
+
+impl App {
+    /// Plans member replacements over systems: each system's RUL distribution (from
+    /// [`App::system_rul`]) gives its risk per window; a system needing service is placed in
+    /// the latest window before its deadline with free capacity, most at-risk first (the fleet
+    /// plan's job sequencing with deadlines); the member replaced is the critical member.
+    ///
+    /// # Errors
+    /// [`AppError::InvalidInput`] naming the field; [`AppError::NotFound`] for a listed
+    /// system that is not the tenant's.
+    pub async fn plan_systems(
+        &self,
+        caller: &Principal,
+        req: SystemPlanRequest,
+    ) -> Result<SystemMaintenancePlan, AppError> {
+        if req.horizon == 0 || req.horizon > 1_000_000 {
+            return Err(AppError::invalid("horizon", "must be within 1..=1000000 cycles"));
+        }
+        if req.capacity == 0 {
+            return Err(AppError::invalid("capacity", "must be at least 1 replacement per window"));
+        }
+        if !(req.risk_tolerance > 0.0 && req.risk_tolerance < 1.0) {
+            return Err(AppError::invalid(
+                "risk_tolerance",
+                format!("must be in (0, 1), got {}", req.risk_tolerance),
+            ));
+        }
+        let window = req.window.unwrap_or((req.horizon / 4).max(1));
+        if window == 0 || window > req.horizon {
+            return Err(AppError::invalid("window", "must be within 1..=horizon cycles"));
+        }
+        let windows = req.horizon.div_ceil(window);
+        let ids: Vec<i64> = match req.systems {
+            Some(ids) => ids,
+            None => self
+                .list_systems(caller, 0, super::motors::MAX_PAGE)
+                .await?
+                .into_iter()
+                .map(|s| s.system_id)
+                .collect(),
+        };
+        struct Candidate {
+            system_id: i64,
+            name: String,
+            replace: Option<i64>,
+            risk_at: Vec<f64>,
+            risk_horizon: f64,
+            risk_after: Option<f64>,
+            deadline: u32,
+            exceeds: bool,
+        }
+        let mut candidates = Vec::new();
+        let mut no_action = Vec::new();
+        let mut without_prognosis = Vec::new();
+        for id in ids {
+            let r = match self.system_rul(caller, id, SystemRulOptions::default()).await {
+                Ok(r) => r,
+                Err(AppError::Infeasible { .. }) => {
+                    without_prognosis.push(id);
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
+            let level = r.prognosis.interval;
+            let risk = rul_risk(&r.prognosis.rul, level);
+            let risk_horizon = risk(f64::from(req.horizon));
+            if risk_horizon <= req.risk_tolerance {
+                no_action.push((id, risk_horizon));
+                continue;
+            }
+            let risk_at: Vec<f64> = (0..windows)
+                .map(|w| risk(f64::from(((w + 1) * window).min(req.horizon))))
+                .collect();
+            let safe = risk_at.iter().rposition(|p| *p <= req.risk_tolerance);
+            let current = r.prognosis.current_cycle;
+            let risk_after = r
+                .prognosis
+                .critical_member
+                .as_ref()
+                .and_then(|m| r.prognosis.what_if.iter().find(|w| &w.replace == m))
+                .map(|w| {
+                    let f = |x: Option<u32>| x.map(|v| v.saturating_sub(current));
+                    let rul = crate::core::prognosis::CycleInterval {
+                        median: f(w.system_eol.median),
+                        lower: f(w.system_eol.lower),
+                        upper: f(w.system_eol.upper),
+                    };
+                    rul_risk(&rul, level)(f64::from(req.horizon))
+                });
+            candidates.push(Candidate {
+                system_id: id,
+                name: r.name,
+                replace: r.critical_motor,
+                risk_at,
+                risk_horizon,
+                risk_after,
+                deadline: safe.map_or(0, |w| w as u32),
+                exceeds: safe.is_none(),
+            });
+        }
+        candidates.sort_by(|a, b| {
+            b.risk_horizon
+                .total_cmp(&a.risk_horizon)
+                .then(a.system_id.cmp(&b.system_id))
+        });
+        let mut load = vec![0u32; windows as usize];
+        let mut services = Vec::new();
+        let mut unscheduled = Vec::new();
+        for c in candidates {
+            match (0..=c.deadline)
+                .rev()
+                .find(|w| load[*w as usize] < req.capacity)
+            {
+                Some(w) => {
+                    load[w as usize] += 1;
+                    services.push(PlannedSystemService {
+                        system_id: c.system_id,
+                        name: c.name,
+                        replace_motor: c.replace,
+                        window: w,
+                        window_start: w * window,
+                        window_end: ((w + 1) * window).min(req.horizon),
+                        risk_without_service: c.risk_horizon,
+                        risk_before_service: c.risk_at[w as usize],
+                        risk_after_service: c.risk_after,
+                        exceeds_tolerance: c.exceeds,
+                    });
+                }
+                None => unscheduled.push((c.system_id, c.risk_horizon, c.deadline)),
+            }
+        }
+        Ok(SystemMaintenancePlan {
+            horizon: req.horizon,
+            window,
+            windows,
+            capacity: req.capacity,
+            risk_tolerance: req.risk_tolerance,
+            services,
+            unscheduled,
+            no_action,
+            without_prognosis,
+        })
     }
 }

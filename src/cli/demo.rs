@@ -20,7 +20,11 @@
 
 use crate::core::estimate::CycleData;
 use crate::core::physics::simulate::{SimulatedCycle, paper_case, simulate_cycles};
-use crate::core::prognosis::{CycleInterval, Method, PrognosisReport};
+use crate::core::physics::HealthParameter;
+use crate::core::prognosis::{
+    ComponentPrognosis, CycleInterval, Method, ReplacementMode, SystemPrognosis, TrendChange,
+    WhatIfResult,
+};
 use crate::core::spec::{MotorSpec, PAPER_SECT3_MOTOR, ScenarioSpec};
 use crate::core::truth::{MotorTruth, motor_truth};
 use crate::core::vehicle::{VehiclePrognosis, VehicleScenario, simulate_flight, vehicle_truth};
@@ -65,7 +69,7 @@ pub struct DemoArgs {
     /// Posterior samples of the motor studies.
     #[arg(long, default_value_t = 10_000)]
     pub samples: usize,
-    /// Seed of the Sect. 3 measurement noise and of every fit.
+    /// Seed of every scenario's measurement noise and of every fit.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Print one JSON document instead of the tables.
@@ -201,6 +205,36 @@ fn opt(x: Option<u32>) -> String {
     x.map_or_else(|| "none".to_owned(), |v| v.to_string())
 }
 
+/// The parts of the prognosis document the demo prints, read as a client would. The ranking's
+/// added lives may be `null` (a replacement that adds nothing measurable), which the core's
+/// own report type does not read back.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+struct PrognosisReport {
+    current_cycle: u32,
+    interval: f64,
+    method: Method,
+    system: SystemPrognosis,
+    components: Vec<ComponentPrognosis>,
+    what_if: Vec<WhatIfResult>,
+    replacement_ranking: Vec<Ranking>,
+    fit: Fit,
+}
+
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+struct Ranking {
+    mode: ReplacementMode,
+    ranked: Vec<HealthParameter>,
+    added_life_median: Vec<Option<f64>>,
+}
+
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+struct Fit {
+    #[serde(default)]
+    trend_change: Option<TrendChange>,
+    #[serde(default)]
+    warnings: Vec<String>,
+}
+
 /// What one motor study returns: the printed table, the verdict, the JSON.
 struct Outcome {
     text: String,
@@ -297,7 +331,7 @@ fn table2(report: &PrognosisReport, truth: &MotorTruth) -> String {
         );
     }
     if let Some(r) = report.replacement_ranking.first()
-        && let (Some(best), Some(added)) = (r.ranked.first(), r.added_life_median.first())
+        && let (Some(best), Some(Some(added))) = (r.ranked.first(), r.added_life_median.first())
     {
         let _ = writeln!(
             s,
@@ -330,10 +364,17 @@ fn verdict(label: &str, truth: Option<u32>, eol: &CycleInterval) -> (bool, Strin
             true,
             format!("{label}: PASS, true EOL {t} inside {}", iv(eol)),
         ),
-        Some(t) => (
-            false,
-            format!("{label}: MISS, true EOL {t} outside {}", iv(eol)),
-        ),
+        Some(t) => {
+            let off = match (eol.lower, eol.upper) {
+                (Some(l), _) if t < l => format!("{} cycles before the lower bound", l - t),
+                (_, Some(u)) if t > u => format!("{} cycles after the upper bound", t - u),
+                _ => String::new(),
+            };
+            (
+                false,
+                format!("{label}: MISS, true EOL {t} outside {} ({off})", iv(eol)),
+            )
+        }
         None => (
             eol.median.is_none(),
             format!(
@@ -415,7 +456,8 @@ async fn sect3(c: &Client, args: &DemoArgs) -> Result<Outcome> {
 }
 
 async fn reaction_wheel(c: &Client, args: &DemoArgs) -> Result<Outcome> {
-    let s = ScenarioSpec::from_json(RW_SCENARIO).context("embedded RW scenario")?;
+    let mut s = ScenarioSpec::from_json(RW_SCENARIO).context("embedded RW scenario")?;
+    s.seed = args.seed;
     eprintln!(
         "[reaction wheel] simulating {} cycles of the Table 3 wheel",
         s.cycles
@@ -501,7 +543,9 @@ async fn reaction_wheel(c: &Client, args: &DemoArgs) -> Result<Outcome> {
 }
 
 async fn quadcopter(c: &Client, args: &DemoArgs) -> Result<Outcome> {
-    let s = VehicleScenario::from_json(QUAD_SCENARIO).context("embedded quadcopter scenario")?;
+    let mut s =
+        VehicleScenario::from_json(QUAD_SCENARIO).context("embedded quadcopter scenario")?;
+    s.seed = args.seed;
     let current = 39u32.min(s.flights.saturating_sub(1));
     eprintln!("[quadcopter] simulating hover flights 0..={current}");
     let flights: Vec<_> = (0..=current).map(|t| simulate_flight(&s, t)).collect();

@@ -7,8 +7,8 @@
 use super::error::status_of;
 use crate::app::auth::{Authenticator, Operation, Principal, TENANT_HEADER};
 use crate::app::systems::{
-    CreateSystem, CycleCharacteristic, DecisionTrace, MemberSource, PosteriorSource, SystemRul,
-    SystemRulOptions, SystemView,
+    CreateSystem, CycleCharacteristic, DecisionTrace, MemberSource, PosteriorSource,
+    SystemPlanRequest, SystemRul, SystemRulOptions, SystemView,
 };
 use crate::app::vehicles::{
     VehicleJobParams, VehicleJobView, VehiclePrognosisRequest, VehicleRul, VehicleView,
@@ -49,6 +49,7 @@ pub const METHODS: &[(&str, Operation)] = &[
     ("GetSystem", Operation::GetMotor),
     ("ListSystems", Operation::ListMotors),
     ("GetSystemRul", Operation::GetRul),
+    ("PlanSystemsMaintenance", Operation::PlanMaintenance),
     ("CreateVehicle", Operation::CreateMotor),
     ("GetVehicle", Operation::GetMotor),
     ("ListVehicles", Operation::ListMotors),
@@ -632,6 +633,64 @@ impl pb::systems_service_server::SystemsService for SystemsGrpc {
             .await
             .map_err(status_of)?;
         Ok(Response::new(system_rul_pb(out)))
+    }
+
+    async fn plan_systems_maintenance(
+        &self,
+        req: Request<pb::PlanSystemsMaintenanceRequest>,
+    ) -> RpcResult<pb::SystemMaintenancePlan> {
+        let caller = principal(&req)?;
+        let r = req.into_inner();
+        let body = SystemPlanRequest {
+            systems: (!r.systems.is_empty()).then_some(r.systems),
+            horizon: r.horizon,
+            window: r.window,
+            capacity: r.capacity,
+            risk_tolerance: r.risk_tolerance,
+        };
+        let p = self
+            .app
+            .plan_systems(&caller, body)
+            .await
+            .map_err(status_of)?;
+        Ok(Response::new(pb::SystemMaintenancePlan {
+            horizon: p.horizon,
+            window: p.window,
+            windows: p.windows,
+            capacity: p.capacity,
+            risk_tolerance: p.risk_tolerance,
+            services: p
+                .services
+                .into_iter()
+                .map(|s| pb::PlannedSystemService {
+                    system_id: s.system_id,
+                    name: s.name,
+                    replace_motor: s.replace_motor,
+                    window: s.window,
+                    window_start: s.window_start,
+                    window_end: s.window_end,
+                    risk_without_service: s.risk_without_service,
+                    risk_before_service: s.risk_before_service,
+                    risk_after_service: s.risk_after_service,
+                    exceeds_tolerance: s.exceeds_tolerance,
+                })
+                .collect(),
+            unscheduled: p
+                .unscheduled
+                .into_iter()
+                .map(|(system_id, risk, deadline)| pb::UnscheduledSystem {
+                    system_id,
+                    risk_without_service: risk,
+                    deadline_window: deadline,
+                })
+                .collect(),
+            no_action: p
+                .no_action
+                .into_iter()
+                .map(|(system_id, risk)| pb::SystemRisk { system_id, risk })
+                .collect(),
+            without_prognosis: p.without_prognosis,
+        }))
     }
 
     async fn create_vehicle(

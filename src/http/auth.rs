@@ -80,6 +80,11 @@ pub const OPERATIONS: &[(&str, &str, Operation)] = &[
     ("get", "/v1/systems", Operation::ListMotors),
     ("get", "/v1/systems/{system_id}", Operation::GetMotor),
     ("get", "/v1/systems/{system_id}/rul", Operation::GetRul),
+    (
+        "post",
+        "/v1/systems/maintenance-plan",
+        Operation::PlanMaintenance,
+    ),
     ("post", "/v1/vehicles", Operation::CreateMotor),
     ("get", "/v1/vehicles", Operation::ListMotors),
     ("get", "/v1/vehicles/{vehicle_id}", Operation::GetMotor),

@@ -39,7 +39,7 @@ use utoipa_swagger_ui::SwaggerUi;
         handlers::start_prognosis, handlers::list_jobs, handlers::get_job, handlers::cancel_job,
         handlers::get_rul, handlers::list_rul, handlers::what_if,
         dashboard::motor_plot, dashboard::rul_history, stream::job_events,
-        systems::create_system, systems::list_systems, systems::get_system, systems::system_rul, systems::create_vehicle, systems::list_vehicles, systems::get_vehicle, systems::upload_flights, systems::list_flight_estimates, systems::rotor_estimates, systems::start_vehicle_prognosis, systems::get_vehicle_job, systems::vehicle_rul, systems::cycle_characteristic, systems::decision_trace,
+        systems::create_system, systems::list_systems, systems::plan_systems, systems::get_system, systems::system_rul, systems::create_vehicle, systems::list_vehicles, systems::get_vehicle, systems::upload_flights, systems::list_flight_estimates, systems::rotor_estimates, systems::start_vehicle_prognosis, systems::get_vehicle_job, systems::vehicle_rul, systems::cycle_characteristic, systems::decision_trace,
     ),
     components(schemas(error::ErrorBody, error::ErrorDetail)),
     tags((name = "motors"), (name = "fleets"), (name = "cycles"), (name = "prognosis"), (name = "rul"), (name = "health"), (name = "systems"), (name = "vehicles"))
@@ -96,6 +96,7 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("get", "/v1/systems"),
     ("get", "/v1/systems/{system_id}"),
     ("get", "/v1/systems/{system_id}/rul"),
+    ("post", "/v1/systems/maintenance-plan"),
     ("post", "/v1/vehicles"),
     ("get", "/v1/vehicles"),
     ("get", "/v1/vehicles/{vehicle_id}"),

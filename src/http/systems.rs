@@ -5,7 +5,7 @@
 
 use super::error::{HttpError, HttpResult};
 use super::extract::{JsonBody, Query, is_json, parse_id, parse_json, read_body};
-use crate::app::systems::{CreateSystem, SystemRulOptions};
+use crate::app::systems::{CreateSystem, SystemPlanRequest, SystemRulOptions};
 use crate::app::vehicles::VehiclePrognosisRequest;
 use crate::app::{App, AppError, Principal};
 use crate::core::vehicle::{HoverFlight, VehicleSpec};
@@ -109,6 +109,19 @@ pub async fn system_rul(
     Ok(Json(to_json(
         &app.system_rul(&caller, system_id, opts).await?,
     )?))
+}
+
+/// Plans member replacements over the tenant's systems (or the listed ones): `{"systems",
+/// "horizon", "window", "capacity", "risk_tolerance"}`, the fleet plan's rules on each system's
+/// RUL, the critical member replaced.
+#[utoipa::path(post, path = "/v1/systems/maintenance-plan", tag = "systems", request_body(content = Object, description = "systems, horizon, window, capacity, risk_tolerance"),
+    responses((status = 200, description = "The plan", body = Object), (status = 400, description = "Bad parameter", body = super::error::ErrorBody)))]
+pub async fn plan_systems(
+    State(app): State<App>,
+    Extension(caller): Caller,
+    JsonBody(req): JsonBody<SystemPlanRequest>,
+) -> HttpResult<Json<Value>> {
+    Ok(Json(to_json(&app.plan_systems(&caller, req).await?)?))
 }
 
 // ------------------------------------------------------------------ vehicles
@@ -359,6 +372,7 @@ pub fn routes() -> axum::Router<App> {
     use axum::routing::{get, post};
     axum::Router::new()
         .route("/v1/systems", post(create_system).get(list_systems))
+        .route("/v1/systems/maintenance-plan", post(plan_systems))
         .route("/v1/systems/{system_id}", get(get_system))
         .route("/v1/systems/{system_id}/rul", get(system_rul))
         .route("/v1/vehicles", post(create_vehicle).get(list_vehicles))
