@@ -251,3 +251,101 @@ async fn quadcopter_flights_rotor_estimates_and_vehicle_prognosis_over_rest_and_
     assert!((created.hover_requirement - gv.hover_requirement).abs() < 1e-12);
     h.server.shutdown().await.unwrap();
 }
+
+async fn token(db: &std::path::Path, tenant: &str, role: motor_phm::app::auth::Role) -> String {
+    let store = motor_phm::store::Store::open(&format!("sqlite://{}", db.display()), 1)
+        .await
+        .unwrap();
+    let t = motor_phm::app::auth::create_token(&store, tenant, role, Some("test"))
+        .await
+        .unwrap();
+    store.close().await;
+    t.token
+}
+
+/// `SystemsService` and the new REST routes apply the one rule table and the tenants: a
+/// vehicle and a system belong to their tenant (another tenant's id answers not found), roles
+/// are those of the motor operations they mirror, on both transports.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn systems_and_vehicles_are_per_tenant_and_need_the_roles() {
+    use motor_phm::app::auth::Role;
+    use tonic::metadata::MetadataValue;
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("phm.db");
+    let mut args = args_for(&db);
+    args.insecure_no_auth = false;
+    let h = Harness::start(args).await;
+    let ingest_a = token(&db, "a", Role::Ingest).await;
+    let read_a = token(&db, "a", Role::Read).await;
+    let read_b = token(&db, "b", Role::Read).await;
+    let doc: Value = serde_json::from_str(&example("quadcopter_vehicle.json")).unwrap();
+    let post = |t: &str, path: &str, body: &Value| {
+        h.http.post(h.url(path)).bearer_auth(t).json(body)
+    };
+    let (s, v) = h.send(post(&ingest_a, "/v1/vehicles", &doc)).await;
+    assert_eq!(s, 201, "{v}");
+    let vid = v["vehicle_id"].as_i64().unwrap();
+    let (s, b) = h.send(post(&read_a, "/v1/vehicles", &doc)).await;
+    assert_error(s, &b, 403, "permission_denied", None);
+    let (s, b) = h.send(h.http.get(h.url("/v1/vehicles"))).await;
+    assert_error(s, &b, 401, "unauthenticated", None);
+    let get = |t: &str, path: &str| h.http.get(h.url(path)).bearer_auth(t);
+    let (s, b) = h.send(get(&read_a, &format!("/v1/vehicles/{vid}"))).await;
+    assert_eq!(s, 200, "{b}");
+    let (s, b) = h.send(get(&read_b, &format!("/v1/vehicles/{vid}"))).await;
+    assert_error(s, &b, 404, "not_found", None);
+    let (s, b) = h.send(get(&read_b, "/v1/vehicles")).await;
+    assert_eq!(s, 200);
+    assert!(b["items"].as_array().unwrap().is_empty(), "{b}");
+    // A system of tenant a's motor; tenant b cannot see it nor use a's motor.
+    let (s, m) = h
+        .send(post(&ingest_a, "/v1/motors", &motor_doc(json!({}))))
+        .await;
+    assert_eq!(s, 201, "{m}");
+    let mid = m["motor_id"].as_i64().unwrap();
+    let sys = json!({"name": "s", "members": [mid], "criterion": {"kind": "series"}});
+    let (s, b) = h.send(post(&ingest_a, "/v1/systems", &sys)).await;
+    assert_eq!(s, 201, "{b}");
+    let sid = b["system_id"].as_i64().unwrap();
+    let ingest_b = token(&db, "b", Role::Ingest).await;
+    let (s, b) = h.send(post(&ingest_b, "/v1/systems", &sys)).await;
+    assert_error(s, &b, 404, "not_found", None);
+    let (s, b) = h.send(get(&read_b, &format!("/v1/systems/{sid}"))).await;
+    assert_error(s, &b, 404, "not_found", None);
+
+    // gRPC: the same rules.
+    let channel = h.channel().await;
+    let client = |t: Option<String>| {
+        SystemsClient::with_interceptor(channel.clone(), move |mut req: tonic::Request<()>| {
+            if let Some(t) = &t {
+                req.metadata_mut().insert(
+                    "authorization",
+                    MetadataValue::try_from(format!("Bearer {t}")).unwrap(),
+                );
+            }
+            Ok(req)
+        })
+    };
+    let e = client(None)
+        .get_vehicle(pb::GetVehicleRequest { vehicle_id: vid })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::Unauthenticated);
+    let e = client(Some(read_a.clone()))
+        .create_system(pb::CreateSystemRequest::default())
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::PermissionDenied);
+    let e = client(Some(read_b.clone()))
+        .get_vehicle(pb::GetVehicleRequest { vehicle_id: vid })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::NotFound);
+    let ok = client(Some(read_a.clone()))
+        .get_system(pb::GetSystemRequest { system_id: sid })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(ok.members, vec![mid]);
+    h.server.shutdown().await.unwrap();
+}

@@ -558,11 +558,14 @@ async fn quadcopter(c: &Client, args: &DemoArgs) -> Result<Outcome> {
         "quadcopter: vehicle {id}, uploading {} flights (CSV)",
         flights.len()
     ));
-    c.post_csv(
-        &format!("/v1/vehicles/{id}/flights"),
-        crate::codec::flights::write_flights_csv(&flights),
-    )
-    .await?;
+    // Ten flights (≈ 5.5 MB of CSV) per request, under the 16 MiB default body limit.
+    for batch in flights.chunks(10) {
+        c.post_csv(
+            &format!("/v1/vehicles/{id}/flights"),
+            crate::codec::flights::write_flights_csv(batch),
+        )
+        .await?;
+    }
     let j = c
         .post(
             &format!("/v1/vehicles/{id}/prognoses"),
