@@ -489,13 +489,23 @@ impl App {
         cycle: u32,
     ) -> Result<CycleCharacteristic, AppError> {
         let entry = self.motor_of(caller, motor_id).await?;
-        let (data, estimate) = self
+        let missing = || AppError::not_found("cycle", format!("{cycle} of motor {motor_id}"));
+        let (_, data) = self
             .store()
-            .cycle_with_estimate(motor_id, cycle)
+            .cycle_data(motor_id, Some(cycle))
             .await?
-            .ok_or_else(|| AppError::not_found("cycle", format!("{cycle} of motor {motor_id}")))?;
-        let estimate: CycleEstimate = serde_json::from_value(estimate)
-            .map_err(|e| AppError::internal(format!("stored estimate: {e}")))?;
+            .ok_or_else(missing)?;
+        let stored = self
+            .store()
+            .list_estimates(motor_id, cycle.checked_sub(1), 1)
+            .await?
+            .into_iter()
+            .find(|e| e.cycle == cycle)
+            .ok_or_else(missing)?;
+        let estimate = super::numerics::read_stored_estimate(motor_id, cycle, stored.estimate)
+            .ok_or_else(|| {
+                AppError::infeasible(format!("the stored estimate of cycle {cycle} is unreadable"))
+            })?;
         let spec = entry.spec.clone();
         let est = estimate.clone();
         let characteristic =
