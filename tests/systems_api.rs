@@ -284,14 +284,20 @@ async fn series_three_of_four_and_sum_systems_cover_the_truth_over_rest_and_grpc
         .iter()
         .map(|x| x["system_id"].as_i64().unwrap())
         .collect();
-    assert!(planned.contains(&systems[0]) && planned.contains(&systems[2]), "{plan}");
+    assert!(
+        planned.contains(&systems[0]) && planned.contains(&systems[2]),
+        "{plan}"
+    );
     assert!(!planned.contains(&systems[1]), "{plan}");
     let series_service = services
         .iter()
         .find(|x| x["system_id"] == systems[0])
         .unwrap();
     assert_eq!(series_service["replace_motor"], ids[2], "{plan}");
-    assert!(series_service["window_end"].as_u64().unwrap() <= 255, "{plan}");
+    assert!(
+        series_service["window_end"].as_u64().unwrap() <= 255,
+        "{plan}"
+    );
     let gplan = g
         .plan_systems_maintenance(pb::PlanSystemsMaintenanceRequest {
             systems: vec![systems[0], systems[1], systems[2]],

@@ -62,7 +62,10 @@ async fn quadcopter_flights_rotor_estimates_and_vehicle_prognosis_over_rest_and_
     let (st, v) = h.post("/v1/vehicles", &doc).await;
     assert_eq!(st, 201, "{v}");
     let id = v["vehicle_id"].as_i64().unwrap();
-    assert!((v["per_motor_threshold"].as_f64().unwrap() - 0.2133).abs() < 1e-4, "{v}");
+    assert!(
+        (v["per_motor_threshold"].as_f64().unwrap() - 0.2133).abs() < 1e-4,
+        "{v}"
+    );
     let mut bad = doc.clone();
     bad["airframe"]["mass"] = json!(-1.0);
     let (st, b) = h.post("/v1/vehicles", &bad).await;
@@ -92,7 +95,10 @@ async fn quadcopter_flights_rotor_estimates_and_vehicle_prognosis_over_rest_and_
     let (st, again) = h.post(&format!("/v1/vehicles/{id}/flights"), &one).await;
     assert_eq!(st, 200, "{again}");
     assert_eq!(again["flights"][0]["created"], false);
-    assert_eq!(again["flights"][0]["estimate"], up["flights"][5]["estimate"]);
+    assert_eq!(
+        again["flights"][0]["estimate"],
+        up["flights"][5]["estimate"]
+    );
     // A different log for a stored flight conflicts; a malformed one names the field.
     let mut other = one.clone();
     other["altitude"][0] = json!(1.5);
@@ -149,7 +155,9 @@ async fn quadcopter_flights_rotor_estimates_and_vehicle_prognosis_over_rest_and_
         .await;
     assert_eq!(st, 200, "{page}");
     assert_eq!(page["items"].as_array().unwrap().len(), 4);
-    let (st, b) = h.get(&format!("/v1/vehicles/{id}/rotors/5/estimates")).await;
+    let (st, b) = h
+        .get(&format!("/v1/vehicles/{id}/rotors/5/estimates"))
+        .await;
     assert_error(st, &b, 400, "invalid_input", Some("rotor"));
 
     // The prognosis job at flight 39, over REST; watched over gRPC.
@@ -279,9 +287,8 @@ async fn systems_and_vehicles_are_per_tenant_and_need_the_roles() {
     let read_a = token(&db, "a", Role::Read).await;
     let read_b = token(&db, "b", Role::Read).await;
     let doc: Value = serde_json::from_str(&example("quadcopter_vehicle.json")).unwrap();
-    let post = |t: &str, path: &str, body: &Value| {
-        h.http.post(h.url(path)).bearer_auth(t).json(body)
-    };
+    let post =
+        |t: &str, path: &str, body: &Value| h.http.post(h.url(path)).bearer_auth(t).json(body);
     let (s, v) = h.send(post(&ingest_a, "/v1/vehicles", &doc)).await;
     assert_eq!(s, 201, "{v}");
     let vid = v["vehicle_id"].as_i64().unwrap();

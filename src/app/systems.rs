@@ -504,7 +504,9 @@ impl App {
             .ok_or_else(missing)?;
         let estimate = super::numerics::read_stored_estimate(motor_id, cycle, stored.estimate)
             .ok_or_else(|| {
-                AppError::infeasible(format!("the stored estimate of cycle {cycle} is unreadable"))
+                AppError::infeasible(format!(
+                    "the stored estimate of cycle {cycle} is unreadable"
+                ))
             })?;
         let spec = entry.spec.clone();
         let est = estimate.clone();
@@ -640,10 +642,16 @@ impl App {
         req: SystemPlanRequest,
     ) -> Result<SystemMaintenancePlan, AppError> {
         if req.horizon == 0 || req.horizon > 1_000_000 {
-            return Err(AppError::invalid("horizon", "must be within 1..=1000000 cycles"));
+            return Err(AppError::invalid(
+                "horizon",
+                "must be within 1..=1000000 cycles",
+            ));
         }
         if req.capacity == 0 {
-            return Err(AppError::invalid("capacity", "must be at least 1 replacement per window"));
+            return Err(AppError::invalid(
+                "capacity",
+                "must be at least 1 replacement per window",
+            ));
         }
         if !(req.risk_tolerance > 0.0 && req.risk_tolerance < 1.0) {
             return Err(AppError::invalid(
@@ -653,7 +661,10 @@ impl App {
         }
         let window = req.window.unwrap_or((req.horizon / 4).max(1));
         if window == 0 || window > req.horizon {
-            return Err(AppError::invalid("window", "must be within 1..=horizon cycles"));
+            return Err(AppError::invalid(
+                "window",
+                "must be within 1..=horizon cycles",
+            ));
         }
         let windows = req.horizon.div_ceil(window);
         let ids: Vec<i64> = match req.systems {
@@ -679,7 +690,10 @@ impl App {
         let mut no_action = Vec::new();
         let mut without_prognosis = Vec::new();
         for id in ids {
-            let r = match self.system_rul(caller, id, SystemRulOptions::default()).await {
+            let r = match self
+                .system_rul(caller, id, SystemRulOptions::default())
+                .await
+            {
                 Ok(r) => r,
                 Err(AppError::Infeasible { .. }) => {
                     without_prognosis.push(id);

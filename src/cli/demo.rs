@@ -19,8 +19,8 @@
 //! `quadcopter`); `--out DIR` saves the service's charts of the motor studies.
 
 use crate::core::estimate::CycleData;
-use crate::core::physics::simulate::{SimulatedCycle, paper_case, simulate_cycles};
 use crate::core::physics::HealthParameter;
+use crate::core::physics::simulate::{SimulatedCycle, paper_case, simulate_cycles};
 use crate::core::prognosis::{
     ComponentPrognosis, CycleInterval, Method, ReplacementMode, SystemPrognosis, TrendChange,
     WhatIfResult,

@@ -120,7 +120,12 @@ pub(crate) fn log_blob(f: &HoverFlight) -> Vec<u8> {
 }
 
 /// The flight back from its stored blob.
-pub(crate) fn flight_of(flight: u32, dt: f64, n: usize, blob: &[u8]) -> Result<HoverFlight, StoreError> {
+pub(crate) fn flight_of(
+    flight: u32,
+    dt: f64,
+    n: usize,
+    blob: &[u8],
+) -> Result<HoverFlight, StoreError> {
     let v = decode_f64s(blob).ok_or_else(|| corrupt("vehicle_flight.log", "length"))?;
     if v.len() != 12 * n {
         return Err(corrupt(
@@ -145,4 +150,3 @@ pub(crate) fn flight_of(flight: u32, dt: f64, n: usize, blob: &[u8]) -> Result<H
             .collect(),
     })
 }
-

@@ -192,7 +192,10 @@ impl PgStore {
     ///
     /// # Errors
     /// Database errors, a corrupt document.
-    pub(crate) async fn get_vehicle(&self, vehicle_id: i64) -> Result<Option<VehicleRow>, StoreError> {
+    pub(crate) async fn get_vehicle(
+        &self,
+        vehicle_id: i64,
+    ) -> Result<Option<VehicleRow>, StoreError> {
         sqlx::query(
             "select vehicle_id, tenant, spec, created_at from vehicle where vehicle_id = $1",
         )
@@ -406,7 +409,10 @@ impl PgStore {
     ///
     /// # Errors
     /// Database errors.
-    pub(crate) async fn get_vehicle_job(&self, id: i64) -> Result<Option<VehicleJobRow>, StoreError> {
+    pub(crate) async fn get_vehicle_job(
+        &self,
+        id: i64,
+    ) -> Result<Option<VehicleJobRow>, StoreError> {
         sqlx::query("select * from vehicle_job where vehicle_job_id = $1")
             .bind(id)
             .fetch_optional(&self.pool)
@@ -420,7 +426,10 @@ impl PgStore {
     ///
     /// # Errors
     /// Database errors.
-    pub(crate) async fn claim_vehicle_job(&self, id: i64) -> Result<Option<VehicleJobRow>, StoreError> {
+    pub(crate) async fn claim_vehicle_job(
+        &self,
+        id: i64,
+    ) -> Result<Option<VehicleJobRow>, StoreError> {
         sqlx::query(
             "update vehicle_job set status = 'running', attempts = attempts + 1 \
              where vehicle_job_id = $1 and status = 'queued' returning *",
@@ -494,4 +503,3 @@ impl PgStore {
         .transpose()
     }
 }
-

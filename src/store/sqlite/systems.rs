@@ -190,7 +190,10 @@ impl SqliteStore {
     ///
     /// # Errors
     /// Database errors, a corrupt document.
-    pub(crate) async fn get_vehicle(&self, vehicle_id: i64) -> Result<Option<VehicleRow>, StoreError> {
+    pub(crate) async fn get_vehicle(
+        &self,
+        vehicle_id: i64,
+    ) -> Result<Option<VehicleRow>, StoreError> {
         sqlx::query(
             "select vehicle_id, tenant, spec, created_at from vehicle where vehicle_id = ?1",
         )
@@ -404,7 +407,10 @@ impl SqliteStore {
     ///
     /// # Errors
     /// Database errors.
-    pub(crate) async fn get_vehicle_job(&self, id: i64) -> Result<Option<VehicleJobRow>, StoreError> {
+    pub(crate) async fn get_vehicle_job(
+        &self,
+        id: i64,
+    ) -> Result<Option<VehicleJobRow>, StoreError> {
         sqlx::query("select * from vehicle_job where vehicle_job_id = ?1")
             .bind(id)
             .fetch_optional(&self.pool)
@@ -418,7 +424,10 @@ impl SqliteStore {
     ///
     /// # Errors
     /// Database errors.
-    pub(crate) async fn claim_vehicle_job(&self, id: i64) -> Result<Option<VehicleJobRow>, StoreError> {
+    pub(crate) async fn claim_vehicle_job(
+        &self,
+        id: i64,
+    ) -> Result<Option<VehicleJobRow>, StoreError> {
         sqlx::query(
             "update vehicle_job set status = 'running', attempts = attempts + 1 \
              where vehicle_job_id = ?1 and status = 'queued' returning *",
@@ -492,4 +501,3 @@ impl SqliteStore {
         .transpose()
     }
 }
-
