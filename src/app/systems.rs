@@ -502,7 +502,7 @@ impl App {
             .into_iter()
             .find(|e| e.cycle == cycle)
             .ok_or_else(missing)?;
-        let estimate = super::numerics::read_stored_estimate(motor_id, cycle, stored.estimate)
+        let estimate = super::records::estimate(motor_id, cycle, stored.estimate)
             .ok_or_else(|| {
                 AppError::infeasible(format!(
                     "the stored estimate of cycle {cycle} is unreadable"
@@ -615,14 +615,9 @@ pub struct SystemMaintenancePlan {
 }
 
 /// P(EOL − current ≤ t) from the system RUL quantiles (a split normal through the median and
-/// the interval bounds, as the motor plan does); an unbounded upper quantile is far away.
+/// the interval bounds, as the motor plan does; bounds beyond the horizon as it treats them).
 fn rul_risk(rul: &crate::core::prognosis::CycleInterval, level: f64) -> impl Fn(f64) -> f64 {
-    let big = 1e9;
-    let q = super::numerics::Quantiles {
-        median: rul.median.map_or(big, f64::from),
-        lower: rul.lower.map_or(big, f64::from),
-        upper: rul.upper.map_or(big, f64::from),
-    };
+    let q = super::planning::Quantiles::from(*rul);
     let d = super::planning::SplitNormal::fit(q, level);
     move |t| d.cdf(t).clamp(0.0, 1.0)
 }

@@ -715,11 +715,12 @@ delegate! {
     /// Database errors.
     pub async fn get_posterior(&self, job_id: i64) -> Result<Option<Value>, StoreError>;
 
-    /// Number of jobs in each status (every status listed, zeros included).
+    /// Number of jobs in each status (every status listed, zeros included): of one tenant's
+    /// motors, or of the whole database with `None`.
     ///
     /// # Errors
     /// Database errors.
-    pub async fn job_counts(&self) -> Result<Vec<(JobStatus, i64)>, StoreError>;
+    pub async fn job_counts(&self, tenant: Option<&str>) -> Result<Vec<(JobStatus, i64)>, StoreError>;
 
     /// Queued and running jobs, oldest first (at most `limit`).
     ///

@@ -37,6 +37,16 @@ pub fn motor_doc(extra: Value) -> Value {
     doc
 }
 
+/// A MOTOR.json document as the typed gRPC message.
+pub fn spec_pb(doc: &str) -> pb::MotorSpec {
+    motor_phm::grpc::convert::spec_pb(&motor_phm::core::spec::MotorSpec::from_json(doc).unwrap())
+}
+
+/// The case-3 motor as the typed gRPC message.
+pub fn case3_spec_pb() -> pb::MotorSpec {
+    spec_pb(MOTOR_JSON)
+}
+
 /// Cycles 0..n of the paper's case 3 (seed 1).
 pub fn case3_cycles(n: u32) -> Vec<(u32, CycleData)> {
     simulate_cycles(
@@ -331,6 +341,11 @@ pub async fn db_i64(db: &Path, sql: &str, binds: &[Bind<'_>]) -> i64 {
         .into_iter()
         .next()
         .expect("one row")
+}
+
+/// The first column (text) of every row.
+pub async fn db_texts(db: &Path, sql: &str) -> Vec<String> {
+    db_fetch(db, sql, &[], |r| r.text(0)).await.1
 }
 
 /// A text and an integer column (0 and 1) of the first row.

@@ -19,7 +19,7 @@ use serde_json::Value;
 use std::sync::atomic::Ordering;
 
 /// The advisory lock that serialises job creation across replicas (the queue capacity check).
-const QUEUE_LOCK: i64 = 0x6d70_686d_6a6f_62; // "mphmjob"
+const QUEUE_LOCK: i64 = 0x006d_7068_6d6a_6f62; // "mphmjob"
 
 impl PgStore {
     pub(crate) async fn create_job(
@@ -312,11 +312,17 @@ impl PgStore {
             .transpose()
     }
 
-    pub(crate) async fn job_counts(&self) -> Result<Vec<(JobStatus, i64)>, StoreError> {
-        let rows: Vec<JobCountRow> =
-            sqlx::query_as("select status, count(*) as n from job group by status")
-                .fetch_all(&self.pool)
-                .await?;
+    pub(crate) async fn job_counts(
+        &self,
+        tenant: Option<&str>,
+    ) -> Result<Vec<(JobStatus, i64)>, StoreError> {
+        let rows: Vec<JobCountRow> = sqlx::query_as(
+            "select j.status, count(*) as n from job j join motor m on m.motor_id = j.motor_id \
+             where $1::text is null or m.tenant = $1 group by j.status",
+        )
+        .bind(tenant)
+        .fetch_all(&self.pool)
+        .await?;
         Ok(job_counts(rows))
     }
 
