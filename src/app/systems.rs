@@ -19,7 +19,7 @@ use crate::core::degradation::particle::DecisionPoint;
 use crate::core::estimate::CycleEstimate;
 use crate::core::physics::MotorParams;
 use crate::core::physics::performance::Performance;
-use crate::core::prognosis::{Method, TrendChange};
+use crate::core::prognosis::TrendChange;
 use crate::core::spec::MotorSpec;
 use crate::core::system::{self, Member, MemberForecast, SystemCriterion, SystemPrognosis};
 use crate::store::SystemRow;
@@ -178,27 +178,6 @@ fn thin(mut p: HealthPosterior, n: usize) -> HealthPosterior {
         p.samples = (0..n).map(|i| p.samples[i * k / n].clone()).collect();
     }
     p
-}
-
-/// The part of a prognosis document the decision trace reads. Only these fields: a document
-/// may hold `null` where the core wrote a non-finite number it does not use here (an added
-/// life that is not defined), which the full report type would not read back.
-#[derive(Deserialize)]
-struct DecisionPart {
-    method: Method,
-    fit: FitPart,
-}
-
-#[derive(Deserialize)]
-struct FitPart {
-    #[serde(default)]
-    decision: Option<Vec<DecisionPoint>>,
-    #[serde(default)]
-    anomalies: Option<Vec<u32>>,
-    #[serde(default)]
-    trend_change: Option<TrendChange>,
-    #[serde(default)]
-    warnings: Vec<String>,
 }
 
 /// The trace of a prognosis's decision function (eq 18) and what the fit flagged.
@@ -455,10 +434,9 @@ impl App {
                 job.status.as_str()
             ))
         })?;
-        let report: DecisionPart = serde_json::from_value(result)
-            .map_err(|e| AppError::internal(format!("job result: {e}")))?;
-        let points = report.fit.decision.unwrap_or_default();
-        let mut flagged: Vec<u32> = report.fit.anomalies.unwrap_or_else(|| {
+        let fit = result.fit.clone();
+        let points = fit.decision.unwrap_or_default();
+        let mut flagged: Vec<u32> = fit.anomalies.unwrap_or_else(|| {
             points
                 .iter()
                 .filter(|p| p.anomaly)
@@ -469,12 +447,12 @@ impl App {
         Ok(DecisionTrace {
             job_id,
             motor_id: job.motor_id,
-            method: report.method.as_str().to_owned(),
+            method: result.method.as_str().to_owned(),
             first_flagged: flagged.first().copied(),
             points,
             flagged,
-            trend_change: report.fit.trend_change,
-            warnings: report.fit.warnings,
+            trend_change: fit.trend_change,
+            warnings: fit.warnings,
         })
     }
 
@@ -502,8 +480,8 @@ impl App {
             .into_iter()
             .find(|e| e.cycle == cycle)
             .ok_or_else(missing)?;
-        let estimate = super::records::estimate(motor_id, cycle, stored.estimate)
-            .ok_or_else(|| {
+        let estimate =
+            super::records::estimate(motor_id, cycle, stored.estimate).ok_or_else(|| {
                 AppError::infeasible(format!(
                     "the stored estimate of cycle {cycle} is unreadable"
                 ))
