@@ -350,6 +350,14 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
             .max_encoding_message_size(args.grpc_max_message),
         authenticator.clone(),
     );
+    let systems_service = crate::grpc::systems::SystemsAuth::new(
+        crate::grpc::systems::SystemsServiceServer::new(crate::grpc::systems::SystemsGrpc::new(
+            app.clone(),
+        ))
+        .max_decoding_message_size(args.grpc_max_message)
+        .max_encoding_message_size(args.grpc_max_message),
+        authenticator.clone(),
+    );
 
     let token = CancellationToken::new();
     let grace = Duration::from_secs(args.shutdown_grace_secs);
@@ -388,6 +396,7 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
             .add_service(reflection)
             .add_service(reflection_v1alpha)
             .add_service(service)
+            .add_service(systems_service)
             .serve_with_incoming_shutdown(
                 tokio_stream::wrappers::TcpListenerStream::new(grpc_listener),
                 async move {

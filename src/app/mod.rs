@@ -15,8 +15,10 @@ pub mod overview;
 pub mod planning;
 pub(crate) mod records;
 pub mod rul;
+pub mod systems;
 pub mod telemetry;
 pub mod uploads;
+pub mod vehicles;
 
 pub use auth::Principal;
 pub use error::{AppError, ErrorKind};
@@ -180,6 +182,7 @@ impl App {
             tracing::info!(requeued, "re-queued jobs interrupted by the previous run");
         }
         self.inner.jobs.start(self.clone());
+        self.resume_vehicle_jobs().await?;
         Ok(())
     }
 

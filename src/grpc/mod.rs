@@ -4,6 +4,7 @@
 pub mod auth;
 pub mod convert;
 pub mod error;
+pub mod systems;
 
 use crate::app::jobs::{JobStatus, PrognosisRequest};
 use crate::app::motors::{MotorQuery, NewMotorInput};

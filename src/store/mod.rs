@@ -44,11 +44,13 @@ pub mod overview;
 mod postgres;
 mod rows;
 mod sqlite;
+pub mod systems;
 mod tokens;
 
 pub use blob::{decode_f64s, encode_f64s};
 pub use postgres::PgStore;
 pub use sqlite::SqliteStore;
+pub use systems::{SystemRow, VehicleJobRow, VehicleJobStatus, VehicleRow};
 pub use tokens::TokenRow;
 
 use crate::core::estimate::CycleData;
@@ -803,4 +805,44 @@ delegate! {
     /// # Errors
     /// Database errors.
     pub async fn count_tokens(&self) -> Result<i64, StoreError>;
+}
+
+// Systems, vehicles, flights and vehicle jobs (issue 9; `sqlite/systems.rs`,
+// `postgres/systems.rs`).
+delegate! {
+    /// Inserts a system with its members (one transaction).
+    pub async fn insert_system(&self, tenant: &str, name: &str, criterion: &crate::core::system::SystemCriterion, members: &[i64]) -> Result<SystemRow, StoreError>;
+    /// A system by id.
+    pub async fn get_system(&self, system_id: i64) -> Result<Option<SystemRow>, StoreError>;
+    /// A tenant's systems by id, after `after`, at most `limit`.
+    pub async fn list_systems(&self, tenant: &str, after: i64, limit: u32) -> Result<Vec<SystemRow>, StoreError>;
+    /// Inserts a vehicle.
+    pub async fn insert_vehicle(&self, tenant: &str, spec: &crate::core::vehicle::VehicleSpec) -> Result<VehicleRow, StoreError>;
+    /// A vehicle by id.
+    pub async fn get_vehicle(&self, vehicle_id: i64) -> Result<Option<VehicleRow>, StoreError>;
+    /// A tenant's vehicles.
+    pub async fn list_vehicles(&self, tenant: &str, after: i64, limit: u32) -> Result<Vec<VehicleRow>, StoreError>;
+    /// Stores flights with their estimates in one transaction (identical re-upload: the stored
+    /// estimate; a different log: [`StoreError::CycleConflict`]).
+    pub async fn store_flights(&self, vehicle_id: i64, flights: &[(crate::core::vehicle::HoverFlight, crate::core::vehicle::FlightEstimate)]) -> Result<Vec<Option<crate::core::vehicle::FlightEstimate>>, StoreError>;
+    /// A vehicle's flight estimates in flight order after `after`, at most `limit`.
+    pub async fn list_flight_estimates(&self, vehicle_id: i64, after: Option<u32>, limit: u32) -> Result<Vec<crate::core::vehicle::FlightEstimate>, StoreError>;
+    /// One rotor's per-flight estimates: (flight, friction mean, friction std, max thrust).
+    pub async fn rotor_estimates(&self, vehicle_id: i64, rotor: u8) -> Result<Vec<(u32, f64, f64, f64)>, StoreError>;
+    /// The last stored flight of a vehicle.
+    pub async fn last_flight(&self, vehicle_id: i64) -> Result<Option<u32>, StoreError>;
+    /// A stored flight's raw log.
+    pub async fn get_flight(&self, vehicle_id: i64, flight: u32) -> Result<Option<crate::core::vehicle::HoverFlight>, StoreError>;
+    /// Queues a vehicle prognosis job.
+    pub async fn create_vehicle_job(&self, vehicle_id: i64, params: &str) -> Result<VehicleJobRow, StoreError>;
+    /// A vehicle job by id.
+    pub async fn get_vehicle_job(&self, id: i64) -> Result<Option<VehicleJobRow>, StoreError>;
+    /// Claims a queued vehicle job (`None`: not queued any more).
+    pub async fn claim_vehicle_job(&self, id: i64) -> Result<Option<VehicleJobRow>, StoreError>;
+    /// Finishes a running vehicle job with a result or an error.
+    pub async fn finish_vehicle_job(&self, id: i64, result: Result<&str, &str>) -> Result<(), StoreError>;
+    /// Re-queues vehicle jobs left running and returns every queued one, oldest first.
+    pub async fn recover_vehicle_jobs(&self) -> Result<Vec<i64>, StoreError>;
+    /// The latest succeeded job of a vehicle.
+    pub async fn latest_vehicle_result(&self, vehicle_id: i64) -> Result<Option<VehicleJobRow>, StoreError>;
 }

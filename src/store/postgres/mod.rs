@@ -18,6 +18,7 @@ mod jobs;
 mod motors;
 mod overview;
 mod rul;
+mod systems;
 mod tokens;
 
 use super::{StoreError, StoreOptions};

@@ -13,6 +13,7 @@ mod jobs;
 mod motors;
 mod overview;
 mod rul;
+mod systems;
 mod tokens;
 
 use super::{Durability, StoreError, StoreOptions};
