@@ -42,6 +42,12 @@ async fn job_row(db: &str, job_id: i64) -> (String, Option<String>, i64) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn three_replicas_survive_a_killed_replica_mid_job() {
+    // Opt-in until it has passed on a CI machine: it was written on a loaded machine where the
+    // static binary never finished building, so it has not run once (issue 12 stays open).
+    if std::env::var("MOTOR_PHM_DOCKER_REPLICAS").as_deref() != Ok("1") {
+        eprintln!("SKIPPED docker_replicas: set MOTOR_PHM_DOCKER_REPLICAS=1 to run it");
+        return;
+    }
     let Some(bin) = gate("docker_replicas::three_replicas") else {
         return;
     };

@@ -13,6 +13,7 @@ use axum::extract::{Path, RawQuery, Request, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::{Extension, Json};
+use serde_json::json;
 use serde_json::{Value, json};
 
 type Caller = Extension<Principal>;
@@ -45,7 +46,7 @@ fn created<T: serde::Serialize>(location: String, body: &T) -> Response {
 
 /// Creates a system of motors: `{"name", "members": [motor ids], "criterion": {"kind":
 /// "series"} | {"kind": "sum_below", "requirement": R} | {"kind": "k_of_n", "k": K}}`.
-#[utoipa::path(post, path = "/v1/systems", tag = "systems", request_body(content = Object, description = "name, members, criterion"),
+#[utoipa::path(post, path = "/v1/systems", tag = "systems", request_body(content = Object, description = "name, members (motor ids), criterion", example = json!({"name": "wheel-triad", "members": [1, 2, 3], "criterion": {"kind": "k_of_n", "k": 2}})),
     responses((status = 201, description = "Created", body = Object), (status = 400, description = "Bad name, members or criterion", body = super::error::ErrorBody),
               (status = 404, description = "A member is not one of the tenant's motors", body = super::error::ErrorBody)))]
 pub async fn create_system(
@@ -114,7 +115,7 @@ pub async fn system_rul(
 /// Plans member replacements over the tenant's systems (or the listed ones): `{"systems",
 /// "horizon", "window", "capacity", "risk_tolerance"}`, the fleet plan's rules on each system's
 /// RUL, the critical member replaced.
-#[utoipa::path(post, path = "/v1/systems/maintenance-plan", tag = "systems", request_body(content = Object, description = "systems, horizon, window, capacity, risk_tolerance"),
+#[utoipa::path(post, path = "/v1/systems/maintenance-plan", tag = "systems", request_body(content = Object, description = "systems, horizon, window, capacity, risk_tolerance", example = json!({"systems": [1], "horizon": 200, "window": 50, "capacity": 1, "risk_tolerance": 0.05})),
     responses((status = 200, description = "The plan", body = Object), (status = 400, description = "Bad parameter", body = super::error::ErrorBody)))]
 pub async fn plan_systems(
     State(app): State<App>,
@@ -127,7 +128,7 @@ pub async fn plan_systems(
 // ------------------------------------------------------------------ vehicles
 
 /// Creates a vehicle from the VEHICLE.json document (`examples/quadcopter_vehicle.json`).
-#[utoipa::path(post, path = "/v1/vehicles", tag = "vehicles", request_body(content = Object, description = "VEHICLE.json"),
+#[utoipa::path(post, path = "/v1/vehicles", tag = "vehicles", request_body(content = Object, description = "VEHICLE.json (examples/quadcopter_vehicle.json)", example = json!({"name": "parrot-mambo", "airframe": {"mass": 0.063, "inertia_x": 5.82857e-5, "inertia_y": 7.16914e-5, "inertia_z": 1.0e-4, "arm_length": 0.0624, "thrust_coefficient": 4.720172e-8, "drag_coefficient": 1.0e-10}, "motor": {"resistance": 0.10837, "inductance": 2e-5, "inertia": 2e-8, "friction": 3.31e-6, "torque_constant": 5e-4, "load_torque": 0.0}, "max_voltage": 2.7})),
     responses((status = 201, description = "Created", body = Object), (status = 400, description = "Bad document; `field` names the path", body = super::error::ErrorBody)))]
 pub async fn create_vehicle(
     State(app): State<App>,
@@ -174,7 +175,7 @@ pub async fn get_vehicle(
 /// pitch_rate,yaw_rate,v1,v2,v3,v4`). Stage-1 KF, mixer, per-rotor friction EKF and max thrust
 /// run on every new flight before the answer; a batch is one transaction.
 #[utoipa::path(post, path = "/v1/vehicles/{vehicle_id}/flights", tag = "vehicles", params(("vehicle_id" = i64, Path, description = "Vehicle id")),
-    request_body(content = Object, description = "A flight, an array of flights, or text/csv"),
+    request_body(content = Object, description = "A flight, an array of flights, or text/csv", example = json!({"flight": 0, "dt": 0.005, "altitude": [1.0, 1.0], "roll": [0.0, 0.0], "pitch": [0.0, 0.0], "yaw": [0.0, 0.0], "altitude_rate": [0.0, 0.0], "roll_rate": [0.0, 0.0], "pitch_rate": [0.0, 0.0], "yaw_rate": [0.0, 0.0], "voltage": [[1.2, 1.2, 1.2, 1.2], [1.2, 1.2, 1.2, 1.2]]})),
     responses((status = 201, description = "Stored; per-flight estimates", body = Object), (status = 200, description = "Identical re-upload", body = Object),
               (status = 400, description = "Bad flight; `field` names it", body = super::error::ErrorBody), (status = 404, description = "Unknown vehicle", body = super::error::ErrorBody),
               (status = 409, description = "Flight stored with a different log", body = super::error::ErrorBody)))]
@@ -275,7 +276,7 @@ pub async fn rotor_estimates(
 /// Starts a vehicle prognosis job (`{current_flight, particles, interval, seed, horizon}`, all
 /// optional) → 202 with the job.
 #[utoipa::path(post, path = "/v1/vehicles/{vehicle_id}/prognoses", tag = "vehicles", params(("vehicle_id" = i64, Path, description = "Vehicle id")),
-    request_body(content = Object, description = "current_flight, particles, interval, seed, horizon"),
+    request_body(content = Object, description = "current_flight, particles, interval, seed, horizon (all optional)", example = json!({"particles": 3000, "interval": 0.9, "seed": 1})),
     responses((status = 202, description = "Queued", body = Object), (status = 404, description = "Unknown vehicle", body = super::error::ErrorBody),
               (status = 422, description = "Fewer than 12 flights", body = super::error::ErrorBody)))]
 pub async fn start_vehicle_prognosis(
