@@ -22,7 +22,11 @@ use serde_json::Value;
 use std::sync::Arc;
 
 fn decode<T: DeserializeOwned>(what: &str, v: Value) -> Result<T, AppError> {
-    serde_json::from_value(v).map_err(|e| AppError::internal(format!("stored {what}: {e}")))
+    // The path of the offending field goes into the (logged, not served) internal error.
+    serde_path_to_error::deserialize(v).map_err(|e| {
+        let path = e.path().to_string();
+        AppError::internal(format!("stored {what} at {path}: {}", e.into_inner()))
+    })
 }
 
 /// A typed value as the document the store keeps.

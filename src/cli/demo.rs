@@ -85,6 +85,14 @@ pub struct DemoArgs {
 /// # Errors
 /// A case other than 1-3, the server failing to start, or a study failing.
 pub fn run(args: &DemoArgs) -> Result<()> {
+    // The in-process server's log, on request (`RUST_LOG=warn motor-phm demo`).
+    if std::env::var_os("RUST_LOG").is_some() {
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+            .with_writer(std::io::stderr)
+            .with_ansi(false)
+            .try_init();
+    }
     if !(1..=3).contains(&args.case) {
         bail!("--case must be 1, 2 or 3, got {}", args.case);
     }

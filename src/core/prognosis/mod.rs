@@ -310,7 +310,8 @@ pub struct WhatIfResult {
 pub struct ReplacementRanking {
     /// Mode.
     pub mode: ReplacementMode,
-    /// Components, best first.
+    /// Components with a finite median added life, best first (a replacement whose EOL is not
+    /// known within the horizon is left out).
     pub ranked: Vec<HealthParameter>,
     /// Median added life of each, same order.
     pub added_life_median: Vec<f64>,
@@ -1050,11 +1051,13 @@ pub fn report_from_posterior(
             let mut singles: Vec<(f64, HealthParameter)> = what_if
                 .iter()
                 .filter(|w| w.mode == mode && w.replace.len() == 1)
-                .map(|w| {
-                    (
-                        w.added_life.map_or(f64::NEG_INFINITY, |a| a.median),
-                        w.replace[0],
-                    )
+                // A replacement without a finite added life (its EOL is not known within the
+                // horizon) is not ranked: the ranking serves only finite numbers.
+                .filter_map(|w| {
+                    w.added_life
+                        .map(|a| a.median)
+                        .filter(|m| m.is_finite())
+                        .map(|m| (m, w.replace[0]))
                 })
                 .collect();
             singles.sort_by(|a, b| b.0.total_cmp(&a.0));
