@@ -97,6 +97,9 @@ PY
 
 mkdir -p "$report_dir"
 status=0
+# One worker: with two (threads), CPython 3.11's ast module state is shared between them and
+# hypothesis's lambda-source parsing raised "AST constructor recursion depth mismatch" (a
+# runtime error of the tool, not a finding) in CI on 2026-12-17.
 # From the report directory: schemathesis keeps its example database in the working directory.
 (cd "$report_dir" && "$venv/bin/schemathesis" run "$base/v1/openapi.json" \
   --checks "$checks" \
@@ -104,7 +107,7 @@ status=0
   --max-examples "$max_examples" \
   --max-time "$max_time" \
   --seed "$seed" \
-  --workers 2 \
+  --workers 1 \
   --request-timeout 30 \
   --header "Authorization: Bearer $token" \
   --suppress-health-check all \

@@ -754,8 +754,9 @@ async fn every_answer_matches_its_documented_schema() {
     assert_eq!(c.get(rp, &format!("/v1/motors/{id}/rul")).await.0, 200);
     assert_eq!(
         c.get(rp, &format!("/v1/motors/{empty_id}/rul")).await.0,
-        404
+        422
     );
+    assert_eq!(c.get(rp, "/v1/motors/999999/rul").await.0, 404);
     assert_eq!(c.get("/v1/rul", "/v1/rul").await.0, 200);
     assert_eq!(c.get("/v1/rul", "/v1/rul?view=full").await.0, 200);
     assert_eq!(c.get("/v1/rul", "/v1/rul?view=nope").await.0, 400);

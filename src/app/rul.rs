@@ -152,14 +152,21 @@ impl App {
     /// The latest prognosis of a motor with its age in cycles.
     ///
     /// # Errors
-    /// [`AppError::NotFound`] for an unknown motor or one without any prognosis yet.
+    /// [`AppError::NotFound`] for an unknown motor; [`AppError::Infeasible`] for a motor
+    /// without any prognosis yet (the motor exists: its RUL is not known yet, which the fleet
+    /// list shows as status `no_prognosis`).
     pub async fn get_rul(&self, caller: &Principal, motor_id: i64) -> Result<RulView, AppError> {
-        self.motor_of(caller, motor_id).await?;
-        let r = self
-            .store()
-            .get_rul(motor_id)
-            .await?
-            .ok_or_else(|| AppError::not_found("prognosis of motor", motor_id))?;
+        let entry = self.motor_of(caller, motor_id).await?;
+        let r = self.store().get_rul(motor_id).await?.ok_or_else(|| {
+            AppError::infeasible(format!(
+                "motor {motor_id} has no prognosis yet: run a prognosis job{}",
+                if entry.auto_prognosis.is_some() {
+                    " or upload more cycles (its live prognosis starts once enough cycles are in)"
+                } else {
+                    " or create the motor with auto_prognosis"
+                }
+            ))
+        })?;
         records::rul_view(r)
     }
 

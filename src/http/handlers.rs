@@ -407,7 +407,7 @@ pub async fn cancel_job(
 
 /// A motor's latest prognosis and its age in cycles.
 #[utoipa::path(get, path = "/v1/motors/{motor_id}/rul", tag = "rul", params(("motor_id" = i64, Path, description = "Motor id")),
-    responses((status = 200, description = "Latest prognosis", body = RulView), (status = 404, description = "Unknown motor or no prognosis yet", body = super::error::ErrorBody)))]
+    responses((status = 200, description = "Latest prognosis", body = RulView), (status = 404, description = "Unknown motor", body = super::error::ErrorBody), (status = 422, description = "The motor has no prognosis yet (kind `infeasible`)", body = super::error::ErrorBody)))]
 pub async fn get_rul(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,
