@@ -9,7 +9,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = std::path::PathBuf::from(std::env::var("OUT_DIR")?);
     // `compile_fds` does not write the descriptor set itself; reflection needs it.
     std::fs::write(out.join("motor_phm_descriptor.bin"), fds.encode_to_vec())?;
-    tonic_prost_build::configure().compile_fds(fds)?;
+    // One include file nests the packages as they are named, so that `motor_phm.systems.v1`
+    // can use the messages of `motor_phm.v1` (src/grpc/mod.rs includes it).
+    tonic_prost_build::configure()
+        .include_file("motor_phm_protos.rs")
+        .compile_fds(fds)?;
     println!("cargo:rerun-if-changed=proto");
     println!("cargo:rerun-if-changed=migrations");
     Ok(())

@@ -375,6 +375,16 @@ fn main() {
             .await
             .unwrap()
             .rows_affected();
+            // And its summary, which the fleet views read (`rul_summary`).
+            sqlx::query(
+                "insert or replace into rul_summary (motor_id, current_cycle, summary) \
+                 select m.motor_id, s.current_cycle, s.summary \
+                 from motor m join rul_summary s on s.motor_id = ?1 where m.motor_id > ?1",
+            )
+            .bind(src)
+            .execute(&mut c)
+            .await
+            .unwrap();
             drop(c);
             let doc_bytes = http.get(format!("{base}/v1/motors/{src}/rul")).send().await.unwrap().bytes().await.unwrap().len();
             println!(

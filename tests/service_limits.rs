@@ -5,10 +5,19 @@
 
 mod service_common;
 
-use motor_phm::store::{JobStatus, NewMotor, Store};
+use motor_phm::store::{JobStatus, NewMotor, RulDoc, Store};
 use serde_json::json;
 use service_common::*;
 use std::time::Duration;
+
+/// A test document as its own summary (a full report decodes into its summary too).
+fn rul_doc(v: &serde_json::Value, lower: f64) -> RulDoc<'_> {
+    RulDoc {
+        result: v,
+        summary: v,
+        lower,
+    }
+}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn motor_documents_outside_physical_ranges_or_sample_limits_are_refused() {
@@ -154,7 +163,7 @@ async fn an_accepted_cancel_always_ends_cancelled() {
     let after_cancel = s.cancel_job(job.job_id).await.unwrap().unwrap();
     assert!(after_cancel.cancel_requested);
     assert!(
-        !s.succeed_job(&job, &report, &json!({}), 9, 9.0)
+        !s.succeed_job(&job, &json!({}), 9, rul_doc(&report, 9.0))
             .await
             .unwrap()
     );
@@ -185,7 +194,7 @@ async fn an_accepted_cancel_always_ends_cancelled() {
     s.create_job(m, &json!({}), 10).await.unwrap();
     let job = s.claim_next_job().await.unwrap().unwrap();
     assert!(
-        s.succeed_job(&job, &report, &json!({}), 9, 9.0)
+        s.succeed_job(&job, &json!({}), 9, rul_doc(&report, 9.0))
             .await
             .unwrap()
     );

@@ -10,12 +10,22 @@
 mod service_common;
 
 use motor_phm::store::{
-    CycleSamples, JobStatus, NewCycle, NewMotor, Store, StoreError, StoreOptions, encode_f64s,
+    CycleSamples, JobStatus, NewCycle, NewMotor, RulDoc, Store, StoreError, StoreOptions,
+    encode_f64s,
 };
 use serde_json::json;
 use service_common::{Harness, case3_cycles, database_url, fresh_postgres};
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::Duration;
+
+/// A test document as its own summary (a full report decodes into its summary too).
+fn rul_doc(v: &serde_json::Value, lower: f64) -> RulDoc<'_> {
+    RulDoc {
+        result: v,
+        summary: v,
+        lower,
+    }
+}
 
 async fn store() -> (tempfile::TempDir, Store) {
     let dir = tempfile::tempdir().unwrap();
@@ -100,13 +110,13 @@ async fn queue_capacity_recovery_and_finishing_once() {
     assert_eq!((again.job_id, again.attempts), (a.job_id, 2));
     let report = json!({"current_cycle": 9, "system": {"eol": {"median": 20, "lower": 18, "upper": 22}, "rul": {"median": 11, "lower": 9, "upper": 13}}});
     assert!(
-        s.succeed_job(&again, &report, &json!({"samples": []}), 9, 9.0)
+        s.succeed_job(&again, &json!({"samples": []}), 9, rul_doc(&report, 9.0))
             .await
             .unwrap()
     );
     // A second finish of the same job is refused (it is no longer running).
     assert!(
-        !s.succeed_job(&again, &report, &json!({}), 9, 9.0)
+        !s.succeed_job(&again, &json!({}), 9, rul_doc(&report, 9.0))
             .await
             .unwrap()
     );
@@ -304,7 +314,7 @@ async fn a_dead_replicas_job_is_requeued_after_its_lease_and_finishes_once_elsew
     // A comes back from its pause and tries to finish: every write of A is fenced off.
     let report = |n: u32| json!({"current_cycle": n, "system": {"rul": {"lower": 1.0}}});
     assert!(
-        !a.succeed_job(&on_a, &report(1), &json!({"from": "a"}), 1, 1.0)
+        !a.succeed_job(&on_a, &json!({"from": "a"}), 1, rul_doc(&report(1), 1.0))
             .await
             .unwrap()
     );
@@ -318,12 +328,12 @@ async fn a_dead_replicas_job_is_requeued_after_its_lease_and_finishes_once_elsew
 
     // B finishes it, once.
     assert!(
-        b.succeed_job(&on_b, &report(2), &json!({"from": "b"}), 2, 2.0)
+        b.succeed_job(&on_b, &json!({"from": "b"}), 2, rul_doc(&report(2), 2.0))
             .await
             .unwrap()
     );
     assert!(
-        !b.succeed_job(&on_b, &report(3), &json!({}), 3, 3.0)
+        !b.succeed_job(&on_b, &json!({}), 3, rul_doc(&report(3), 3.0))
             .await
             .unwrap()
     );
@@ -352,7 +362,7 @@ async fn a_dead_replicas_job_is_requeued_after_its_lease_and_finishes_once_elsew
     );
     assert_eq!(b.renew_job_lease(job.job_id).await.unwrap(), Some(true));
     assert!(
-        !b.succeed_job(&running, &report(4), &json!({}), 4, 4.0)
+        !b.succeed_job(&running, &json!({}), 4, rul_doc(&report(4), 4.0))
             .await
             .unwrap()
     );
@@ -466,9 +476,13 @@ async fn live_state_and_rul_never_go_backwards_across_replicas() {
         let c = (i * 23) % 40;
         tasks.push(tokio::spawn(async move {
             let state = c.to_le_bytes().to_vec();
-            s.put_live(m, c, &state, Some((&report(c), f64::from(c))))
-                .await
-                .unwrap();
+            let (doc, summary) = (report(c), json!({"summary_of": c}));
+            let rul = RulDoc {
+                result: &doc,
+                summary: &summary,
+                lower: f64::from(c),
+            };
+            s.put_live(m, c, &state, Some(rul)).await.unwrap();
         }));
     }
     for t in tasks {
@@ -481,11 +495,28 @@ async fn live_state_and_rul_never_go_backwards_across_replicas() {
     let rul = a.get_rul(m).await.unwrap().unwrap();
     assert_eq!((rul.current_cycle, rul.result), (39, report(39)));
     // A late writer with an older state changes nothing, neither state nor RUL.
-    a.put_live(m, 12, b"old", Some((&report(12), 12.0)))
+    a.put_live(m, 12, b"old", Some(rul_doc(&report(12), 12.0)))
         .await
         .unwrap();
     assert_eq!(b.get_live(m).await.unwrap().unwrap().0, 39);
     assert_eq!(b.get_rul(m).await.unwrap().unwrap().current_cycle, 39);
+    // The summary the fleet views read is the newest one too, and the fleet query reads it
+    // alone (no full document); the one-motor read has both.
+    let filter = motor_phm::store::MotorFilter {
+        tenant: "default".into(),
+        ..Default::default()
+    };
+    let fleet = b.overview(&filter).await.unwrap();
+    let row = fleet.iter().find(|r| r.motor_id == m).unwrap();
+    let r = row.rul.as_ref().unwrap();
+    assert_eq!((&r.summary, &r.result), (&json!({"summary_of": 39}), &None));
+    let one = a.overview_motor("default", m).await.unwrap().unwrap();
+    let r = one.rul.unwrap();
+    assert_eq!(
+        (r.summary, r.result),
+        (json!({"summary_of": 39}), Some(report(39)))
+    );
+    assert!(a.overview_motor("other", m).await.unwrap().is_none());
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]

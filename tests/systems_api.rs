@@ -79,7 +79,7 @@ fn assert_inside(what: &str, v: &Value, truth: u32) {
     );
 }
 
-fn pb_inside(what: &str, i: &pb::CycleInterval, truth: u32) {
+fn pb_inside(what: &str, i: &motor_phm::grpc::pb::CycleInterval, truth: u32) {
     let (lo, hi) = (i.lower.unwrap_or(u32::MAX), i.upper.unwrap_or(u32::MAX));
     assert!(
         lo <= truth && truth <= hi,

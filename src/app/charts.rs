@@ -70,7 +70,7 @@ impl App {
                 source: "live".into(),
                 job_id: None,
                 cycle: p.computed_at_cycle,
-                rul: p.report.system.rul,
+                rul: p.summary.system.rul,
                 at: p.updated_at.clone(),
             });
         }
@@ -126,7 +126,7 @@ impl App {
         let entry = self.motor_of(caller, motor_id).await?;
         let overview = self.motor_overview(caller, motor_id).await?;
         let name = format!("{} (motor {motor_id})", entry.name);
-        let report = overview.prognosis.as_ref().map(|p| p.report.clone());
+        let report = overview.prognosis.as_ref().and_then(|p| p.report.clone());
         let spec = entry.spec.clone();
         match kind {
             PlotKind::EkfTrace => {

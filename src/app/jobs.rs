@@ -13,6 +13,7 @@ use super::numerics::{self, PrognosisOutcome, PrognosisParams};
 use super::{App, AppError, Principal, records};
 use crate::core::prognosis::{Method, PrognosisReport};
 pub use crate::store::JobStatus;
+use crate::store::RulDoc;
 use serde::Deserialize;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -365,18 +366,21 @@ impl App {
             .remove(&job_id);
         let store = self.store();
         let written = match outcome {
-            Ok(PrognosisOutcome::Done { report, posterior }) => match records::encode(&report)
+            Ok(PrognosisOutcome::Done { report, posterior }) => match records::rul_docs(&report)
                 .and_then(|r| Ok((r, records::encode(&posterior)?)))
             {
                 // A cancel accepted while the fit ran wins over its result: the job ends
                 // `cancelled` (succeed_job refuses a row with cancel_requested).
-                Ok((report_doc, posterior_doc)) => match store
+                Ok(((report_doc, summary_doc, lower), posterior_doc)) => match store
                     .succeed_job(
                         &job,
-                        &report_doc,
                         &posterior_doc,
                         report.current_cycle,
-                        records::rul_lower_key(&report),
+                        RulDoc {
+                            result: &report_doc,
+                            summary: &summary_doc,
+                            lower,
+                        },
                     )
                     .await
                 {

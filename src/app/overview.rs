@@ -7,7 +7,7 @@ use crate::core::physics::HealthParameter;
 use crate::core::prognosis::{CycleInterval, PrognosisReport};
 use crate::store::overview::OverviewRow;
 use crate::store::{Labels, MotorFilter};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 /// Cycles of remaining life (the lower bound of the system RUL, less the cycles uploaded since
@@ -40,6 +40,73 @@ impl MotorStatus {
     }
 }
 
+/// What the fleet views read of a prognosis: a projection of [`PrognosisReport`] with the same
+/// field names and nesting, so that it is written beside the report at every RUL write
+/// (`rul_summary`) and a full stored report decodes into it too (a prognosis written before
+/// the summary table existed).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PrognosisSummary {
+    /// Cycle the prognosis was computed at.
+    pub current_cycle: u32,
+    /// Interval level of its bounds.
+    pub interval: f64,
+    /// The system part.
+    pub system: SystemSummary,
+    /// Per component.
+    pub components: Vec<ComponentSummary>,
+    /// Critical component.
+    pub critical_component: Option<HealthParameter>,
+}
+
+/// The system part of a [`PrognosisSummary`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SystemSummary {
+    /// Posterior median of S at the prognosis cycle.
+    pub current: f64,
+    /// Failure threshold on S.
+    pub threshold: f64,
+    /// System EOL (cycle).
+    pub eol: CycleInterval,
+    /// System RUL (cycles after the prognosis cycle).
+    pub rul: CycleInterval,
+}
+
+/// One component of a [`PrognosisSummary`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ComponentSummary {
+    /// The health parameter.
+    pub parameter: HealthParameter,
+    /// Its health index (`None`: it cannot fail the system alone).
+    pub health_index: Option<f64>,
+    /// Cycle its trajectory crosses its threshold.
+    pub eol: Option<CycleInterval>,
+}
+
+impl From<&PrognosisReport> for PrognosisSummary {
+    fn from(r: &PrognosisReport) -> Self {
+        Self {
+            current_cycle: r.current_cycle,
+            interval: r.interval,
+            system: SystemSummary {
+                current: r.system.current,
+                threshold: r.system.threshold,
+                eol: r.system.eol,
+                rul: r.system.rul,
+            },
+            components: r
+                .components
+                .iter()
+                .map(|c| ComponentSummary {
+                    parameter: c.parameter,
+                    health_index: c.health_index,
+                    eol: c.eol,
+                })
+                .collect(),
+            critical_component: r.critical_component,
+        }
+    }
+}
+
 /// The latest prognosis of a motor, typed.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LatestPrognosis {
@@ -55,15 +122,18 @@ pub struct LatestPrognosis {
     pub age_seconds: f64,
     /// When it was written (RFC 3339).
     pub updated_at: String,
-    /// The prognosis document.
-    pub report: Arc<PrognosisReport>,
+    /// What the fleet views need of it.
+    pub summary: PrognosisSummary,
+    /// The full prognosis document: read for one motor ([`App::motor_overview`]), not for a
+    /// fleet ([`App::fleet_overview`]).
+    pub report: Option<Arc<PrognosisReport>>,
 }
 
 impl LatestPrognosis {
     /// System RUL lower bound less the age: the cycles left at the pessimistic end
     /// (`None`: beyond the search horizon).
     pub fn remaining_lower(&self) -> Option<u32> {
-        self.report
+        self.summary
             .system
             .rul
             .lower
@@ -72,7 +142,7 @@ impl LatestPrognosis {
 
     /// Health index per component, in the report's order.
     pub fn health_index(&self) -> Vec<(HealthParameter, Option<f64>)> {
-        self.report
+        self.summary
             .components
             .iter()
             .map(|c| (c.parameter, c.health_index))
@@ -81,7 +151,7 @@ impl LatestPrognosis {
 
     /// System RUL at the prognosis cycle.
     pub fn system_rul(&self) -> CycleInterval {
-        self.report.system.rul
+        self.summary.system.rul
     }
 }
 
@@ -110,8 +180,12 @@ impl MotorOverview {
     fn of(row: OverviewRow) -> Result<Self, AppError> {
         let prognosis = match row.rul {
             Some(r) => {
-                let report: PrognosisReport =
-                    records::report(&format!("prognosis of motor {}", row.motor_id), r.result)?;
+                let what = format!("prognosis of motor {}", row.motor_id);
+                let summary = records::summary(&what, r.summary)?;
+                let report = r
+                    .result
+                    .map(|v| records::report(&what, v).map(Arc::new))
+                    .transpose()?;
                 Some(LatestPrognosis {
                     age_cycles: row
                         .last_cycle
@@ -121,7 +195,8 @@ impl MotorOverview {
                     computed_at_cycle: r.current_cycle,
                     age_seconds: r.age_seconds,
                     updated_at: r.updated_at,
-                    report: Arc::new(report),
+                    summary,
+                    report,
                 })
             }
             None => None,
@@ -129,7 +204,7 @@ impl MotorOverview {
         let status = match &prognosis {
             None => MotorStatus::NoPrognosis,
             Some(p) => {
-                let s = &p.report.system;
+                let s = &p.summary.system;
                 let now = row.last_cycle.unwrap_or(p.computed_at_cycle);
                 if s.current < s.threshold || s.eol.median.is_some_and(|e| e <= now) {
                     MotorStatus::Failed
@@ -207,18 +282,10 @@ impl App {
         motor_id: i64,
     ) -> Result<MotorOverview, AppError> {
         let entry = self.motor_of(caller, motor_id).await?;
-        let filter = MotorFilter {
-            tenant: entry.tenant.clone(),
-            fleet_id: entry.fleet.clone(),
-            include_retired: true,
-            ..MotorFilter::default()
-        };
         let row = self
             .store()
-            .overview(&filter)
+            .overview_motor(&entry.tenant, motor_id)
             .await?
-            .into_iter()
-            .find(|r| r.motor_id == motor_id)
             .ok_or_else(|| AppError::not_found("motor", motor_id))?;
         MotorOverview::of(row)
     }

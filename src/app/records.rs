@@ -9,6 +9,7 @@
 use super::error::AppError;
 use super::jobs::Job;
 use super::numerics::PrognosisParams;
+use super::overview::PrognosisSummary;
 use super::rul::{RulSource, RulView};
 use super::{AutoPrognosis, MotorEntry};
 use crate::core::degradation::HealthPosterior;
@@ -140,6 +141,33 @@ pub(crate) fn rul_view(r: RulRecord) -> Result<RulView, AppError> {
         updated_at: r.updated_at,
         result: Arc::new(report),
     })
+}
+
+/// A stored prognosis summary (or a full report, which decodes into its summary).
+pub(crate) fn summary(what: &str, v: Value) -> Result<PrognosisSummary, AppError> {
+    let s: PrognosisSummary = decode(&format!("summary of {what}"), v)?;
+    let finite = s.interval.is_finite()
+        && s.system.current.is_finite()
+        && s.system.threshold.is_finite()
+        && s.components
+            .iter()
+            .all(|c| c.health_index.is_none_or(f64::is_finite));
+    if !finite {
+        return Err(AppError::internal(format!(
+            "stored summary of {what} holds a non-finite value"
+        )));
+    }
+    Ok(s)
+}
+
+/// A prognosis as the store writes it as a motor's latest: the document, its summary and its
+/// ranking key.
+pub(crate) fn rul_docs(report: &PrognosisReport) -> Result<(Value, Value, f64), AppError> {
+    Ok((
+        encode(report)?,
+        encode(&PrognosisSummary::from(report))?,
+        rul_lower_key(report),
+    ))
 }
 
 /// The system RUL lower bound as the store's ranking column (beyond the horizon = +∞, so such

@@ -5,6 +5,7 @@ use super::numerics::{self, CycleEstimate, WhatIf};
 use super::{App, AppError, AutoPrognosis, MotorEntry, Principal, records};
 use crate::core::physics::HealthParameter;
 use crate::core::prognosis::{CycleInterval, PrognosisReport, ReplacementMode, WhatIfResult};
+use crate::store::RulDoc;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -140,11 +141,12 @@ impl App {
         let Some((state, report)) = stepped else {
             return Ok(None);
         };
-        let doc = report.as_ref().map(records::encode).transpose()?;
-        let rul = doc
-            .as_ref()
-            .zip(report.as_ref())
-            .map(|(d, r)| (d, records::rul_lower_key(r)));
+        let docs = report.as_ref().map(records::rul_docs).transpose()?;
+        let rul = docs.as_ref().map(|(result, summary, lower)| RulDoc {
+            result,
+            summary,
+            lower: *lower,
+        });
         self.store().put_live(motor_id, newest, &state, rul).await?;
         Ok(report.as_ref().map(LiveRul::of))
     }

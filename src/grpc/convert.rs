@@ -221,19 +221,44 @@ fn source_pb(s: RulSource) -> pb::RulSource {
 
 // ------------------------------------------------------------------ the motor spec
 
+/// Motor parameters as their message (shared with `motor_phm.systems.v1`).
+pub fn motor_params_pb(m: &MotorParams) -> pb::MotorParams {
+    pb::MotorParams {
+        resistance: m.resistance,
+        inductance: m.inductance,
+        inertia: m.inertia,
+        friction: m.friction,
+        torque_constant: m.torque_constant,
+        load_torque: m.load_torque,
+    }
+}
+
+/// Motor parameters from their message (range checks are the app's).
+pub fn motor_params_of(m: &pb::MotorParams) -> MotorParams {
+    MotorParams {
+        resistance: m.resistance,
+        inductance: m.inductance,
+        inertia: m.inertia,
+        friction: m.friction,
+        torque_constant: m.torque_constant,
+        load_torque: m.load_torque,
+    }
+}
+
+/// A mean and standard deviation as their message.
+pub fn mean_std_pb(m: crate::core::estimate::MeanStd) -> pb::MeanStd {
+    pb::MeanStd {
+        mean: m.mean,
+        std: m.std,
+    }
+}
+
 /// The spec as its message.
 pub fn spec_pb(s: &MotorSpec) -> pb::MotorSpec {
     let m = &s.model;
     pb::MotorSpec {
         name: s.name.clone(),
-        model: Some(pb::MotorParams {
-            resistance: m.resistance,
-            inductance: m.inductance,
-            inertia: m.inertia,
-            friction: m.friction,
-            torque_constant: m.torque_constant,
-            load_torque: m.load_torque,
-        }),
+        model: Some(motor_params_pb(m)),
         health_parameters: s
             .health_parameters
             .iter()
@@ -399,14 +424,7 @@ pub fn spec_of(field: &str, s: pb::MotorSpec) -> Mapped<MotorSpec> {
     };
     Ok(MotorSpec {
         name: s.name,
-        model: MotorParams {
-            resistance: m.resistance,
-            inductance: m.inductance,
-            inertia: m.inertia,
-            friction: m.friction,
-            torque_constant: m.torque_constant,
-            load_torque: m.load_torque,
-        },
+        model: motor_params_of(&m),
         health_parameters: s
             .health_parameters
             .iter()

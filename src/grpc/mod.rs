@@ -21,10 +21,16 @@ use std::time::Duration;
 use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status, Streaming};
 
-/// Generated protobuf types and service traits.
+/// Generated protobuf types and service traits of every package, nested as the packages are
+/// named (`proto::motor_phm::v1`, `proto::motor_phm::systems::v1`).
 #[allow(missing_docs, clippy::all, clippy::pedantic)]
+pub mod proto {
+    include!(concat!(env!("OUT_DIR"), "/motor_phm_protos.rs"));
+}
+
+/// Generated types and service traits of `motor_phm.v1`.
 pub mod pb {
-    tonic::include_proto!("motor_phm.v1");
+    pub use super::proto::motor_phm::v1::*;
 
     /// Encoded file descriptor set of the proto, for reflection.
     pub const FILE_DESCRIPTOR_SET: &[u8] =
@@ -102,15 +108,7 @@ fn estimate_pb(
         health: e
             .health
             .iter()
-            .map(|(k, v)| {
-                (
-                    k.as_str().to_owned(),
-                    pb::MeanStd {
-                        mean: v.mean,
-                        std: v.std,
-                    },
-                )
-            })
+            .map(|(k, v)| (k.as_str().to_owned(), convert::mean_std_pb(*v)))
             .collect(),
         performance: e.performance,
         created,

@@ -4,6 +4,7 @@
 //! and nowhere else; every method runs behind [`SystemsAuth`], which applies the one rule table
 //! (`app::auth`) with the operation of each method in [`METHODS`].
 
+use super::convert::{cycle_interval_pb, mean_std_pb, motor_params_of, motor_params_pb};
 use super::error::status_of;
 use crate::app::auth::{Authenticator, Operation, Principal, TENANT_HEADER};
 use crate::app::systems::{
@@ -14,10 +15,7 @@ use crate::app::vehicles::{
     VehicleJobParams, VehicleJobView, VehiclePrognosisRequest, VehicleRul, VehicleView,
 };
 use crate::app::{App, AppError};
-use crate::core::estimate::MeanStd;
-use crate::core::physics::MotorParams;
 use crate::core::physics::quadcopter::Airframe;
-use crate::core::prognosis::CycleInterval;
 use crate::core::system::{SystemCriterion, SystemPrognosis};
 use crate::core::vehicle::{
     FlightEstimate, HoverEstimator, HoverFlight, TakeOffConditions, VehiclePrognosis, VehicleSpec,
@@ -32,10 +30,10 @@ use tonic::body::Body;
 use tonic::server::NamedService;
 use tonic::{Request, Response, Status, Streaming};
 
-/// Generated types of `motor_phm.systems.v1`.
-#[allow(missing_docs, clippy::all, clippy::pedantic)]
+/// Generated types of `motor_phm.systems.v1` (it reuses `CycleInterval`, `MeanStd` and
+/// `MotorParams` of `motor_phm.v1`, see [`super::pb`]).
 pub mod pb {
-    tonic::include_proto!("motor_phm.systems.v1");
+    pub use super::super::proto::motor_phm::systems::v1::*;
 }
 
 pub use pb::systems_service_server::SystemsServiceServer;
@@ -228,14 +226,6 @@ fn criterion_of(c: Option<pb::Criterion>) -> Result<SystemCriterion, AppError> {
     }
 }
 
-fn interval_pb(i: CycleInterval) -> pb::CycleInterval {
-    pb::CycleInterval {
-        median: i.median,
-        lower: i.lower,
-        upper: i.upper,
-    }
-}
-
 fn system_pb(s: SystemView) -> pb::System {
     pb::System {
         system_id: s.system_id,
@@ -251,8 +241,8 @@ fn system_prognosis_pb(p: SystemPrognosis) -> pb::SystemPrognosis {
         criterion: Some(criterion_pb(&p.criterion)),
         current_cycle: p.current_cycle,
         interval: p.interval,
-        eol: Some(interval_pb(p.eol)),
-        rul: Some(interval_pb(p.rul)),
+        eol: Some(cycle_interval_pb(p.eol)),
+        rul: Some(cycle_interval_pb(p.rul)),
         beyond_horizon: p.beyond_horizon,
         members: p
             .members
@@ -261,8 +251,8 @@ fn system_prognosis_pb(p: SystemPrognosis) -> pb::SystemPrognosis {
                 name: m.name,
                 threshold: m.threshold,
                 current: m.current,
-                eol: Some(interval_pb(m.eol)),
-                rul: Some(interval_pb(m.rul)),
+                eol: Some(cycle_interval_pb(m.eol)),
+                rul: Some(cycle_interval_pb(m.rul)),
             })
             .collect(),
         critical_member: p.critical_member,
@@ -271,7 +261,7 @@ fn system_prognosis_pb(p: SystemPrognosis) -> pb::SystemPrognosis {
             .into_iter()
             .map(|w| pb::SystemWhatIf {
                 replace: w.replace,
-                system_eol: Some(interval_pb(w.system_eol)),
+                system_eol: Some(cycle_interval_pb(w.system_eol)),
                 added_life_median: w.added_life_median,
             })
             .collect(),
@@ -318,14 +308,7 @@ fn spec_pb(s: &VehicleSpec) -> pb::VehicleSpec {
             thrust_coefficient: a.thrust_coefficient,
             drag_coefficient: a.drag_coefficient,
         }),
-        motor: Some(pb::MotorParams {
-            resistance: m.resistance,
-            inductance: m.inductance,
-            inertia: m.inertia,
-            friction: m.friction,
-            torque_constant: m.torque_constant,
-            load_torque: m.load_torque,
-        }),
+        motor: Some(motor_params_pb(m)),
         max_voltage: s.max_voltage,
         take_off: Some(pb::TakeOff {
             acceleration: t.acceleration,
@@ -368,14 +351,7 @@ fn spec_of(s: Option<pb::VehicleSpec>) -> Result<VehicleSpec, AppError> {
             thrust_coefficient: a.thrust_coefficient,
             drag_coefficient: a.drag_coefficient,
         },
-        motor: MotorParams {
-            resistance: m.resistance,
-            inductance: m.inductance,
-            inertia: m.inertia,
-            friction: m.friction,
-            torque_constant: m.torque_constant,
-            load_torque: m.load_torque,
-        },
+        motor: motor_params_of(&m),
         max_voltage: s.max_voltage,
         take_off: TakeOffConditions {
             acceleration: t.acceleration,
@@ -403,13 +379,6 @@ fn vehicle_pb(v: VehicleView) -> pb::Vehicle {
         per_motor_threshold: v.per_motor_threshold,
         healthy_max_thrust: v.healthy_max_thrust,
         created_at: timestamp(&v.created_at),
-    }
-}
-
-fn mean_std_pb(m: MeanStd) -> pb::MeanStd {
-    pb::MeanStd {
-        mean: m.mean,
-        std: m.std,
     }
 }
 
@@ -469,8 +438,8 @@ fn vehicle_prognosis_pb(p: VehiclePrognosis) -> pb::VehiclePrognosis {
                 current: r.current,
                 threshold: r.threshold,
                 health_index: r.health_index,
-                eol: Some(interval_pb(r.eol)),
-                rul: Some(interval_pb(r.rul)),
+                eol: Some(cycle_interval_pb(r.eol)),
+                rul: Some(cycle_interval_pb(r.rul)),
                 effective_sample_size: r.effective_sample_size,
             })
             .collect(),

@@ -239,7 +239,7 @@ fn fleet_row(rank: usize, m: &MotorOverview) -> String {
             )
         ),
         crit = p
-            .and_then(|p| p.report.critical_component)
+            .and_then(|p| p.summary.critical_component)
             .map_or("—", |c| parameter_label(c).0),
         age_s = p.map_or(-1.0, |p| p.age_seconds),
         age_html = p.map_or_else(
@@ -396,8 +396,11 @@ pub async fn motor_page(
             charts.push(PlotKind::Characteristic);
         }
     }
-    if let Some(p) = &m.prognosis {
-        let r = &p.report;
+    if let Some((p, r)) = m
+        .prognosis
+        .as_ref()
+        .and_then(|p| p.report.as_deref().map(|r| (p, r)))
+    {
         let _ = writeln!(
             body,
             "<p id=\"prognosis\">Latest prognosis ({src}{job}) at cycle {c}, {age} cycles and {ago} ago: \
@@ -655,7 +658,7 @@ pub async fn rul_summary(
                 .filter(|r| r.median.is_none() || r.lower.is_none() || r.upper.is_none())
                 .map(|_| horizon),
             critical_component: p
-                .and_then(|p| p.report.critical_component)
+                .and_then(|p| p.summary.critical_component)
                 .map(|c| c.as_str().to_owned()),
             health_index: p
                 .map(|p| {

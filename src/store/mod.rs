@@ -309,6 +309,19 @@ pub struct RulRecord {
     pub updated_at: String,
 }
 
+/// A prognosis written as a motor's latest: the full document, the summary the fleet views
+/// read (`rul_summary`, a projection of the document) and the ranking key (the system RUL lower
+/// bound, +∞ beyond the horizon).
+#[derive(Clone, Copy, Debug)]
+pub struct RulDoc<'a> {
+    /// The prognosis document.
+    pub result: &'a Value,
+    /// Its summary.
+    pub summary: &'a Value,
+    /// The lower bound of its system RUL.
+    pub lower: f64,
+}
+
 /// Filter of the RUL and motor lists.
 #[derive(Clone, Debug, Default)]
 pub struct MotorFilter {
@@ -662,7 +675,7 @@ delegate! {
     ///
     /// # Errors
     /// Database errors.
-    pub async fn succeed_job(&self, job: &Job, result: &Value, posterior: &Value, current_cycle: u32, rul_lower: f64) -> Result<bool, StoreError>;
+    pub async fn succeed_job(&self, job: &Job, posterior: &Value, current_cycle: u32, rul: RulDoc<'_>) -> Result<bool, StoreError>;
 
     /// Finishes a running job as failed (or cancelled) with a reason.
     ///
@@ -736,7 +749,7 @@ delegate! {
     ///
     /// # Errors
     /// Database errors.
-    pub async fn put_live(&self, motor_id: i64, last_cycle: u32, state: &[u8], rul: Option<(&Value, f64)>) -> Result<(), StoreError>;
+    pub async fn put_live(&self, motor_id: i64, last_cycle: u32, state: &[u8], rul: Option<RulDoc<'_>>) -> Result<(), StoreError>;
 
     /// The live-filter state of a motor: (last cycle, state bytes: the binary state, or the
     /// JSON text an older version wrote, which the column still holds for such motors).
@@ -766,6 +779,13 @@ delegate! {
     /// # Errors
     /// Database errors; [`StoreError::Corrupt`] for an undecodable row.
     pub async fn overview(&self, filter: &MotorFilter) -> Result<Vec<OverviewRow>, StoreError>;
+
+    /// One motor of the tenant as [`Store::overview`] reads it, with the full prognosis
+    /// document as well ([`overview::OverviewRul::result`]).
+    ///
+    /// # Errors
+    /// Database errors; [`StoreError::Corrupt`] for an undecodable row.
+    pub async fn overview_motor(&self, tenant: &str, motor_id: i64) -> Result<Option<OverviewRow>, StoreError>;
 
     // ------------------------------------------------------------ tokens
 

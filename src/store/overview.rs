@@ -14,8 +14,11 @@ pub struct OverviewRul {
     pub job_id: Option<i64>,
     /// Cycle the prognosis was computed at.
     pub current_cycle: u32,
-    /// The prognosis document.
-    pub result: Value,
+    /// The prognosis summary (`rul_summary.summary`; the full document for a prognosis written
+    /// before that table existed: it decodes into the same summary).
+    pub summary: Value,
+    /// The full prognosis document ([`super::Store::overview_motor`] only).
+    pub result: Option<Value>,
     /// When it was written (RFC 3339).
     pub updated_at: String,
     /// Seconds since it was written (by the database clock).

@@ -275,26 +275,37 @@ pub(crate) struct OverviewDbRow {
     source: Option<String>,
     job_id: Option<i64>,
     current_cycle: Option<i64>,
+    summary: Option<String>,
     result: Option<String>,
     updated_at: Option<String>,
     age_seconds: Option<f64>,
 }
 
 impl OverviewDbRow {
+    /// The overview row, parsing the motor labels itself (a single-motor read).
+    pub fn into_row_parsed(self) -> Result<OverviewRow, StoreError> {
+        let labels = parse_labels(&self.labels)?;
+        self.into_row(labels)
+    }
+
     /// The overview row, with the motor labels already parsed by the caller's filter.
     pub fn into_row(self, labels: super::Labels) -> Result<OverviewRow, StoreError> {
         let rul = match (
             self.source,
             self.current_cycle,
-            self.result,
+            self.summary,
             self.updated_at,
         ) {
-            (Some(source), Some(current_cycle), Some(result), Some(updated_at)) => {
+            (Some(source), Some(current_cycle), Some(summary), Some(updated_at)) => {
                 Some(OverviewRul {
                     source,
                     job_id: self.job_id,
                     current_cycle: cycle_u32(current_cycle)?,
-                    result: parse_json("rul.result", &result)?,
+                    summary: parse_json("rul_summary.summary", &summary)?,
+                    result: self
+                        .result
+                        .map(|r| parse_json("rul.result", &r))
+                        .transpose()?,
                     updated_at,
                     age_seconds: self.age_seconds.unwrap_or(0.0).max(0.0),
                 })

@@ -217,49 +217,78 @@ pub fn fit_mcmc(
     opts: &McmcOptions,
     progress: &dyn Fn(f64) -> bool,
 ) -> Result<McmcFit, McmcError> {
-    let m = components.len();
-    if m == 0 || m > 3 {
-        return Err(McmcError::InvalidInput {
-            field: "components",
-            reason: format!("need 1 to 3 components, got {m}"),
-        });
+    let target = Target::new(components, data, opts)?;
+    let (x0, l) = starting_point(&target, data)?;
+    let lp0 = target.log_density(&x0);
+    if !lp0.is_finite() {
+        return Err(McmcError::NonFiniteStart);
     }
-    if opts.chains < 2 || opts.samples < opts.chains || opts.thin == 0 {
-        return Err(McmcError::InvalidInput {
-            field: "options",
-            reason: format!("need chains ≥ 2, samples ≥ chains and thin ≥ 1, got {opts:?}"),
-        });
+    let proposal_cov = laplace_covariance(&target, &x0, &l);
+    let sampled = sample(&target, &x0, lp0, &proposal_cov, opts, progress)?;
+    if !progress(1.0) {
+        return Err(McmcError::Cancelled);
     }
-    check_observations(data, m).map_err(|reason| McmcError::InvalidInput {
-        field: "observations",
-        reason,
-    })?;
-    let dims: Vec<usize> = components.iter().map(|c| c.model.model().dim()).collect();
-    let needed = dims.iter().max().copied().unwrap_or(0) + 2;
-    if data.len() < needed {
-        return Err(McmcError::TooFewObservations {
-            needed,
-            got: data.len(),
-        });
-    }
-    let t: Vec<f64> = data.iter().map(|o| f64::from(o.cycle)).collect();
-    let t_ref = (t.iter().sum::<f64>() / t.len() as f64).round();
-    let target = Target {
-        components,
-        t,
-        z: data.iter().map(|o| o.values.clone()).collect(),
-        t_ref,
-        model_dim: dims.iter().sum(),
-        dims: dims.clone(),
-        m,
-    };
-    let d = target.dim();
+    let diagnostics = diagnose(&target, &sampled, opts);
+    Ok(collect(&target, data, &sampled, opts, diagnostics))
+}
 
-    // Starting point: per-component least squares, then the residual covariance.
-    let mut x0 = vec![0.0; d];
+impl<'a> Target<'a> {
+    /// Checks the inputs and builds the posterior density of the joint fit.
+    fn new(
+        components: &'a [ComponentModel],
+        data: &[Observation],
+        opts: &McmcOptions,
+    ) -> Result<Self, McmcError> {
+        let m = components.len();
+        if m == 0 || m > 3 {
+            return Err(McmcError::InvalidInput {
+                field: "components",
+                reason: format!("need 1 to 3 components, got {m}"),
+            });
+        }
+        if opts.chains < 2 || opts.samples < opts.chains || opts.thin == 0 {
+            return Err(McmcError::InvalidInput {
+                field: "options",
+                reason: format!("need chains ≥ 2, samples ≥ chains and thin ≥ 1, got {opts:?}"),
+            });
+        }
+        check_observations(data, m).map_err(|reason| McmcError::InvalidInput {
+            field: "observations",
+            reason,
+        })?;
+        let dims: Vec<usize> = components.iter().map(|c| c.model.model().dim()).collect();
+        let needed = dims.iter().max().copied().unwrap_or(0) + 2;
+        if data.len() < needed {
+            return Err(McmcError::TooFewObservations {
+                needed,
+                got: data.len(),
+            });
+        }
+        let t: Vec<f64> = data.iter().map(|o| f64::from(o.cycle)).collect();
+        let t_ref = (t.iter().sum::<f64>() / t.len() as f64).round();
+        Ok(Target {
+            components,
+            t,
+            z: data.iter().map(|o| o.values.clone()).collect(),
+            t_ref,
+            model_dim: dims.iter().sum(),
+            dims,
+            m,
+        })
+    }
+}
+
+/// Starting point: per-component least squares, then the residual covariance (its Cholesky
+/// factor is returned too, for the Laplace proposal).
+fn starting_point(
+    target: &Target<'_>,
+    data: &[Observation],
+) -> Result<(Vec<f64>, DMatrix<f64>), McmcError> {
+    let (m, dims, t_ref) = (target.m, &target.dims, target.t_ref);
+    let mut x0 = vec![0.0; target.dim()];
     let mut residuals = vec![vec![0.0; data.len()]; m];
     let mut o = 0;
-    for (j, c) in components.iter().enumerate() {
+    for (j, c) in target.components.iter().enumerate() {
         let model = c.model.model();
         let (tj, yj) = series(data, j);
         let theta = model
@@ -304,24 +333,35 @@ pub fn fit_mcmc(
             k += 1;
         }
     }
-    let lp0 = target.log_density(&x0);
-    if !lp0.is_finite() {
-        return Err(McmcError::NonFiniteStart);
-    }
-    let proposal_cov = laplace_covariance(&target, &x0, &l);
+    Ok((x0, l))
+}
 
-    // Random streams: stream 0 of the seed draws the starting points; chain c then runs on its
-    // own stream c + 1, so the chains can run on any number of threads with the same draws.
+/// What the chains kept.
+struct Sampled {
+    /// Kept states per chain (sampled coordinates).
+    kept: Vec<Vec<Vec<f64>>>,
+    /// Kept draws per chain.
+    per_chain: usize,
+    /// Accepted proposals and proposals of the kept phase, over all chains.
+    accepts: usize,
+    proposals: usize,
+}
+
+/// Overdispersed starting states (Laplace draws at twice the scale around `x0`), chain c on
+/// stream c + 1 of the seed; stream 0 draws the starting points.
+fn start_chains(
+    target: &Target<'_>,
+    x0: &[f64],
+    lp0: f64,
+    chol0: &DMatrix<f64>,
+    opts: &McmcOptions,
+    per_chain: usize,
+) -> Vec<Chain> {
+    let d = target.dim();
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-    let chains = opts.chains;
-    let per_chain = opts.samples.div_ceil(chains);
-    let total_iter = opts.burn_in + per_chain * opts.thin;
-
-    // Overdispersed starts: Laplace draws at twice the scale.
-    let chol0 = robust_cholesky(&proposal_cov);
-    let mut chain_states: Vec<Chain> = Vec::with_capacity(chains);
-    for c in 0..chains {
-        let mut best = (x0.clone(), lp0);
+    let mut chain_states: Vec<Chain> = Vec::with_capacity(opts.chains);
+    for c in 0..opts.chains {
+        let mut best = (x0.to_vec(), lp0);
         for _ in 0..20 {
             let z = std_normal_vec(&mut rng, d);
             let x: Vec<f64> = (0..d)
@@ -348,7 +388,24 @@ pub fn fit_mcmc(
             proposals: 0,
         });
     }
+    chain_states
+}
 
+/// Runs the chains: adaptive burn-in, then the kept phase with a fixed mixture kernel.
+fn sample(
+    target: &Target<'_>,
+    x0: &[f64],
+    lp0: f64,
+    proposal_cov: &DMatrix<f64>,
+    opts: &McmcOptions,
+    progress: &dyn Fn(f64) -> bool,
+) -> Result<Sampled, McmcError> {
+    let d = target.dim();
+    let chains = opts.chains;
+    let per_chain = opts.samples.div_ceil(chains);
+    let total_iter = opts.burn_in + per_chain * opts.thin;
+    let chol0 = robust_cholesky(proposal_cov);
+    let mut chain_states = start_chains(target, x0, lp0, &chol0, opts, per_chain);
     let mut kernel = Kernel {
         scale: 2.38 / (d as f64).sqrt(),
         chol: chol0,
@@ -371,16 +428,7 @@ pub fn fit_mcmc(
         }
         let burning = iter < opts.burn_in;
         if iter == opts.burn_in {
-            // Fix the kernel: pooled burn-in covariance (second half) for both moves.
-            let tail = &history[history.len() / 2..];
-            if tail.len() > 2 * d {
-                let (mean, c) = mean_cov(tail);
-                let c_chol = robust_cholesky(&c);
-                kernel.chol = c_chol.clone();
-                let big = &c_chol * 1.2;
-                kernel.indep = Some(Independence { mean, chol: big });
-            }
-            kernel.scale = kernel.scale.clamp(0.3 / (d as f64).sqrt(), 3.0);
+            fix_kernel(&mut kernel, &history, d);
         }
         let end = if burning {
             (iter + ADAPT_WINDOW).min(opts.burn_in)
@@ -396,54 +444,84 @@ pub fn fit_mcmc(
                 per_chain,
             }
         };
-        let (target, kernel_ref) = (&target, &kernel);
+        let kernel_ref = &kernel;
         chain_states
             .par_iter_mut()
             .for_each(|ch| ch.run(target, kernel_ref, iter..end, phase));
         if burning {
-            // Pooled history in iteration-major order (the order is fixed, so are the sums).
-            let mut blocks: Vec<std::vec::IntoIter<Vec<f64>>> = chain_states
-                .iter_mut()
-                .map(|ch| std::mem::take(&mut ch.block).into_iter())
-                .collect();
-            for _ in iter..end {
-                for b in &mut blocks {
-                    history.push(b.next().expect("one state per iteration"));
-                }
-            }
-            let last = end - 1;
-            if end - iter == ADAPT_WINDOW {
-                // Robbins-Monro on log scale toward acceptance 0.234.
-                let accepted: usize = chain_states
-                    .iter_mut()
-                    .map(|ch| std::mem::take(&mut ch.window_accepts))
-                    .sum();
-                let rate = accepted as f64 / (ADAPT_WINDOW * chains) as f64;
-                let gain = 1.0 / ((last / ADAPT_WINDOW + 1) as f64).sqrt();
-                kernel.scale *= ((rate - 0.234) * 2.0 * gain).exp();
-                // Covariance adaptation from the pooled history once it is informative.
-                if history.len() > 20 * d * chains && last % 200 < ADAPT_WINDOW {
-                    let tail = &history[history.len() / 2..];
-                    let (_, c) = mean_cov(tail);
-                    kernel.chol = robust_cholesky(&c);
-                }
-            }
+            adapt(&mut kernel, &mut history, &mut chain_states, iter..end, d);
         }
         iter = end;
     }
-    let kept: Vec<Vec<Vec<f64>>> = chain_states
-        .iter_mut()
-        .map(|ch| std::mem::take(&mut ch.kept))
-        .collect();
-    let accepts: usize = chain_states.iter().map(|ch| ch.accepts).sum();
-    let proposals: usize = chain_states.iter().map(|ch| ch.proposals).sum();
-    if !progress(1.0) {
-        return Err(McmcError::Cancelled);
-    }
+    Ok(Sampled {
+        kept: chain_states
+            .iter_mut()
+            .map(|ch| std::mem::take(&mut ch.kept))
+            .collect(),
+        per_chain,
+        accepts: chain_states.iter().map(|ch| ch.accepts).sum(),
+        proposals: chain_states.iter().map(|ch| ch.proposals).sum(),
+    })
+}
 
-    // Diagnostics on the sampled coordinates.
+/// End of burn-in: the kernel of the kept phase, from the pooled burn-in covariance (second
+/// half) for both moves.
+fn fix_kernel(kernel: &mut Kernel, history: &[Vec<f64>], d: usize) {
+    let tail = &history[history.len() / 2..];
+    if tail.len() > 2 * d {
+        let (mean, c) = mean_cov(tail);
+        let c_chol = robust_cholesky(&c);
+        kernel.chol = c_chol.clone();
+        let big = &c_chol * 1.2;
+        kernel.indep = Some(Independence { mean, chol: big });
+    }
+    kernel.scale = kernel.scale.clamp(0.3 / (d as f64).sqrt(), 3.0);
+}
+
+/// A sync point of the burn-in: pools the block's states into `history` and, after a full
+/// window, adapts the kernel's scale and covariance.
+fn adapt(
+    kernel: &mut Kernel,
+    history: &mut Vec<Vec<f64>>,
+    chain_states: &mut [Chain],
+    block: Range<usize>,
+    d: usize,
+) {
+    let chains = chain_states.len();
+    // Pooled history in iteration-major order (the order is fixed, so are the sums).
+    let mut blocks: Vec<std::vec::IntoIter<Vec<f64>>> = chain_states
+        .iter_mut()
+        .map(|ch| std::mem::take(&mut ch.block).into_iter())
+        .collect();
+    for _ in block.clone() {
+        for b in &mut blocks {
+            history.push(b.next().expect("one state per iteration"));
+        }
+    }
+    let last = block.end - 1;
+    if block.len() == ADAPT_WINDOW {
+        // Robbins-Monro on log scale toward acceptance 0.234.
+        let accepted: usize = chain_states
+            .iter_mut()
+            .map(|ch| std::mem::take(&mut ch.window_accepts))
+            .sum();
+        let rate = accepted as f64 / (ADAPT_WINDOW * chains) as f64;
+        let gain = 1.0 / ((last / ADAPT_WINDOW + 1) as f64).sqrt();
+        kernel.scale *= ((rate - 0.234) * 2.0 * gain).exp();
+        // Covariance adaptation from the pooled history once it is informative.
+        if history.len() > 20 * d * chains && last % 200 < ADAPT_WINDOW {
+            let tail = &history[history.len() / 2..];
+            let (_, c) = mean_cov(tail);
+            kernel.chol = robust_cholesky(&c);
+        }
+    }
+}
+
+/// Diagnostics on the sampled coordinates.
+fn diagnose(target: &Target<'_>, sampled: &Sampled, opts: &McmcOptions) -> McmcDiagnostics {
+    let (m, d, t_ref) = (target.m, target.dim(), target.t_ref);
     let mut names = Vec::with_capacity(d);
-    for c in components {
+    for c in target.components {
         let model = c.model.model();
         for (i, pn) in model.parameter_names().iter().enumerate() {
             if i == 0 && model.name() != "double_exponential" {
@@ -464,31 +542,42 @@ pub fn fit_mcmc(
     let mut r_hats = Vec::with_capacity(d);
     let mut esss = Vec::with_capacity(d);
     for i in 0..d {
-        let per: Vec<Vec<f64>> = kept
+        let per: Vec<Vec<f64>> = sampled
+            .kept
             .iter()
             .map(|ch| ch.iter().map(|x| x[i]).collect())
             .collect();
         r_hats.push(split_r_hat(&per));
         esss.push(effective_sample_size(&per));
     }
-    let diagnostics = McmcDiagnostics {
-        chains,
-        draws_per_chain: per_chain,
+    McmcDiagnostics {
+        chains: opts.chains,
+        draws_per_chain: sampled.per_chain,
         burn_in: opts.burn_in,
-        acceptance_rate: accepts as f64 / proposals.max(1) as f64,
+        acceptance_rate: sampled.accepts as f64 / sampled.proposals.max(1) as f64,
         parameter_names: names,
         max_split_r_hat: r_hats.iter().copied().fold(f64::NAN, f64::max),
         min_effective_sample_size: esss.iter().copied().fold(f64::NAN, f64::min),
         split_r_hat: r_hats,
         effective_sample_size: esss,
-    };
+    }
+}
 
-    // Posterior samples in absolute coordinates, chains interleaved, trimmed to `samples`.
+/// Posterior samples in absolute coordinates, chains interleaved, trimmed to `samples`, and
+/// the posterior medians of the noise std and correlation.
+fn collect(
+    target: &Target<'_>,
+    data: &[Observation],
+    sampled: &Sampled,
+    opts: &McmcOptions,
+    diagnostics: McmcDiagnostics,
+) -> McmcFit {
+    let (m, dims) = (target.m, &target.dims);
     let mut samples = Vec::with_capacity(opts.samples);
     let mut stds: Vec<Vec<f64>> = vec![Vec::new(); m];
     let mut corrs: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); m]; m];
-    'outer: for i in 0..per_chain {
-        for ch in &kept {
+    'outer: for i in 0..sampled.per_chain {
+        for ch in &sampled.kept {
             if samples.len() == opts.samples {
                 break 'outer;
             }
@@ -511,9 +600,9 @@ pub fn fit_mcmc(
         }
     }
     let med = |v: &[f64]| crate::core::uncertain::quantile(v, 0.5).unwrap_or(f64::NAN);
-    Ok(McmcFit {
+    McmcFit {
         posterior: HealthPosterior {
-            components: components.to_vec(),
+            components: target.components.to_vec(),
             fit_start: data[0].cycle,
             current_cycle: data[data.len() - 1].cycle,
             samples,
@@ -524,7 +613,7 @@ pub fn fit_mcmc(
             .map(|row| row.iter().map(|c| med(c)).collect())
             .collect(),
         diagnostics,
-    })
+    }
 }
 
 /// Burn-in iterations between two adaptations of the proposal (the sync points of the chains).

@@ -903,13 +903,72 @@ pub fn report_from_posterior(
     let perf = spec.performance_model();
     let (s0, threshold) = spec.initial_performance_and_threshold();
     let engine = Engine::new(perf.clone(), spec.model, threshold, posterior);
-    let n = posterior.len();
-    let m = posterior.components.len();
-    let end = current.saturating_add(opts.horizon);
-    let level = opts.interval;
-    let none = Scenario::none(m);
+    let at = At {
+        engine: &engine,
+        current,
+        end: current.saturating_add(opts.horizon),
+        level: opts.interval,
+        none: Scenario::none(posterior.components.len()),
+    };
+    let mut fit = fit;
+    let (system, eol) = system_prognosis(&at, s0, opts, progress)?;
+    if let Some(w) = zero_width_warning(&system.eol, at.level)
+        && !fit.warnings.iter().any(|w| w.starts_with("zero-width"))
+    {
+        fit.warnings.push(w);
+    }
+    let components = component_prognoses(&at, spec, posterior);
+    let critical_component = components
+        .iter()
+        .filter_map(|c| c.eol.and_then(|e| e.median).map(|e| (e, c.parameter)))
+        .min()
+        .map(|(_, p)| p);
+    if !progress(0.55) {
+        return Err(PrognosisError::Cancelled);
+    }
+    let what_if = all_what_ifs(&at, posterior, &eol, opts, progress)?;
+    let replacement_ranking = rank_replacements(&what_if);
+    let performance_band = performance_band(&at, posterior, &eol, system.eol, opts);
+    if !progress(1.0) {
+        return Err(PrognosisError::Cancelled);
+    }
+    Ok(PrognosisReport {
+        current_cycle: current,
+        interval: at.level,
+        method: fit.method,
+        seed: opts.seed,
+        integrator: spec.integrator,
+        system,
+        components,
+        critical_component,
+        what_if,
+        replacement_ranking,
+        performance_band,
+        fit,
+    })
+}
 
-    // System EOL per sample (and S now), in parallel chunks.
+/// What every part of a report is computed at: the posterior's physics, the current cycle,
+/// the end of the EOL search and the interval level.
+struct At<'e> {
+    engine: &'e Engine<'e>,
+    current: u32,
+    end: u32,
+    level: f64,
+    none: Scenario,
+}
+
+/// System EOL per sample (and S now), in parallel chunks, and the system prognosis; the
+/// per-sample EOLs are returned too (`None`: beyond the horizon).
+fn system_prognosis(
+    at: &At<'_>,
+    s0: f64,
+    opts: &PrognosisOptions,
+    progress: &dyn Fn(f64) -> bool,
+) -> Result<(SystemPrognosis, Vec<Option<u32>>), PrognosisError> {
+    let (engine, current, end, none) = (at.engine, at.current, at.end, &at.none);
+    let threshold = engine.threshold;
+    let n = engine.posterior.len();
     let per_sample = engine::par_chunks(
         n,
         |done| progress(0.5 * done as f64 / n as f64),
@@ -917,8 +976,8 @@ pub fn report_from_posterior(
             let mut guess = Guess::Near(current.saturating_add(1));
             range
                 .map(|s| {
-                    let now = engine.performance(s, &none, current);
-                    let e = engine.system_eol(s, &none, current, end, guess, Some(now < threshold));
+                    let now = engine.performance(s, none, current);
+                    let e = engine.system_eol(s, none, current, end, guess, Some(now < threshold));
                     guess = Guess::after(e);
                     (now, e)
                 })
@@ -927,20 +986,7 @@ pub fn report_from_posterior(
     )
     .ok_or(PrognosisError::Cancelled)?;
     let (s_now, eol): (Vec<f64>, Vec<Option<u32>>) = per_sample.into_iter().unzip();
-    let eol_interval = CycleInterval::from_samples(&eol, level);
-    let mut fit = fit;
-    if let (Some(lo), Some(hi)) = (eol_interval.lower, eol_interval.upper)
-        && lo == hi
-        && !fit.warnings.iter().any(|w| w.starts_with("zero-width"))
-    {
-        fit.warnings.push(format!(
-            "zero-width interval: every posterior sample fails at cycle {lo}, so the {:.0} % EOL \
-             interval [{lo}, {hi}] has no width; the fit's uncertainty has collapsed (a particle \
-             cloud that lost its diversity, or too little noise in the estimates) and the true EOL \
-             can lie outside it",
-            100.0 * level
-        ));
-    }
+    let eol_interval = CycleInterval::from_samples(&eol, at.level);
     let eol_f: Vec<f64> = eol
         .iter()
         .map(|e| e.map_or(f64::INFINITY, f64::from))
@@ -962,17 +1008,43 @@ pub fn report_from_posterior(
             .collect(),
         beyond_horizon: eol.iter().filter(|e| e.is_none()).count() as f64 / n as f64,
     };
+    Ok((system, eol))
+}
 
-    // Components.
-    let mut components = Vec::with_capacity(m);
+/// The warning of an EOL interval without width.
+fn zero_width_warning(eol: &CycleInterval, level: f64) -> Option<String> {
+    let (lo, hi) = (eol.lower?, eol.upper?);
+    (lo == hi).then(|| {
+        format!(
+            "zero-width interval: every posterior sample fails at cycle {lo}, so the {:.0} % EOL \
+             interval [{lo}, {hi}] has no width; the fit's uncertainty has collapsed (a particle \
+             cloud that lost its diversity, or too little noise in the estimates) and the true EOL \
+             can lie outside it",
+            100.0 * level
+        )
+    })
+}
+
+/// Each component's health now, its threshold, health index and EOL/RUL.
+fn component_prognoses(
+    at: &At<'_>,
+    spec: &MotorSpec,
+    posterior: &HealthPosterior,
+) -> Vec<ComponentPrognosis> {
+    let (engine, current, end, none, level) = (at.engine, at.current, at.end, &at.none, at.level);
+    let n = engine.posterior.len();
+    let perf = spec.performance_model();
+    let mut components = Vec::with_capacity(posterior.components.len());
     for (j, c) in posterior.components.iter().enumerate() {
         let p = c.parameter;
         let h0 = spec.model.get(p);
         let now: Vec<f64> = (0..n)
-            .map(|s| engine.component(s, j, &none, f64::from(current)))
+            .map(|s| engine.component(s, j, none, f64::from(current)))
             .collect();
         let h_now = Samples::new(now).median().unwrap_or(f64::NAN);
-        let thr = perf.component_threshold(&spec.model, p, threshold).ok();
+        let thr = perf
+            .component_threshold(&spec.model, p, engine.threshold)
+            .ok();
         let (eol_c, rul_c, hi) = match thr {
             Some(thr) => {
                 let sign = p.degradation_sign();
@@ -984,7 +1056,7 @@ pub fn report_from_posterior(
                         range
                             .map(|s| {
                                 let r = engine::first_failure(current, end, g, None, |t| {
-                                    sign * (engine.component(s, j, &none, f64::from(t)) - thr) > 0.0
+                                    sign * (engine.component(s, j, none, f64::from(t)) - thr) > 0.0
                                 });
                                 g = Guess::after(r);
                                 r
@@ -1014,16 +1086,18 @@ pub fn report_from_posterior(
             rul: rul_c,
         });
     }
-    let critical_component = components
-        .iter()
-        .filter_map(|c| c.eol.and_then(|e| e.median).map(|e| (e, c.parameter)))
-        .min()
-        .map(|(_, p)| p);
-    if !progress(0.55) {
-        return Err(PrognosisError::Cancelled);
-    }
+    components
+}
 
-    // What-if: every single component and all together, both modes.
+/// What-if: every single component and all together, both modes.
+fn all_what_ifs(
+    at: &At<'_>,
+    posterior: &HealthPosterior,
+    eol: &[Option<u32>],
+    opts: &PrognosisOptions,
+    progress: &dyn Fn(f64) -> bool,
+) -> Result<Vec<WhatIfResult>, PrognosisError> {
+    let m = posterior.components.len();
     let mut sets: Vec<Vec<HealthParameter>> = posterior
         .components
         .iter()
@@ -1032,7 +1106,7 @@ pub fn report_from_posterior(
     if m > 1 {
         sets.push(posterior.components.iter().map(|c| c.parameter).collect());
     }
-    let subset = pick(n, opts.what_if_samples);
+    let subset = pick(at.engine.posterior.len(), opts.what_if_samples);
     let mut what_if = Vec::new();
     let total = sets.len() * 2;
     for mode in [ReplacementMode::Frozen, ReplacementMode::Restart] {
@@ -1041,11 +1115,16 @@ pub fn report_from_posterior(
                 return Err(PrognosisError::Cancelled);
             }
             what_if.push(run_what_if(
-                &engine, &eol, &subset, set, mode, current, end, level,
+                at.engine, eol, &subset, set, mode, at.current, at.end, at.level,
             ));
         }
     }
-    let replacement_ranking = [ReplacementMode::Frozen, ReplacementMode::Restart]
+    Ok(what_if)
+}
+
+/// Single replacements ranked by median added life, per mode.
+fn rank_replacements(what_if: &[WhatIfResult]) -> Vec<ReplacementRanking> {
+    [ReplacementMode::Frozen, ReplacementMode::Restart]
         .into_iter()
         .map(|mode| {
             let mut singles: Vec<(f64, HealthParameter)> = what_if
@@ -1067,10 +1146,19 @@ pub fn report_from_posterior(
                 added_life_median: singles.iter().map(|x| x.0).collect(),
             }
         })
-        .collect();
+        .collect()
+}
 
-    // S band from the fit start to past the upper EOL bound.
-    let band_idx = pick(n, opts.band_samples);
+/// S band from the fit start to past the upper EOL bound.
+fn performance_band(
+    at: &At<'_>,
+    posterior: &HealthPosterior,
+    eol: &[Option<u32>],
+    eol_interval: CycleInterval,
+    opts: &PrognosisOptions,
+) -> PerformanceBand {
+    let (engine, current, end, none) = (at.engine, at.current, at.end, &at.none);
+    let band_idx = pick(engine.posterior.len(), opts.band_samples);
     let last_finite = eol.iter().flatten().copied().max().unwrap_or(current);
     let band_end = eol_interval.upper.unwrap_or(last_finite).max(current + 1);
     let band_end = band_end
@@ -1093,9 +1181,9 @@ pub fn report_from_posterior(
         .filter_map(|&t| {
             let vals: Vec<f64> = band_idx
                 .iter()
-                .map(|&s| engine.performance(s, &none, t))
+                .map(|&s| engine.performance(s, none, t))
                 .collect();
-            Samples::new(vals).interval(level).map(|iv| BandPoint {
+            Samples::new(vals).interval(at.level).map(|iv| BandPoint {
                 cycle: t,
                 median: iv.median,
                 lower: iv.lower,
@@ -1103,27 +1191,11 @@ pub fn report_from_posterior(
             })
         })
         .collect();
-    if !progress(1.0) {
-        return Err(PrognosisError::Cancelled);
+    PerformanceBand {
+        samples: band_idx.len(),
+        stride,
+        points,
     }
-    Ok(PrognosisReport {
-        current_cycle: current,
-        interval: level,
-        method: fit.method,
-        seed: opts.seed,
-        integrator: spec.integrator,
-        system,
-        components,
-        critical_component,
-        what_if,
-        replacement_ranking,
-        performance_band: PerformanceBand {
-            samples: band_idx.len(),
-            stride,
-            points,
-        },
-        fit,
-    })
 }
 
 #[allow(clippy::too_many_arguments)]

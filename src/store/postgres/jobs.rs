@@ -14,7 +14,7 @@
 
 use super::PgStore;
 use crate::store::rows::{JobCountRow, JobRow, convert, job_counts};
-use crate::store::{Job, JobStatus, RulSource, StoreError, json_text, parse_json};
+use crate::store::{Job, JobStatus, RulDoc, RulSource, StoreError, json_text, parse_json};
 use serde_json::Value;
 use std::sync::atomic::Ordering;
 
@@ -123,11 +123,11 @@ impl PgStore {
     pub(crate) async fn succeed_job(
         &self,
         job: &Job,
-        result: &Value,
         posterior: &Value,
         current_cycle: u32,
-        rul_lower: f64,
+        rul: RulDoc<'_>,
     ) -> Result<bool, StoreError> {
+        let result = rul.result;
         let mut tx = self.pool.begin().await?;
         // The row lock this update takes orders it against a concurrent cancel: whichever
         // commits first wins, and the other's `where` sees the winner's row.
@@ -154,8 +154,7 @@ impl PgStore {
             RulSource::Job,
             Some(job.job_id),
             current_cycle,
-            rul_lower,
-            result,
+            rul,
         )
         .await?;
         tx.commit().await?;

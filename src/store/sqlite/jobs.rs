@@ -5,7 +5,7 @@
 
 use super::{SqliteStore, rul::upsert_rul};
 use crate::store::rows::{JobCountRow, JobRow, convert, job_counts};
-use crate::store::{Job, JobStatus, RulSource, StoreError, json_text, parse_json};
+use crate::store::{Job, JobStatus, RulDoc, RulSource, StoreError, json_text, parse_json};
 use serde_json::Value;
 
 impl SqliteStore {
@@ -94,11 +94,11 @@ impl SqliteStore {
     pub(crate) async fn succeed_job(
         &self,
         job: &Job,
-        result: &Value,
         posterior: &Value,
         current_cycle: u32,
-        rul_lower: f64,
+        rul: RulDoc<'_>,
     ) -> Result<bool, StoreError> {
+        let result = rul.result;
         let mut tx = self.writer.begin().await?;
         let r = sqlx::query(concat!("update job set status = 'succeeded', progress = 1, result = ?2, error = null, finished_at = ", now!(), " \
              where job_id = ?1 and status = 'running' and cancel_requested = 0"))
@@ -120,8 +120,7 @@ impl SqliteStore {
             RulSource::Job,
             Some(job.job_id),
             current_cycle,
-            rul_lower,
-            result,
+            rul,
         )
         .await?;
         tx.commit().await?;

@@ -2,8 +2,7 @@
 
 use super::SqliteStore;
 use crate::store::rows::{LiveRow, RulListRow, RulRow, filter_rul};
-use crate::store::{MotorFilter, RulRecord, RulSource, StoreError, json_text};
-use serde_json::Value;
+use crate::store::{MotorFilter, RulDoc, RulRecord, RulSource, StoreError, json_text};
 
 macro_rules! rul_select {
     () => {
@@ -19,7 +18,7 @@ impl SqliteStore {
         motor_id: i64,
         last_cycle: u32,
         state: &[u8],
-        rul: Option<(&Value, f64)>,
+        rul: Option<RulDoc<'_>>,
     ) -> Result<(), StoreError> {
         let mut tx = self.writer.begin().await?;
         let written = sqlx::query(concat!("insert into live_filter (motor_id, last_cycle, state) values (?1, ?2, ?3) on conflict (motor_id) do update \
@@ -31,18 +30,9 @@ impl SqliteStore {
         .execute(&mut *tx)
         .await?;
         if written.rows_affected() == 1
-            && let Some((result, lower)) = rul
+            && let Some(rul) = rul
         {
-            upsert_rul(
-                &mut tx,
-                motor_id,
-                RulSource::Live,
-                None,
-                last_cycle,
-                lower,
-                result,
-            )
-            .await?;
+            upsert_rul(&mut tx, motor_id, RulSource::Live, None, last_cycle, rul).await?;
         }
         tx.commit().await?;
         Ok(())
@@ -96,8 +86,7 @@ pub(super) async fn upsert_rul(
     source: RulSource,
     job_id: Option<i64>,
     current_cycle: u32,
-    lower: f64,
-    result: &Value,
+    rul: RulDoc<'_>,
 ) -> Result<(), StoreError> {
     // A prognosis never replaces one computed at a later cycle (a slow refit finishing after
     // the live filter moved on).
@@ -109,8 +98,17 @@ pub(super) async fn upsert_rul(
     .bind(source.as_str())
     .bind(job_id)
     .bind(i64::from(current_cycle))
-    .bind(lower)
-    .bind(json_text(result))
+    .bind(rul.lower)
+    .bind(json_text(rul.result))
+    .execute(&mut **tx)
+    .await?;
+    // The summary under the same rule, so it is always the summary of the row above.
+    sqlx::query("insert into rul_summary (motor_id, current_cycle, summary) values (?1, ?2, ?3) \
+         on conflict (motor_id) do update set current_cycle = excluded.current_cycle, summary = excluded.summary \
+         where excluded.current_cycle >= rul_summary.current_cycle")
+    .bind(motor_id)
+    .bind(i64::from(current_cycle))
+    .bind(json_text(rul.summary))
     .execute(&mut **tx)
     .await?;
     Ok(())
