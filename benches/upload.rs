@@ -391,22 +391,33 @@ fn main() {
                 "fleet: {} motors with a prognosis (one MCMC job {job_ms:.0} ms, {fleet} motors created over HTTP in {create_s:.1} s, the rul row ({doc_bytes} B as served) copied to {copied})",
                 copied + 1
             );
-            for limit in [100, 1000] {
-                let mut lat = Vec::new();
-                for _ in 0..queries {
-                    let t = Instant::now();
-                    let resp = http.get(format!("{base}/v1/rul?limit={limit}")).send().await.unwrap();
-                    assert_eq!(resp.status().as_u16(), 200);
-                    let v: Value = resp.json().await.unwrap();
-                    assert_eq!(v["items"].as_array().unwrap().len(), limit);
-                    lat.push(t.elapsed());
+            // Then the same queries with the summaries gone: every motor's prognosis read as a
+            // row written before `rul_summary` existed, i.e. the full document parsed per motor
+            // (what every fleet query did before the summary table), for the ratio in one run.
+            for legacy in [false, true] {
+                if legacy {
+                    let mut c = sqlx::SqliteConnection::connect(&url).await.unwrap();
+                    sqlx::query("delete from rul_summary").execute(&mut c).await.unwrap();
                 }
-                lat.sort();
-                println!(
-                    "fleet: GET /v1/rul?limit={limit} (summary, first page) x{queries}: p50 {:.1} ms, p99 {:.1} ms",
-                    ms(percentile(&lat, 0.5)),
-                    ms(percentile(&lat, 0.99))
-                );
+                let what = if legacy { "full documents (no rul_summary rows)" } else { "summaries" };
+                for limit in [100, 1000] {
+                    let mut lat = Vec::new();
+                    let n = if legacy { queries.min(20) } else { queries };
+                    for _ in 0..n {
+                        let t = Instant::now();
+                        let resp = http.get(format!("{base}/v1/rul?limit={limit}")).send().await.unwrap();
+                        assert_eq!(resp.status().as_u16(), 200);
+                        let v: Value = resp.json().await.unwrap();
+                        assert_eq!(v["items"].as_array().unwrap().len(), limit);
+                        lat.push(t.elapsed());
+                    }
+                    lat.sort();
+                    println!(
+                        "fleet: GET /v1/rul?limit={limit} (summary view, first page), reading {what} x{n}: p50 {:.1} ms, p99 {:.1} ms",
+                        ms(percentile(&lat, 0.5)),
+                        ms(percentile(&lat, 0.99))
+                    );
+                }
             }
         }
         server.shutdown().await.unwrap();
