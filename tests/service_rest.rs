@@ -212,6 +212,37 @@ async fn case3_over_rest_from_upload_to_maintenance_plan() {
     );
     assert_eq!(rows[2]["status"], "no_prognosis", "{all}");
     assert!(rows[2]["system_rul"].is_null(), "{all}");
+    // Prognoses written before the summary table existed (no `rul_summary` rows): the fleet
+    // view reads their full documents instead and answers the same.
+    let without_age = |mut v: serde_json::Value| {
+        for r in v["items"].as_array_mut().unwrap() {
+            r.as_object_mut().unwrap().remove("age_seconds");
+        }
+        v
+    };
+    let url = database_url(&dir.path().join("phm.db"));
+    let deleted = if url.starts_with("sqlite:") {
+        let mut c = <sqlx::SqliteConnection as sqlx::Connection>::connect(&url)
+            .await
+            .unwrap();
+        sqlx::query("delete from rul_summary")
+            .execute(&mut c)
+            .await
+            .unwrap()
+            .rows_affected()
+    } else {
+        let mut c = <sqlx::PgConnection as sqlx::Connection>::connect(&url)
+            .await
+            .unwrap();
+        sqlx::query("delete from rul_summary")
+            .execute(&mut c)
+            .await
+            .unwrap()
+            .rows_affected()
+    };
+    assert_eq!(deleted, 2, "one summary per motor with a prognosis");
+    let (_, legacy) = h.get("/v1/rul").await;
+    assert_eq!(without_age(legacy), without_age(all.clone()));
     let (_, full) = h.get("/v1/rul?view=full").await;
     assert_eq!(
         full["items"].as_array().unwrap().len(),

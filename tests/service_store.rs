@@ -126,6 +126,47 @@ async fn queue_capacity_recovery_and_finishing_once() {
 
 /// The cycles stored for the motor, read back through the service's read paths (the
 /// estimates page and the samples of each cycle): cycle → (voltage samples, estimate).
+#[tokio::test]
+async fn fleet_reads_the_summary_and_falls_back_to_the_document_of_an_older_row() {
+    // SQLite whatever the suite's backend: the older row is made with SQL below.
+    let d = tempfile::tempdir().unwrap();
+    let url = format!("sqlite://{}", d.path().join("store.db").display());
+    let s = Store::open(&url, 8).await.unwrap();
+    let m = motor(&s).await;
+    let doc = json!({"current_cycle": 5, "system": {"current": 1.0}});
+    let summary = json!({"current_cycle": 5});
+    let rul = RulDoc {
+        result: &doc,
+        summary: &summary,
+        lower: 3.0,
+    };
+    s.put_live(m, 5, b"state", Some(rul)).await.unwrap();
+    let filter = motor_phm::store::MotorFilter {
+        tenant: "default".into(),
+        ..Default::default()
+    };
+    let read = |rows: Vec<motor_phm::store::overview::OverviewRow>| {
+        let r = rows.into_iter().next().unwrap().rul.unwrap();
+        (r.summary, r.result)
+    };
+    assert_eq!(
+        read(s.overview(&filter).await.unwrap()),
+        (summary.clone(), None)
+    );
+    let one = s.overview_motor("default", m).await.unwrap().unwrap();
+    assert_eq!(read(vec![one]), (summary, Some(doc.clone())));
+    // A prognosis written before the summary table (no row there): the fleet query reads the
+    // full document in its place, which the app decodes into the same summary.
+    let mut c = <sqlx::SqliteConnection as sqlx::Connection>::connect(&url)
+        .await
+        .unwrap();
+    sqlx::query("delete from rul_summary")
+        .execute(&mut c)
+        .await
+        .unwrap();
+    assert_eq!(read(s.overview(&filter).await.unwrap()), (doc, None));
+}
+
 async fn stored(s: &Store, m: i64) -> Vec<(u32, Vec<f64>, serde_json::Value)> {
     let mut out = Vec::new();
     for e in s.list_estimates(m, None, 1000).await.unwrap() {
