@@ -250,6 +250,22 @@ async fn case3_over_rest_from_upload_to_maintenance_plan() {
         "full: prognoses only"
     );
     assert!(full["items"][0]["result"]["system"].is_object(), "{full}");
+    // `limit` bounds the full view too (the first rows of the same order), with or without a
+    // label filter (matched after the query).
+    let first = |v: &Value| {
+        v["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["motor_id"].as_i64().unwrap())
+            .collect::<Vec<_>>()
+    };
+    let (_, one) = h.get("/v1/rul?view=full&limit=1").await;
+    assert_eq!(first(&one), first(&full)[..1].to_vec(), "{one}");
+    let (_, right) = h
+        .get("/v1/rul?view=full&limit=1&label=role%3Dfront-right")
+        .await;
+    assert_eq!(first(&right), vec![m2], "{right}");
     // Keyset paging: one row per page, following `next`, gives the same order.
     let mut paged = Vec::new();
     let mut link = Some("/v1/rul?limit=1".to_owned());

@@ -70,10 +70,13 @@ impl SqliteStore {
         let rows: Vec<RulListRow> = sqlx::query_as(concat!(rul_select!(), ", m.labels, coalesce(f.labels, '{}') as fleet_labels \
              from rul r join motor m using (motor_id) left join fleet f on f.tenant = m.tenant and f.fleet_id = m.fleet_id \
              where m.tenant = ?3 and (?1 is null or m.fleet_id = ?1) and (?2 or m.retired_at is null) \
-             order by r.system_rul_lower, r.motor_id"))
+             order by r.system_rul_lower, r.motor_id limit ?4"))
         .bind(&filter.fleet_id)
         .bind(filter.include_retired)
         .bind(&filter.tenant)
+        // Without a label filter the page is the first `limit` rows; label filters are
+        // matched here after the query (`filter_rul`), so then every row is read (-1: no limit).
+        .bind(if filter.labels.is_empty() { i64::from(limit) } else { -1 })
         .fetch_all(&self.pool)
         .await?;
         filter_rul(rows, filter, limit)
