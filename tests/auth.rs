@@ -149,7 +149,7 @@ async fn auth_matrix_every_route_and_method_by_every_caller() {
             h.http
                 .post(h.url("/v1/motors"))
                 .bearer_auth(&admin)
-                .json(&motor_doc(json!({"fleet": "f1"}))),
+                .json(&motor_doc(json!({"fleet": "f1", "create_fleet": true}))),
         )
         .await;
     assert_eq!(s, 201, "{b}");
@@ -347,6 +347,13 @@ async fn call_grpc<F: tonic::service::Interceptor>(
             .map(drop),
         "WatchJob" => c
             .watch_job(pb::WatchJobRequest { job_id: 999 })
+            .await
+            .map(drop),
+        "ListRulHistory" => c
+            .list_rul_history(pb::ListRulHistoryRequest {
+                motor_id: m,
+                ..Default::default()
+            })
             .await
             .map(drop),
         "GetMotorRul" => c

@@ -213,7 +213,9 @@ async fn motor_and_request_bad_input_classes() {
         .await;
     assert_error(s, &b, 400, "invalid_input", Some("labels.site"));
 
-    let m = h.create_motor(json!({"fleet": "rig"})).await;
+    let m = h
+        .create_motor(json!({"fleet": "rig", "create_fleet": true}))
+        .await;
     // Unknown health parameter in a what-if.
     let (s, b) = h
         .post(
@@ -429,6 +431,7 @@ async fn every_error_kind_over_grpc() {
         .create_motor(pb::CreateMotorRequest {
             spec: Some(case3_spec_pb()),
             fleet: Some("g".into()),
+            create_fleet: true,
             ..Default::default()
         })
         .await
@@ -475,6 +478,7 @@ async fn every_error_kind_over_grpc() {
             motor_id: m,
             after: None,
             limit: 0,
+            ..Default::default()
         })
         .await
         .unwrap()

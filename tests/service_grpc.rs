@@ -30,6 +30,7 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
             fleet: Some("sat-2".into()),
             labels: [("axis".to_owned(), "x".to_owned())].into(),
             auto_prognosis: None,
+            create_fleet: false,
         })
         .await
         .unwrap()
@@ -77,6 +78,7 @@ async fn case3_over_grpc_with_streaming_upload_and_watch_job() {
             motor_id: m,
             after: Some(99),
             limit: 5,
+            ..Default::default()
         })
         .await
         .unwrap()

@@ -153,6 +153,94 @@ async fn etag_gzip_events_history_and_plots() {
         assert_eq!(i["system_rul"], want["system"]["rul"], "{i}");
         assert!(i["computed_at"].as_str().unwrap().ends_with('Z'), "{i}");
     }
+    // Time range on the wall-clock time of each entry: since inclusive, until exclusive.
+    let (t1, t2) = (
+        items[0]["computed_at"].as_str().unwrap().to_owned(),
+        items[1]["computed_at"].as_str().unwrap().to_owned(),
+    );
+    assert!(t1 < t2, "{hist}");
+    for (query, want) in [
+        (format!("since={t2}"), vec![39]),
+        (format!("until={t2}"), vec![29]),
+        (format!("since={t1}&until={t2}"), vec![29]),
+        (format!("since={t1}"), vec![29, 39]),
+    ] {
+        let (s, b) = h
+            .get(&format!("/v1/motors/{m}/rul/history?{query}"))
+            .await;
+        assert_eq!(s, 200, "{b}");
+        let got: Vec<u64> = b["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|i| i["cycle"].as_u64().unwrap())
+            .collect();
+        assert_eq!(got, want, "{query}: {b}");
+    }
+    // gRPC ListRulHistory: the same entries and times, the same filter.
+    let mut c = h.grpc().await;
+    let t2_time = motor_phm::app::time::UtcTime::parse_rfc3339(&t2).unwrap();
+    let ts2 = prost_types::Timestamp {
+        seconds: t2_time.unix_seconds(),
+        nanos: t2_time.subsec_nanos() as i32,
+    };
+    let grpc = c
+        .list_rul_history(motor_phm::grpc::pb::ListRulHistoryRequest {
+            motor_id: m,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(grpc.items.len(), 2);
+    for (g, r) in grpc.items.iter().zip(items) {
+        assert_eq!(u64::from(g.cycle), r["cycle"].as_u64().unwrap());
+        assert_eq!(g.job_id, r["job_id"].as_i64());
+        assert_eq!(
+            g.system_rul.as_ref().unwrap().median.map(u64::from),
+            r["system_rul"]["median"].as_u64()
+        );
+        let at = g.computed_at.as_ref().unwrap();
+        let rest_at =
+            motor_phm::app::time::UtcTime::parse_rfc3339(r["computed_at"].as_str().unwrap())
+                .unwrap();
+        assert_eq!(
+            (at.seconds, at.nanos as u32),
+            (rest_at.unix_seconds(), rest_at.subsec_nanos())
+        );
+    }
+    let since = c
+        .list_rul_history(motor_phm::grpc::pb::ListRulHistoryRequest {
+            motor_id: m,
+            since: Some(ts2),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        since.items.iter().map(|i| i.cycle).collect::<Vec<_>>(),
+        vec![39]
+    );
+    let e = c
+        .list_rul_history(motor_phm::grpc::pb::ListRulHistoryRequest {
+            motor_id: m,
+            since: Some(ts2),
+            until: Some(ts2),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e:?}");
+    for (query, field) in [
+        ("since=last-week".to_owned(), "since"),
+        (format!("since={t2}&until={t1}"), "until"),
+        ("cycle=3".to_owned(), "cycle"),
+    ] {
+        let (s, b) = h
+            .get(&format!("/v1/motors/{m}/rul/history?{query}"))
+            .await;
+        assert_error(s, &b, 400, "invalid_input", Some(field));
+    }
     let (s, b) = h.get("/v1/motors/999/rul/history").await;
     assert_error(s, &b, 404, "not_found", None);
 

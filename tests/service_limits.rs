@@ -138,6 +138,7 @@ async fn an_accepted_cancel_always_ends_cancelled() {
         .insert_motor(&NewMotor {
             tenant: "default".into(),
             fleet_id: None,
+            create_fleet: false,
             name: "m".into(),
             spec: json!({}),
             labels: Default::default(),

@@ -136,6 +136,7 @@ async fn rest_and_grpc_give_the_same_answers() {
             motor_id: m,
             after: None,
             limit: 100,
+            ..Default::default()
         })
         .await
         .unwrap()
@@ -301,6 +302,7 @@ async fn rest_and_grpc_give_the_same_answers() {
             motor_id: m,
             after: None,
             limit: 5000,
+            ..Default::default()
         })
         .await
         .unwrap_err();

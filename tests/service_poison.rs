@@ -60,6 +60,7 @@ async fn motor_still_works(h: &Harness, m: i64) {
             motor_id: m,
             after: None,
             limit: 100,
+            ..Default::default()
         })
         .await
         .expect("gRPC ListEstimates answers");
@@ -207,6 +208,7 @@ async fn an_unreadable_stored_estimate_is_skipped_not_a_failed_page() {
             motor_id: m,
             after: None,
             limit: 100,
+            ..Default::default()
         })
         .await
         .expect("gRPC ListEstimates answers")

@@ -185,7 +185,8 @@ async fn case3_over_rest_from_upload_to_maintenance_plan() {
         .await;
     assert_eq!(job2["status"], "succeeded", "{job2}");
     // A third motor elsewhere, without a prognosis.
-    h.create_motor(json!({"fleet": "wheels"})).await;
+    h.create_motor(json!({"fleet": "wheels", "create_fleet": true}))
+        .await;
 
     let (s, list) = h.get("/v1/fleets/quad-7/rul").await;
     assert_eq!(s, 200, "{list}");

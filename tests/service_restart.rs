@@ -14,7 +14,9 @@ async fn restart_mid_job_finishes_the_job_without_loss() {
     let cycles = case3_cycles(110);
 
     let a = Harness::start(args_for(&db)).await;
-    let m = a.create_motor(json!({"fleet": "rig"})).await;
+    let m = a
+        .create_motor(json!({"fleet": "rig", "create_fleet": true}))
+        .await;
     let (s, b) = a.upload_csv(m, &cycles).await;
     assert_eq!(s, 201, "{b}");
     // Enough samples that the fit is still running when the server stops.

@@ -10,7 +10,8 @@
 mod service_common;
 
 use motor_phm::store::{
-    CycleSamples, JobStatus, NewCycle, NewMotor, Store, StoreError, StoreOptions, encode_f64s,
+    CycleSamples, JobStatus, NewCycle, NewMotor, ReceivedRange, Store, StoreError, StoreOptions,
+    encode_f64s,
 };
 use serde_json::json;
 use service_common::{Harness, case3_cycles, database_url, fresh_postgres};
@@ -27,6 +28,7 @@ async fn motor(s: &Store) -> i64 {
     s.insert_motor(&NewMotor {
         tenant: "default".into(),
         fleet_id: Some("f".into()),
+        create_fleet: true,
         name: "m".into(),
         spec: json!({}),
         labels: Default::default(),
@@ -118,7 +120,11 @@ async fn queue_capacity_recovery_and_finishing_once() {
 /// estimates page and the samples of each cycle): cycle → (voltage samples, estimate).
 async fn stored(s: &Store, m: i64) -> Vec<(u32, Vec<f64>, serde_json::Value)> {
     let mut out = Vec::new();
-    for e in s.list_estimates(m, None, 1000).await.unwrap() {
+    for e in s
+        .list_estimates(m, None, &ReceivedRange::default(), 1000)
+        .await
+        .unwrap()
+    {
         let (c, data) = s.cycle_data(m, Some(e.cycle)).await.unwrap().unwrap();
         assert_eq!(c, e.cycle);
         out.push((c, data.voltage, e.estimate));
@@ -136,7 +142,8 @@ async fn store_cycles_stores_a_good_batch_whole_and_a_conflicting_batch_not_at_a
         .store_cycles(m, &[cycle(1, 10.0), cycle(2, 11.0), cycle(3, 12.0)])
         .await
         .unwrap();
-    assert_eq!(out, vec![None, None, None]);
+    assert!(out.iter().all(|w| w.existing.is_none()), "{out:?}");
+    let first_received: Vec<String> = out.iter().map(|w| w.received_at.clone()).collect();
     let rows = stored(&s, m).await;
     assert_eq!(
         rows.iter().map(|r| (r.0, r.1.clone())).collect::<Vec<_>>(),
@@ -152,8 +159,16 @@ async fn store_cycles_stores_a_good_batch_whole_and_a_conflicting_batch_not_at_a
     // comes back (`Some`), and the new cycle of the same batch is stored.
     let mut again = cycle(2, 11.0);
     again.estimate = json!({"recomputed": true});
+    tokio::time::sleep(Duration::from_millis(20)).await;
     let out = s.store_cycles(m, &[again, cycle(4, 13.0)]).await.unwrap();
-    assert_eq!(out, vec![Some(cycle(2, 11.0).estimate), None]);
+    assert_eq!(
+        out.iter().map(|w| w.existing.clone()).collect::<Vec<_>>(),
+        vec![Some(cycle(2, 11.0).estimate), None]
+    );
+    // The re-upload answers the first upload's receive time; the new cycle its own, later.
+    assert_eq!(out[0].received_at, first_received[1]);
+    assert!(out[1].received_at > first_received[2], "{out:?}");
+    received_ranges_filter_the_estimates(&s, m, &first_received, &out[1].received_at).await;
     assert_eq!(s.last_cycle(m).await.unwrap(), Some(4));
     let before = stored(&s, m).await;
 
@@ -199,6 +214,91 @@ async fn store_cycles_stores_a_good_batch_whole_and_a_conflicting_batch_not_at_a
             .is_err()
     );
     assert!(stored(&s, 999).await.is_empty());
+}
+
+/// `list_estimates` with receive-time bounds (`since` inclusive, `until` exclusive, compared
+/// as the stored text): cycles 1-3 were received at `first`, cycle 4 at `fourth` (later).
+async fn received_ranges_filter_the_estimates(s: &Store, m: i64, first: &[String], fourth: &str) {
+    let cycles = |since: Option<&str>, until: Option<&str>| {
+        let range = ReceivedRange {
+            since: since.map(str::to_owned),
+            until: until.map(str::to_owned),
+        };
+        async move {
+            let page = s.list_estimates(m, None, &range, 1000).await.unwrap();
+            for e in &page {
+                assert_eq!(e.received_at.len(), "2026-01-02T03:04:05.678Z".len(), "{e:?}");
+            }
+            page.iter().map(|e| e.cycle).collect::<Vec<_>>()
+        }
+    };
+    assert_eq!(cycles(None, None).await, vec![1, 2, 3, 4]);
+    assert_eq!(cycles(Some(fourth), None).await, vec![4]);
+    assert_eq!(cycles(None, Some(fourth)).await, vec![1, 2, 3]);
+    assert_eq!(cycles(Some(&first[0]), Some(fourth)).await, vec![1, 2, 3]);
+    // Within one batch the times may share a millisecond: the inclusive bound keeps them all.
+    let from_third: Vec<u32> = (1..=3u32)
+        .filter(|c| first[*c as usize - 1] >= first[2])
+        .chain([4])
+        .collect();
+    assert_eq!(cycles(Some(&first[2]), None).await, from_third);
+    assert_eq!(cycles(Some(fourth), Some(fourth)).await, Vec::<u32>::new());
+    // With the cycle cursor too.
+    let range = ReceivedRange {
+        since: Some(first[0].clone()),
+        until: None,
+    };
+    let page = s.list_estimates(m, Some(2), &range, 1).await.unwrap();
+    assert_eq!(page.iter().map(|e| e.cycle).collect::<Vec<_>>(), vec![3]);
+}
+
+#[tokio::test]
+async fn a_motor_in_a_missing_fleet_is_refused_unless_the_fleet_is_to_be_created() {
+    let (_d, s) = store().await;
+    let new = |fleet: &str, create_fleet: bool| NewMotor {
+        tenant: "default".into(),
+        fleet_id: Some(fleet.into()),
+        create_fleet,
+        name: "m".into(),
+        spec: json!({}),
+        labels: Default::default(),
+        auto_prognosis: None,
+    };
+    let err = s.insert_motor(&new("north", false)).await.unwrap_err();
+    assert!(
+        matches!(&err, StoreError::MissingFleet(f) if f == "north"),
+        "{err:?}"
+    );
+    assert!(s.get_fleet("default", "north").await.unwrap().is_none());
+    assert!(
+        s.list_motors(
+            &motor_phm::store::MotorFilter {
+                tenant: "default".into(),
+                ..Default::default()
+            },
+            0,
+            10
+        )
+        .await
+        .unwrap()
+        .is_empty(),
+        "nothing was inserted"
+    );
+    // Asked to: the fleet is created with the motor.
+    let m = s.insert_motor(&new("north", true)).await.unwrap();
+    assert_eq!(m.fleet_id.as_deref(), Some("north"));
+    assert!(s.get_fleet("default", "north").await.unwrap().is_some());
+    // An existing fleet needs no flag; another tenant's fleet of the same id is not it.
+    s.put_fleet("default", "south", &Default::default())
+        .await
+        .unwrap();
+    assert!(s.insert_motor(&new("south", false)).await.is_ok());
+    let mut other = new("south", false);
+    other.tenant = "b".into();
+    assert!(matches!(
+        s.insert_motor(&other).await,
+        Err(StoreError::MissingFleet(_))
+    ));
 }
 
 // ------------------------------------------------------------------ several replicas
@@ -414,7 +514,7 @@ async fn concurrent_uploads_of_one_motor_through_replicas_store_each_cycle_once(
                 let rows: Vec<NewCycle> = batch.iter().map(|&c| cycle(c, f64::from(c))).collect();
                 let out = s.store_cycles(m, &rows).await.unwrap();
                 for (c, o) in batch.iter().zip(out) {
-                    match o {
+                    match o.existing {
                         None => created.push(*c),
                         Some(e) => assert_eq!(e, cycle(*c, 0.0).estimate),
                     }

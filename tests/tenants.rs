@@ -94,7 +94,7 @@ async fn two_tenants_see_only_their_own_objects() {
         .post_as(
             &a.ingest,
             "/v1/motors",
-            &motor_doc(json!({"fleet": "quad", "labels": {"owner": "a"}})),
+            &motor_doc(json!({"fleet": "quad", "create_fleet": true, "labels": {"owner": "a"}})),
         )
         .await;
     assert_eq!(s, 201, "{ma}");
@@ -103,7 +103,7 @@ async fn two_tenants_see_only_their_own_objects() {
         .post_as(
             &b.ingest,
             "/v1/motors",
-            &motor_doc(json!({"fleet": "quad", "labels": {"owner": "b"}})),
+            &motor_doc(json!({"fleet": "quad", "create_fleet": true, "labels": {"owner": "b"}})),
         )
         .await;
     assert_eq!(s, 201, "{mb}");

@@ -3,6 +3,8 @@
 //! history) and draws it with [`crate::plots`] on a blocking thread.
 
 use super::overview::MotorOverview;
+use super::rul::RulSource;
+use super::time::TimeRange;
 use super::{App, AppError, Principal, numerics, records};
 use crate::core::characteristic::torque_speed_characteristic;
 use crate::core::degradation::HealthPosterior;
@@ -18,8 +20,8 @@ const CHART_SAMPLES: usize = 1000;
 /// One entry of a motor's RUL history.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RulHistoryEntry {
-    /// `job` or `live`.
-    pub source: String,
+    /// A finished job or the live filter.
+    pub source: RulSource,
     /// The job, for job results.
     pub job_id: Option<i64>,
     /// Cycle the prediction was made at.
@@ -41,7 +43,7 @@ impl From<PlotError> for AppError {
 
 impl App {
     /// The motor's RUL history: every succeeded prognosis job, then the live result if it is
-    /// newer, ascending by cycle.
+    /// newer, ascending by cycle; only the entries computed within `computed` (wall clock).
     ///
     /// # Errors
     /// [`AppError::NotFound`]; database errors.
@@ -49,6 +51,7 @@ impl App {
         &self,
         caller: &Principal,
         motor_id: i64,
+        computed: TimeRange,
     ) -> Result<Vec<RulHistoryEntry>, AppError> {
         let overview = self.motor_overview(caller, motor_id).await?;
         let mut out = Vec::new();
@@ -56,7 +59,7 @@ impl App {
             let Some(result) = job.result else { continue };
             match records::report(&format!("result of job {}", job.job_id), result) {
                 Ok(r) => out.push(RulHistoryEntry {
-                    source: "job".into(),
+                    source: RulSource::Job,
                     job_id: Some(job.job_id),
                     cycle: r.current_cycle,
                     rul: r.system.rul,
@@ -67,13 +70,14 @@ impl App {
         }
         if let Some(p) = overview.prognosis.as_ref().filter(|p| p.source == "live") {
             out.push(RulHistoryEntry {
-                source: "live".into(),
+                source: RulSource::Live,
                 job_id: None,
                 cycle: p.computed_at_cycle,
                 rul: p.report.system.rul,
                 at: p.updated_at.clone(),
             });
         }
+        out.retain(|e| computed.contains_text(&e.at));
         out.sort_by_key(|e| (e.cycle, e.at.clone()));
         Ok(out)
     }
@@ -201,7 +205,7 @@ impl App {
             }
             PlotKind::RulHistory => {
                 let history: Vec<RulHistoryPoint> = self
-                    .rul_history(caller, motor_id)
+                    .rul_history(caller, motor_id, TimeRange::default())
                     .await?
                     .into_iter()
                     .map(|e| RulHistoryPoint {

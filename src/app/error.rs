@@ -89,12 +89,14 @@ pub enum AppError {
         reason: String,
     },
     /// Unknown resource.
-    #[error("{what} {id} not found")]
+    #[error("{what} {id} not found{}", hint_suffix(.hint.as_deref()))]
     NotFound {
         /// Resource type (`motor`, `fleet`, `job`).
         what: &'static str,
         /// Its id.
         id: String,
+        /// What the client can do about it, if anything.
+        hint: Option<String>,
     },
     /// Contradicts stored state.
     #[error("{reason}")]
@@ -161,6 +163,10 @@ pub enum AppError {
     Internal(String),
 }
 
+fn hint_suffix(hint: Option<&str>) -> String {
+    hint.map_or_else(String::new, |h| format!(": {h}"))
+}
+
 /// Longest client-visible message or field name (bytes). Errors quote bad input (an unknown
 /// field name, a bad value); a 1 MB field name must not become a 2 MB reply.
 pub const MAX_ECHO: usize = 256;
@@ -217,6 +223,16 @@ impl AppError {
         Self::NotFound {
             what,
             id: id.to_string(),
+            hint: None,
+        }
+    }
+
+    /// Unknown resource, with what the client can do about it.
+    pub fn not_found_hint(what: &'static str, id: impl ToString, hint: impl Into<String>) -> Self {
+        Self::NotFound {
+            what,
+            id: id.to_string(),
+            hint: Some(hint.into()),
         }
     }
 

@@ -17,6 +17,7 @@ pub(crate) mod records;
 pub mod rul;
 pub mod systems;
 pub mod telemetry;
+pub mod time;
 pub mod uploads;
 pub mod vehicles;
 

@@ -3,7 +3,8 @@
 use super::{App, AppError, AutoPrognosis, MotorEntry, Principal, records};
 use crate::core::prognosis::Method;
 use crate::core::spec::MotorSpec;
-use crate::store::{Fleet, Labels, MotorFilter, NewMotor};
+use crate::codec::json::struct_fields;
+use crate::store::{Fleet, Labels, MotorFilter, NewMotor, StoreError};
 use serde_json::Value;
 use std::sync::Arc;
 
@@ -189,16 +190,46 @@ pub struct NewMotorInput {
     pub spec: MotorSpec,
     /// Fleet id.
     pub fleet: Option<String>,
+    /// Create the fleet if it does not exist (otherwise an unknown fleet is not found).
+    pub create_fleet: bool,
     /// The motor's labels.
     pub labels: Labels,
     /// Live-RUL options.
     pub auto_prognosis: Option<AutoPrognosis>,
 }
 
+/// The service's own fields of the `POST /v1/motors` body, beside the MOTOR.json fields
+/// (each optional; `labels` and `auto_prognosis` are checked further by
+/// [`NewMotorInput::from_document`], which names the path of a bad value inside them).
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ServiceFields {
+    fleet: Option<String>,
+    labels: Option<Value>,
+    auto_prognosis: Option<Value>,
+    create_fleet: Option<bool>,
+}
+
+/// Longest unknown field name quoted in the unknown-field error (the list of accepted
+/// fields after it must survive the message's length limit).
+const MAX_QUOTED_FIELD: usize = 24;
+
 impl NewMotorInput {
+    /// Every top-level field of the `POST /v1/motors` body: the MOTOR.json document's, then
+    /// the service's (`fleet`, `labels`, `auto_prognosis`, `create_fleet`), read from the
+    /// types' own `Deserialize` derives.
+    pub fn accepted_fields() -> Vec<&'static str> {
+        struct_fields::<MotorSpec>()
+            .iter()
+            .chain(struct_fields::<ServiceFields>())
+            .copied()
+            .collect()
+    }
+
     /// Parses the REST body: a MOTOR.json document with the optional service fields `fleet`,
-    /// `labels` and `auto_prognosis` (removed before the core decodes the rest). The same
-    /// document the CLI reads is accepted unchanged.
+    /// `create_fleet`, `labels` and `auto_prognosis` (removed before the core decodes the
+    /// rest). The same document the CLI reads is accepted unchanged. An unknown field is
+    /// refused with the list of every accepted one.
     ///
     /// # Errors
     /// [`AppError::InvalidInput`] naming the JSON path of the bad field.
@@ -208,23 +239,46 @@ impl NewMotorInput {
         let obj = document
             .as_object_mut()
             .ok_or_else(|| AppError::invalid(".", "the motor document must be a JSON object"))?;
-        let fleet = match obj.remove("fleet") {
-            None | Some(Value::Null) => None,
-            Some(Value::String(s)) => Some(s),
-            Some(_) => return Err(AppError::invalid("fleet", "must be a string")),
+        let spec_fields = struct_fields::<MotorSpec>();
+        let service_fields = struct_fields::<ServiceFields>();
+        if let Some(unknown) = obj
+            .keys()
+            .find(|k| !spec_fields.contains(&k.as_str()) && !service_fields.contains(&k.as_str()))
+        {
+            let quoted = match unknown.char_indices().nth(MAX_QUOTED_FIELD) {
+                Some((i, _)) => format!("{}…", &unknown[..i]),
+                None => unknown.clone(),
+            };
+            let accepted: Vec<String> = Self::accepted_fields()
+                .iter()
+                .map(|f| format!("`{f}`"))
+                .collect();
+            return Err(AppError::invalid(
+                unknown.clone(),
+                format!(
+                    "unknown field `{quoted}`, expected one of {}",
+                    accepted.join(", ")
+                ),
+            ));
+        }
+        let mut service = serde_json::Map::new();
+        for f in service_fields {
+            if let Some(v) = obj.remove(*f) {
+                service.insert((*f).to_owned(), v);
+            }
+        }
+        let service: ServiceFields = serde_path_to_error::deserialize(Value::Object(service))
+            .map_err(|e| AppError::invalid(e.path().to_string(), e.into_inner().to_string()))?;
+        let labels = match &service.labels {
+            None => Labels::new(),
+            Some(v) => parse_labels("labels", v)?,
         };
-        let labels = match obj.remove("labels") {
-            None | Some(Value::Null) => Labels::new(),
-            Some(v) => parse_labels("labels", &v)?,
-        };
-        let auto_prognosis = match obj.remove("auto_prognosis") {
-            None | Some(Value::Null) => None,
-            Some(v) => Some(parse_auto_prognosis(v)?),
-        };
+        let auto_prognosis = service.auto_prognosis.map(parse_auto_prognosis).transpose()?;
         let spec = MotorSpec::from_value(document)?;
         Ok(Self {
             spec,
-            fleet,
+            fleet: service.fleet,
+            create_fleet: service.create_fleet.unwrap_or(false),
             labels,
             auto_prognosis,
         })
@@ -233,10 +287,13 @@ impl NewMotorInput {
 
 impl App {
     /// Creates a motor. The spec is validated by the core (every transport builds the same
-    /// [`MotorSpec`]); the fleet id, labels and live-RUL options here.
+    /// [`MotorSpec`]); the fleet id, labels and live-RUL options here. The fleet must exist
+    /// unless `create_fleet` asks to create it (a typo in a fleet id would otherwise start a
+    /// new fleet silently).
     ///
     /// # Errors
-    /// [`AppError::InvalidInput`] naming the field.
+    /// [`AppError::InvalidInput`] naming the field; [`AppError::NotFound`] for a fleet that
+    /// does not exist (without `create_fleet`).
     pub async fn create_motor(
         &self,
         caller: &Principal,
@@ -245,6 +302,7 @@ impl App {
         let NewMotorInput {
             spec,
             fleet,
+            create_fleet,
             labels,
             auto_prognosis,
         } = input;
@@ -262,12 +320,24 @@ impl App {
             .insert_motor(&NewMotor {
                 tenant: caller.tenant.clone(),
                 fleet_id: fleet,
+                create_fleet,
                 name: spec.name.clone(),
                 spec: records::encode(&spec)?,
                 labels,
                 auto_prognosis: auto_prognosis.as_ref().map(records::encode).transpose()?,
             })
-            .await?;
+            .await
+            .map_err(|e| match e {
+                StoreError::MissingFleet(f) => AppError::not_found_hint(
+                    "fleet",
+                    &f,
+                    format!(
+                        "create it first (PUT /v1/fleets/{f}, gRPC PutFleet) or set \
+                         create_fleet to true to create it with the motor"
+                    ),
+                ),
+                other => other.into(),
+            })?;
         Ok(Arc::new(records::motor_entry(row)?))
     }
 

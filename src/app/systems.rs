@@ -475,7 +475,12 @@ impl App {
             .ok_or_else(missing)?;
         let stored = self
             .store()
-            .list_estimates(motor_id, cycle.checked_sub(1), 1)
+            .list_estimates(
+                motor_id,
+                cycle.checked_sub(1),
+                &crate::store::ReceivedRange::default(),
+                1,
+            )
             .await?
             .into_iter()
             .find(|e| e.cycle == cycle)

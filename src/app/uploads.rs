@@ -3,9 +3,10 @@
 use super::motors::{Page, check_limit};
 use super::numerics::{self, CycleData, CycleEstimate};
 use super::rul::LiveRul;
+use super::time::TimeRange;
 use super::{App, AppError, MotorEntry, Principal, records};
 use crate::core::physics::HealthParameter;
-use crate::store::{CycleSamples, NewCycle, StoreError, encode_f64s};
+use crate::store::{CycleSamples, NewCycle, ReceivedRange, StoreError, encode_f64s};
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
@@ -29,6 +30,9 @@ pub struct CycleResult {
     pub estimate: CycleEstimate,
     /// False when the cycle was already stored with the same samples (no-op).
     pub created: bool,
+    /// When the cycle was stored (RFC 3339, UTC): by this upload, or by the first upload of
+    /// an identical re-upload.
+    pub received_at: String,
 }
 
 /// The answer of an upload.
@@ -49,6 +53,8 @@ pub struct EstimateItem {
     pub estimate: CycleEstimate,
     /// Health index per parameter against the latest prognosis; `None` before any.
     pub health_index: Option<BTreeMap<HealthParameter, f64>>,
+    /// When the cycle was stored (RFC 3339, UTC).
+    pub received_at: String,
 }
 
 /// Where a batch error points: a single JSON cycle uses plain field names (`speed[3]`), a
@@ -133,15 +139,19 @@ impl App {
         let mut new_for_filter: Vec<(u32, CycleEstimate)> = Vec::new();
         for ((c, est), old) in inputs.iter().zip(estimates).zip(stored) {
             match old {
-                Stored::New => {
+                Stored::New { received_at } => {
                     new_for_filter.push((c.cycle, est.clone()));
                     cycles.push(CycleResult {
                         cycle: c.cycle,
                         estimate: est,
                         created: true,
+                        received_at,
                     });
                 }
-                Stored::Existing(stored) => {
+                Stored::Existing {
+                    estimate: stored,
+                    received_at,
+                } => {
                     // Same samples, so the fresh estimate is what the stored one should be;
                     // it answers when the stored row is unreadable (logged by the reader).
                     let estimate = stored.unwrap_or(est);
@@ -149,6 +159,7 @@ impl App {
                         cycle: c.cycle,
                         estimate,
                         created: false,
+                        received_at,
                     });
                 }
             }
@@ -285,16 +296,22 @@ impl App {
                 stored
                     .into_iter()
                     .zip(inputs)
-                    .map(|(old, c)| match old {
-                        None => Stored::New,
-                        Some(v) => Stored::Existing(records::estimate(motor_id, c.cycle, v)),
+                    .map(|(w, c)| match w.existing {
+                        None => Stored::New {
+                            received_at: w.received_at,
+                        },
+                        Some(v) => Stored::Existing {
+                            estimate: records::estimate(motor_id, c.cycle, v),
+                            received_at: w.received_at,
+                        },
                     })
                     .collect()
             })
     }
 
-    /// Health history of a motor: estimates with cycle > `after`, ascending, at most `limit`,
-    /// each with its health index against the motor's latest prognosis (once there is one).
+    /// Health history of a motor: estimates with cycle > `after` of the cycles received
+    /// within `received`, ascending by cycle, at most `limit`, each with its receive time and
+    /// its health index against the motor's latest prognosis (once there is one).
     ///
     /// # Errors
     /// [`AppError::NotFound`], [`AppError::InvalidInput`] for a bad limit.
@@ -303,11 +320,15 @@ impl App {
         caller: &Principal,
         motor_id: i64,
         after: Option<u32>,
+        received: TimeRange,
         limit: u32,
     ) -> Result<Page<EstimateItem, u32>, AppError> {
         check_limit(limit)?;
         self.motor_of(caller, motor_id).await?;
-        let rows = self.store().list_estimates(motor_id, after, limit).await?;
+        let rows = self
+            .store()
+            .list_estimates(motor_id, after, &received.store_filter(), limit)
+            .await?;
         // The cursor moves past left-out (unreadable) rows too.
         let next_after = (rows.len() == limit as usize)
             .then(|| rows.last().map(|e| e.cycle))
@@ -321,6 +342,7 @@ impl App {
                     cycle,
                     health_index: scale.as_ref().map(|s| s.index_of(&estimate)),
                     estimate,
+                    received_at: e.received_at,
                 })
             })
             .collect();
@@ -356,7 +378,10 @@ impl App {
         let mut out = Vec::new();
         let mut after = None;
         loop {
-            let page = self.store().list_estimates(motor_id, after, 1000).await?;
+            let page = self
+                .store()
+                .list_estimates(motor_id, after, &ReceivedRange::default(), 1000)
+                .await?;
             let Some(last) = page.last() else { break };
             after = Some(last.cycle);
             for e in page {
@@ -375,9 +400,17 @@ impl App {
 /// What the store found for one uploaded cycle.
 enum Stored {
     /// Newly stored.
-    New,
-    /// Already stored with the same samples: the stored estimate (`None`: unreadable row).
-    Existing(Option<CycleEstimate>),
+    New {
+        /// Its receive time.
+        received_at: String,
+    },
+    /// Already stored with the same samples.
+    Existing {
+        /// The stored estimate (`None`: unreadable row).
+        estimate: Option<CycleEstimate>,
+        /// When it was first received.
+        received_at: String,
+    },
 }
 
 /// Per health parameter: its initial (nominal) value and its failure threshold, from a

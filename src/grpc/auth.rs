@@ -30,6 +30,7 @@ pub const METHODS: &[(&str, Operation)] = &[
     ("CancelJob", Operation::CancelJob),
     ("WatchJob", Operation::GetJob),
     ("GetMotorRul", Operation::GetRul),
+    ("ListRulHistory", Operation::GetRul),
     ("ListRul", Operation::ListRul),
     ("WhatIf", Operation::WhatIf),
     ("PlanMaintenance", Operation::PlanMaintenance),

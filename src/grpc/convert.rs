@@ -8,6 +8,7 @@ use crate::app::AutoPrognosis;
 use crate::app::jobs::{Job, JobStatus};
 use crate::app::planning::MaintenancePlan;
 use crate::app::rul::{LiveRul, RulSource, RulView};
+use crate::app::time::{TimeRange, UtcTime};
 use crate::core::degradation::ModelKind;
 use crate::core::degradation::mcmc::McmcDiagnostics;
 use crate::core::degradation::particle::DecisionPoint;
@@ -44,49 +45,46 @@ pub fn timestamp(s: &str) -> prost_types::Timestamp {
 }
 
 fn parse_rfc3339(s: &str) -> Option<prost_types::Timestamp> {
-    let b = s.as_bytes();
-    if b.len() < 20 || b[4] != b'-' || b[7] != b'-' || !matches!(b[10], b'T' | b' ') {
-        return None;
+    UtcTime::parse_rfc3339(s).map(timestamp_of)
+}
+
+/// A time as a Timestamp.
+pub fn timestamp_of(t: UtcTime) -> prost_types::Timestamp {
+    prost_types::Timestamp {
+        seconds: t.unix_seconds(),
+        nanos: i32::try_from(t.subsec_nanos()).unwrap_or(0),
     }
-    let num = |r: std::ops::Range<usize>| s.get(r)?.parse::<i64>().ok();
-    let (y, mo, d) = (num(0..4)?, num(5..7)?, num(8..10)?);
-    let (h, mi, sec) = (num(11..13)?, num(14..16)?, num(17..19)?);
-    let mut rest = &s[19..];
-    let mut nanos = 0i64;
-    if let Some(frac) = rest.strip_prefix('.') {
-        let digits: String = frac.chars().take_while(char::is_ascii_digit).collect();
-        rest = &frac[digits.len()..];
-        let mut padded = digits;
-        padded.truncate(9);
-        while padded.len() < 9 {
-            padded.push('0');
-        }
-        nanos = padded.parse().ok()?;
-    }
-    let offset = match rest {
-        "Z" | "z" | "" => 0,
-        o if o.len() == 6 && matches!(&o[..1], "+" | "-") => {
-            let sign = if o.starts_with('-') { -1 } else { 1 };
-            sign * (o.get(1..3)?.parse::<i64>().ok()? * 3600
-                + o.get(4..6)?.parse::<i64>().ok()? * 60)
-        }
-        _ => return None,
-    };
-    // Days from the civil date (Howard Hinnant's algorithm).
-    let (yy, m) = if mo <= 2 {
-        (y - 1, mo + 9)
-    } else {
-        (y, mo - 3)
-    };
-    let era = yy.div_euclid(400);
-    let yoe = yy - era * 400;
-    let doy = (153 * m + 2) / 5 + d - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    let days = era * 146_097 + doe - 719_468;
-    Some(prost_types::Timestamp {
-        seconds: days * 86_400 + h * 3600 + mi * 60 + sec - offset,
-        nanos: i32::try_from(nanos).ok()?,
+}
+
+/// A request's Timestamp `field` as a time.
+///
+/// # Errors
+/// [`AppError::InvalidInput`] on `field` for nanos outside 0..10⁹ or a time outside the
+/// years 0001-9999.
+pub fn time_of(field: &str, t: &prost_types::Timestamp) -> Mapped<UtcTime> {
+    UtcTime::from_unix(t.seconds, t.nanos).ok_or_else(|| {
+        AppError::invalid(
+            field,
+            format!(
+                "seconds {} and nanos {} are not a time of the years 0001-9999 (nanos 0..10^9)",
+                t.seconds, t.nanos
+            ),
+        )
     })
+}
+
+/// The range of two optional request Timestamps (`since` inclusive, `until` exclusive).
+///
+/// # Errors
+/// [`AppError::InvalidInput`] naming the field.
+pub fn range_of(
+    since: Option<&prost_types::Timestamp>,
+    until: Option<&prost_types::Timestamp>,
+) -> Mapped<TimeRange> {
+    TimeRange::new(
+        since.map(|t| time_of("since", t)).transpose()?,
+        until.map(|t| time_of("until", t)).transpose()?,
+    )
 }
 
 // ------------------------------------------------------------------ enums
@@ -212,7 +210,7 @@ pub fn status_pb(s: JobStatus) -> pb::JobStatus {
     }
 }
 
-fn source_pb(s: RulSource) -> pb::RulSource {
+pub(crate) fn source_pb(s: RulSource) -> pb::RulSource {
     match s {
         RulSource::Job => pb::RulSource::Job,
         RulSource::Live => pb::RulSource::Live,

@@ -96,6 +96,7 @@ fn estimate_pb(
     e: &crate::app::numerics::CycleEstimate,
     created: bool,
     health_index: Option<&std::collections::BTreeMap<crate::core::physics::HealthParameter, f64>>,
+    received_at: &str,
 ) -> pb::CycleEstimate {
     pb::CycleEstimate {
         cycle,
@@ -119,6 +120,7 @@ fn estimate_pb(
             .flatten()
             .map(|(k, v)| (k.as_str().to_owned(), *v))
             .collect(),
+        received_at: Some(convert::timestamp(received_at)),
     }
 }
 
@@ -176,6 +178,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
         let input = NewMotorInput {
             spec,
             fleet: r.fleet,
+            create_fleet: r.create_fleet,
             labels: labels_of(r.labels),
             auto_prognosis: r
                 .auto_prognosis
@@ -286,7 +289,7 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
             estimates: out
                 .cycles
                 .iter()
-                .map(|c| estimate_pb(c.cycle, &c.estimate, c.created, None))
+                .map(|c| estimate_pb(c.cycle, &c.estimate, c.created, None, &c.received_at))
                 .collect(),
             created,
             unchanged: out.cycles.len() as u32 - created,
@@ -301,15 +304,30 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
         let caller = principal(&req)?;
         let r = req.into_inner();
         let limit = limit_of(r.limit, 100);
+        let received = convert::range_of(r.since.as_ref(), r.until.as_ref()).map_err(status_of)?;
         let page = self
             .app
-            .list_estimates(&caller, id("motor_id", r.motor_id)?, r.after, limit)
+            .list_estimates(
+                &caller,
+                id("motor_id", r.motor_id)?,
+                r.after,
+                received,
+                limit,
+            )
             .await
             .map_err(status_of)?;
         let estimates = page
             .items
             .iter()
-            .map(|i| estimate_pb(i.cycle, &i.estimate, false, i.health_index.as_ref()))
+            .map(|i| {
+                estimate_pb(
+                    i.cycle,
+                    &i.estimate,
+                    false,
+                    i.health_index.as_ref(),
+                    &i.received_at,
+                )
+            })
             .collect();
         Ok(Response::new(pb::ListEstimatesResponse {
             estimates,
@@ -426,6 +444,30 @@ impl pb::motor_phm_server::MotorPhm for MotorPhmService {
             .await
             .map_err(status_of)?;
         Ok(Response::new(rul_pb(r)))
+    }
+
+    async fn list_rul_history(
+        &self,
+        req: Request<pb::ListRulHistoryRequest>,
+    ) -> RpcResult<pb::ListRulHistoryResponse> {
+        let caller = principal(&req)?;
+        let r = req.into_inner();
+        let computed = convert::range_of(r.since.as_ref(), r.until.as_ref()).map_err(status_of)?;
+        let items = self
+            .app
+            .rul_history(&caller, id("motor_id", r.motor_id)?, computed)
+            .await
+            .map_err(status_of)?
+            .into_iter()
+            .map(|e| pb::RulHistoryEntry {
+                source: convert::source_pb(e.source) as i32,
+                job_id: e.job_id,
+                cycle: e.cycle,
+                system_rul: Some(convert::cycle_interval_pb(e.rul)),
+                computed_at: Some(convert::timestamp(&e.at)),
+            })
+            .collect();
+        Ok(Response::new(pb::ListRulHistoryResponse { items }))
     }
 
     async fn list_rul(&self, req: Request<pb::ListRulRequest>) -> RpcResult<pb::ListRulResponse> {

@@ -515,20 +515,28 @@ pub struct RulHistoryItem {
 }
 
 /// A motor's RUL history: every succeeded prognosis job and the current live result, with
-/// the cycle each was made at and its wall-clock time, ascending by cycle.
-#[utoipa::path(get, path = "/v1/motors/{motor_id}/rul/history", tag = "rul", params(("motor_id" = i64, Path, description = "Motor id")),
-    responses((status = 200, description = "`{\"items\": [RulHistoryItem]}`", body = Object), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
+/// the cycle each was made at and its wall-clock time, ascending by cycle; optionally only
+/// those computed within `since`..`until`.
+#[utoipa::path(get, path = "/v1/motors/{motor_id}/rul/history", tag = "rul", params(("motor_id" = i64, Path, description = "Motor id"),
+        ("since" = Option<String>, Query, format = DateTime, description = "Only entries computed at or after this time (RFC 3339; inclusive)"),
+        ("until" = Option<String>, Query, format = DateTime, description = "Only entries computed before this time (RFC 3339; exclusive, later than `since`)")),
+    responses((status = 200, description = "`{\"items\": [RulHistoryItem]}`", body = Object), (status = 400, description = "Bad parameter; `field` names it", body = super::error::ErrorBody),
+              (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
 pub async fn rul_history(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
+    RawQuery(raw): RawQuery,
 ) -> HttpResult<axum::Json<serde_json::Value>> {
+    let q = super::extract::Query::new(raw.as_deref());
+    q.only(&["since", "until"])?;
+    let computed = crate::app::time::TimeRange::parse(q.get("since"), q.get("until"))?;
     let items: Vec<RulHistoryItem> = app
-        .rul_history(&caller, parse_id("motor_id", &id)?)
+        .rul_history(&caller, parse_id("motor_id", &id)?, computed)
         .await?
         .into_iter()
         .map(|e| RulHistoryItem {
-            source: e.source,
+            source: e.source.as_str().to_owned(),
             job_id: e.job_id,
             cycle: e.cycle,
             system_rul: e.rul,

@@ -9,6 +9,7 @@ use crate::app::motors::MotorQuery;
 use crate::app::numerics::{self, CycleData};
 use crate::app::planning::{MaintenancePlan, PlanRequest};
 use crate::app::rul::{RulView, WhatIfRequest};
+use crate::app::time::TimeRange;
 use crate::app::uploads::{CycleInput, FieldPrefix, UploadOutcome};
 use crate::app::{App, AppError};
 use crate::core::prognosis::WhatIfResult;
@@ -81,14 +82,15 @@ pub async fn get_fleet(
 
 // ------------------------------------------------------------------ motors
 
-/// Creates a motor from the MOTOR.json document plus the optional `fleet`, `labels` and
-/// `auto_prognosis` fields.
+/// Creates a motor from the MOTOR.json document plus the optional `fleet`, `create_fleet`,
+/// `labels` and `auto_prognosis` fields.
 #[utoipa::path(post, path = "/v1/motors", tag = "motors",
-    request_body(content = Object, description = "The MOTOR.json document (the CLI's, unchanged) plus the optional service fields `fleet` (fleet id), `labels` (object of strings) and `auto_prognosis` (AutoPrognosis: live RUL on every upload)",
+    request_body(content = Object, description = "The MOTOR.json document (the CLI's, unchanged) plus the optional service fields `fleet` (fleet id: the fleet must exist unless `create_fleet` is true), `create_fleet` (boolean, default false: create the fleet if missing), `labels` (object of strings) and `auto_prognosis` (AutoPrognosis: live RUL on every upload)",
         example = json!({"name": "sim-case3", "model": {"resistance": 11.2, "inductance": 0.1215, "inertia": 0.022145, "friction": 0.002953, "torque_constant": 1.28, "load_torque": 0.05},
             "health_parameters": ["torque_constant", "load_torque"], "performance": {"kind": "max_output_torque"}, "failure": {"fraction_of_initial": 0.7},
             "cycle": {"dt": 0.005, "duration": 3.0, "voltage": {"kind": "step", "level": 10.0, "on_until": 1.5}}, "fleet": "north", "labels": {"line": "2"}})),
     responses((status = 201, description = "Created", body = MotorView), (status = 400, description = "Bad document; `field` names the path", body = super::error::ErrorBody),
+              (status = 404, description = "The fleet does not exist and `create_fleet` is not true", body = super::error::ErrorBody),
               (status = 413, description = "Cycle or live filter over the service's limits", body = super::error::ErrorBody),
               (status = 422, description = "Healthy performance or threshold not finite", body = super::error::ErrorBody)))]
 pub async fn create_motor(
@@ -291,11 +293,15 @@ pub async fn upload_cycles(
     }
 }
 
-/// Health history: per-cycle estimates (with health indices once a prognosis exists).
+/// Health history: per-cycle estimates (with health indices once a prognosis exists and the
+/// time each cycle was received), optionally of the cycles received within `since`..`until`.
 #[utoipa::path(get, path = "/v1/motors/{motor_id}/estimates", tag = "cycles",
     params(("motor_id" = i64, Path, description = "Motor id"), ("after" = Option<u32>, Query, description = "Cycle cursor"),
-           ("limit" = Option<u32>, Query, description = "1..=1000, default 100")),
-    responses((status = 200, description = "A page, by cycle", body = EstimatePage), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
+           ("limit" = Option<u32>, Query, description = "1..=1000, default 100"),
+           ("since" = Option<String>, Query, format = DateTime, description = "Only cycles received at or after this time (RFC 3339; inclusive)"),
+           ("until" = Option<String>, Query, format = DateTime, description = "Only cycles received before this time (RFC 3339; exclusive, later than `since`)")),
+    responses((status = 200, description = "A page, by cycle", body = EstimatePage), (status = 400, description = "Bad parameter; `field` names it", body = super::error::ErrorBody),
+              (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
 pub async fn list_estimates(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,
@@ -304,10 +310,11 @@ pub async fn list_estimates(
 ) -> HttpResult<Json<EstimatePage>> {
     let motor_id = parse_id("motor_id", &id)?;
     let q = Query::new(raw.as_deref());
-    q.only(&["after", "limit"])?;
+    q.only(&["after", "limit", "since", "until"])?;
     let limit = q.parse("limit", 100u32)?;
+    let received = TimeRange::parse(q.get("since"), q.get("until"))?;
     let page = app
-        .list_estimates(&caller, motor_id, q.parse_opt("after")?, limit)
+        .list_estimates(&caller, motor_id, q.parse_opt("after")?, received, limit)
         .await?;
     Ok(Json(EstimatePage {
         items: page.items.iter().map(EstimateView::from).collect(),

@@ -135,6 +135,10 @@ pub struct EstimateView {
     /// (h₀ − h)/(h₀ − h_threshold), 0 healthy, 1 failed. Absent before any prognosis.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub health_index: Option<BTreeMap<String, f64>>,
+    /// When the cycle was stored (RFC 3339, UTC, ms): its first upload's time for an
+    /// identical re-upload.
+    #[schema(format = DateTime, example = "2026-01-02T03:04:05.678Z")]
+    pub received_at: String,
 }
 
 fn names<V: Clone>(m: &BTreeMap<HealthParameter, V>) -> BTreeMap<String, V> {
@@ -144,11 +148,12 @@ fn names<V: Clone>(m: &BTreeMap<HealthParameter, V>) -> BTreeMap<String, V> {
 }
 
 impl EstimateView {
-    /// A stored or fresh estimate with its health indices, if any.
+    /// A stored or fresh estimate with its health indices, if any, and its receive time.
     pub fn new(
         cycle: u32,
         e: &CycleEstimate,
         health_index: Option<&BTreeMap<HealthParameter, f64>>,
+        received_at: &str,
     ) -> Self {
         Self {
             cycle,
@@ -167,13 +172,14 @@ impl EstimateView {
                 .collect(),
             performance: e.performance,
             health_index: health_index.map(names),
+            received_at: received_at.to_owned(),
         }
     }
 }
 
 impl From<&EstimateItem> for EstimateView {
     fn from(i: &EstimateItem) -> Self {
-        Self::new(i.cycle, &i.estimate, i.health_index.as_ref())
+        Self::new(i.cycle, &i.estimate, i.health_index.as_ref(), &i.received_at)
     }
 }
 
@@ -207,7 +213,7 @@ pub struct UploadedCycle {
 impl From<&CycleResult> for UploadedCycle {
     fn from(r: &CycleResult) -> Self {
         Self {
-            estimate: EstimateView::new(r.cycle, &r.estimate, None),
+            estimate: EstimateView::new(r.cycle, &r.estimate, None, &r.received_at),
             created: r.created,
         }
     }

@@ -82,6 +82,9 @@ pub enum StoreError {
         /// Cycle index.
         cycle: u32,
     },
+    /// The motor's fleet does not exist (and the insert was not asked to create it).
+    #[error("fleet {0} does not exist")]
+    MissingFleet(String),
     /// A stored document does not decode (a bug or a hand-edited database).
     #[error("corrupt stored {what}: {reason}")]
     Corrupt {
@@ -136,8 +139,11 @@ pub struct Motor {
 pub struct NewMotor {
     /// Tenant.
     pub tenant: String,
-    /// Fleet of the tenant (created if missing).
+    /// Fleet of the tenant.
     pub fleet_id: Option<String>,
+    /// Create the fleet (with no labels) if it does not exist; otherwise a missing fleet is
+    /// [`StoreError::MissingFleet`].
+    pub create_fleet: bool,
     /// Name.
     pub name: String,
     /// The validated MOTOR.json document.
@@ -188,6 +194,31 @@ pub struct StoredEstimate {
     pub cycle: u32,
     /// The estimate document.
     pub estimate: Value,
+    /// When the cycle was stored (the `cycle.created_at` column: RFC 3339, UTC, ms).
+    pub received_at: String,
+}
+
+/// What [`Store::store_cycles`] did with one cycle of a batch.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CycleWrite {
+    /// When the row was stored (RFC 3339, UTC, ms): now for a new cycle, the first upload's
+    /// time for an identical re-upload.
+    pub received_at: String,
+    /// `None`: stored by this call; `Some`: stored already with the same samples, and this
+    /// is its stored estimate.
+    pub existing: Option<Value>,
+}
+
+/// A range of receive times (`cycle.created_at`) in the store's RFC 3339 text: `since`
+/// inclusive, `until` exclusive. The store compares the text (one fixed-width UTC form, so
+/// text order is time order); the app builds the bounds
+/// ([`crate::app::time::TimeRange::store_filter`]).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ReceivedRange {
+    /// Only cycles received at or after this time.
+    pub since: Option<String>,
+    /// Only cycles received before this time.
+    pub until: Option<String>,
 }
 
 /// Job status, as stored.
@@ -555,10 +586,11 @@ delegate! {
     /// Database errors.
     pub async fn list_fleets(&self, tenant: &str) -> Result<Vec<Fleet>, StoreError>;
 
-    /// Inserts a motor (and its fleet, with no labels, if the fleet does not exist yet).
+    /// Inserts a motor; its fleet, if it does not exist yet, is created (with no labels) when
+    /// `create_fleet` is set, and is an error otherwise (one transaction either way).
     ///
     /// # Errors
-    /// Database errors.
+    /// [`StoreError::MissingFleet`]; database errors.
     pub async fn insert_motor(&self, m: &NewMotor) -> Result<Motor, StoreError>;
 
     /// One motor.
@@ -583,7 +615,8 @@ delegate! {
 
     /// Stores a batch of cycles with their estimates in one transaction, all or nothing.
     /// A cycle already stored with byte-identical samples (and dt) is left alone and its
-    /// stored estimate returned (`Some`); a new one is inserted (`None`). The insert is tried
+    /// stored estimate returned (`existing: Some`); a new one is inserted (`None`). Either
+    /// way the row's receive time comes back. The insert is tried
     /// first (`on conflict do nothing`), so a new cycle costs no extra read. Concurrent
     /// uploads of the same cycle (other tasks, other replicas) store it once: the loser's
     /// insert waits for the winner's commit and then finds its row.
@@ -591,13 +624,14 @@ delegate! {
     /// # Errors
     /// [`StoreError::CycleConflict`] if a cycle is stored with different samples; nothing is
     /// written then.
-    pub async fn store_cycles(&self, motor_id: i64, cycles: &[NewCycle]) -> Result<Vec<Option<Value>>, StoreError>;
+    pub async fn store_cycles(&self, motor_id: i64, cycles: &[NewCycle]) -> Result<Vec<CycleWrite>, StoreError>;
 
-    /// Estimates of a motor with cycle > `after`, ascending, at most `limit`.
+    /// Estimates of a motor with cycle > `after` received within `received`, ascending by
+    /// cycle, at most `limit`.
     ///
     /// # Errors
     /// Database errors.
-    pub async fn list_estimates(&self, motor_id: i64, after: Option<u32>, limit: u32) -> Result<Vec<StoredEstimate>, StoreError>;
+    pub async fn list_estimates(&self, motor_id: i64, after: Option<u32>, received: &ReceivedRange, limit: u32) -> Result<Vec<StoredEstimate>, StoreError>;
 
     /// Highest cycle index uploaded for the motor.
     ///

@@ -160,6 +160,7 @@ pub(crate) struct StoredCycleRow {
     pub current: Vec<u8>,
     pub speed: Vec<u8>,
     pub estimate: String,
+    pub created_at: String,
 }
 
 impl StoredCycleRow {
@@ -181,6 +182,7 @@ impl StoredCycleRow {
 pub(crate) struct EstimateRow {
     cycle: i64,
     estimate: String,
+    created_at: String,
 }
 
 impl TryFrom<EstimateRow> for StoredEstimate {
@@ -189,6 +191,7 @@ impl TryFrom<EstimateRow> for StoredEstimate {
         Ok(Self {
             cycle: cycle_u32(r.cycle)?,
             estimate: parse_json("cycle.estimate", &r.estimate)?,
+            received_at: r.created_at,
         })
     }
 }

@@ -157,7 +157,22 @@ impl Harness {
         .await
     }
 
-    /// Creates a motor and returns its id.
+    /// Creates (or relabels) a fleet; motors can then name it without `create_fleet`.
+    pub async fn put_fleet(&self, fleet_id: &str, labels: Value) -> Value {
+        let (status, body) = self
+            .send(
+                self.http
+                    .put(self.url(&format!("/v1/fleets/{fleet_id}")))
+                    .json(&json!({ "labels": labels })),
+            )
+            .await;
+        assert_eq!(status, 200, "{body}");
+        body
+    }
+
+    /// Creates a motor and returns its id. `extra` adds service fields to the case-3
+    /// document: a `fleet` must exist (see [`Self::put_fleet`]) unless `extra` also says
+    /// `"create_fleet": true`.
     pub async fn create_motor(&self, extra: Value) -> i64 {
         let (status, body) = self.post("/v1/motors", &motor_doc(extra)).await;
         assert_eq!(status, 201, "{body}");

@@ -10,15 +10,16 @@
 use super::{PgStore, is_retryable};
 use crate::core::estimate::CycleData;
 use crate::store::rows::{CycleDataRow, EstimateRow, StoredCycleRow, convert};
-use crate::store::{NewCycle, StoreError, StoredEstimate, cycle_u32, json_text};
-use serde_json::Value;
+use crate::store::{
+    CycleWrite, NewCycle, ReceivedRange, StoreError, StoredEstimate, cycle_u32, json_text,
+};
 
 impl PgStore {
     pub(crate) async fn store_cycles(
         &self,
         motor_id: i64,
         cycles: &[NewCycle],
-    ) -> Result<Vec<Option<Value>>, StoreError> {
+    ) -> Result<Vec<CycleWrite>, StoreError> {
         // One cycle: one INSERT in autocommit mode (atomic by itself), one round trip.
         if cycles.len() == 1 {
             let mut conn = self.pool.acquire().await?;
@@ -44,13 +45,21 @@ impl PgStore {
         &self,
         motor_id: i64,
         after: Option<u32>,
+        received: &ReceivedRange,
         limit: u32,
     ) -> Result<Vec<StoredEstimate>, StoreError> {
         let rows: Vec<EstimateRow> = sqlx::query_as(
-            "select cycle, estimate from cycle where motor_id = $1 and cycle > $2 order by cycle limit $3",
+            // `collate "C"`: byte order, which is time order for the one fixed-width UTC
+            // form the column holds, whatever the database's default collation.
+            "select cycle, estimate, created_at from cycle where motor_id = $1 and cycle > $2 \
+             and ($3::text is null or created_at >= $3 collate \"C\") \
+             and ($4::text is null or created_at < $4 collate \"C\") \
+             order by cycle limit $5",
         )
         .bind(motor_id)
         .bind(after.map_or(-1, i64::from))
+        .bind(received.since.as_deref())
+        .bind(received.until.as_deref())
         .bind(i64::from(limit))
         .fetch_all(&self.pool)
         .await?;
@@ -86,13 +95,14 @@ async fn store_cycles_on(
     conn: &mut sqlx::PgConnection,
     motor_id: i64,
     cycles: &[NewCycle],
-) -> Result<Vec<Option<Value>>, StoreError> {
+) -> Result<Vec<CycleWrite>, StoreError> {
     let mut out = Vec::with_capacity(cycles.len());
     for (index, c) in cycles.iter().enumerate() {
         let s = &c.samples;
-        let r = sqlx::query(
+        let inserted: Option<String> = sqlx::query_scalar(
             "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) \
-             values ($1, $2, $3, $4, $5, $6, $7, $8, $9) on conflict (motor_id, cycle) do nothing",
+             values ($1, $2, $3, $4, $5, $6, $7, $8, $9) on conflict (motor_id, cycle) do nothing \
+             returning created_at",
         )
         .bind(motor_id)
         .bind(i64::from(s.cycle))
@@ -103,14 +113,17 @@ async fn store_cycles_on(
         .bind(&s.speed)
         .bind(c.performance)
         .bind(json_text(&c.estimate))
-        .execute(&mut *conn)
+        .fetch_optional(&mut *conn)
         .await?;
-        if r.rows_affected() == 1 {
-            out.push(None);
+        if let Some(received_at) = inserted {
+            out.push(CycleWrite {
+                received_at,
+                existing: None,
+            });
             continue;
         }
         let row: StoredCycleRow = sqlx::query_as(
-            "select dt, voltage, current, speed, estimate from cycle where motor_id = $1 and cycle = $2",
+            "select dt, voltage, current, speed, estimate, created_at from cycle where motor_id = $1 and cycle = $2",
         )
         .bind(motor_id)
         .bind(i64::from(s.cycle))
@@ -123,7 +136,10 @@ async fn store_cycles_on(
                 cycle: s.cycle,
             });
         }
-        out.push(Some(row.estimate()?));
+        out.push(CycleWrite {
+            existing: Some(row.estimate()?),
+            received_at: row.created_at,
+        });
     }
     Ok(out)
 }

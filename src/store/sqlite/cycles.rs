@@ -3,15 +3,16 @@
 use super::SqliteStore;
 use crate::core::estimate::CycleData;
 use crate::store::rows::{CycleDataRow, EstimateRow, StoredCycleRow, convert};
-use crate::store::{NewCycle, StoreError, StoredEstimate, cycle_u32, json_text};
-use serde_json::Value;
+use crate::store::{
+    CycleWrite, NewCycle, ReceivedRange, StoreError, StoredEstimate, cycle_u32, json_text,
+};
 
 impl SqliteStore {
     pub(crate) async fn store_cycles(
         &self,
         motor_id: i64,
         cycles: &[NewCycle],
-    ) -> Result<Vec<Option<Value>>, StoreError> {
+    ) -> Result<Vec<CycleWrite>, StoreError> {
         // Full durability: every upload waiting for the writer shares one fsynced commit.
         if let Some(group) = &self.group {
             return group.store(motor_id, cycles.to_vec()).await;
@@ -33,13 +34,18 @@ impl SqliteStore {
         &self,
         motor_id: i64,
         after: Option<u32>,
+        received: &ReceivedRange,
         limit: u32,
     ) -> Result<Vec<StoredEstimate>, StoreError> {
         let rows: Vec<EstimateRow> = sqlx::query_as(
-            "select cycle, estimate from cycle where motor_id = ?1 and cycle > ?2 order by cycle limit ?3",
+            "select cycle, estimate, created_at from cycle where motor_id = ?1 and cycle > ?2 \
+             and (?3 is null or created_at >= ?3) and (?4 is null or created_at < ?4) \
+             order by cycle limit ?5",
         )
         .bind(motor_id)
         .bind(after.map_or(-1, i64::from))
+        .bind(received.since.as_deref())
+        .bind(received.until.as_deref())
         .bind(i64::from(limit))
         .fetch_all(&self.pool)
         .await?;
@@ -76,13 +82,14 @@ pub(super) async fn store_cycles_on(
     conn: &mut sqlx::SqliteConnection,
     motor_id: i64,
     cycles: &[NewCycle],
-) -> Result<Vec<Option<Value>>, StoreError> {
+) -> Result<Vec<CycleWrite>, StoreError> {
     let mut out = Vec::with_capacity(cycles.len());
     for (index, c) in cycles.iter().enumerate() {
         let s = &c.samples;
-        let r = sqlx::query(
+        let inserted: Option<String> = sqlx::query_scalar(
             "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) \
-             values (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9) on conflict (motor_id, cycle) do nothing",
+             values (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9) on conflict (motor_id, cycle) do nothing \
+             returning created_at",
         )
         .bind(motor_id)
         .bind(i64::from(s.cycle))
@@ -93,14 +100,17 @@ pub(super) async fn store_cycles_on(
         .bind(&s.speed)
         .bind(c.performance)
         .bind(json_text(&c.estimate))
-        .execute(&mut *conn)
+        .fetch_optional(&mut *conn)
         .await?;
-        if r.rows_affected() == 1 {
-            out.push(None);
+        if let Some(received_at) = inserted {
+            out.push(CycleWrite {
+                received_at,
+                existing: None,
+            });
             continue;
         }
         let row: StoredCycleRow = sqlx::query_as(
-            "select dt, voltage, current, speed, estimate from cycle where motor_id = ?1 and cycle = ?2",
+            "select dt, voltage, current, speed, estimate, created_at from cycle where motor_id = ?1 and cycle = ?2",
         )
         .bind(motor_id)
         .bind(i64::from(s.cycle))
@@ -113,7 +123,10 @@ pub(super) async fn store_cycles_on(
                 cycle: s.cycle,
             });
         }
-        out.push(Some(row.estimate()?));
+        out.push(CycleWrite {
+            existing: Some(row.estimate()?),
+            received_at: row.created_at,
+        });
     }
     Ok(out)
 }

@@ -10,15 +10,14 @@
 //! cycles durable.
 
 use super::cycles::store_cycles_on;
-use crate::store::{NewCycle, StoreError};
-use serde_json::Value;
+use crate::store::{CycleWrite, NewCycle, StoreError};
 use sqlx::SqlitePool;
 use tokio::sync::{mpsc, oneshot};
 
 /// Uploads written in one transaction at most.
 pub const MAX_GROUP: usize = 256;
 
-type Reply = oneshot::Sender<Result<Vec<Option<Value>>, StoreError>>;
+type Reply = oneshot::Sender<Result<Vec<CycleWrite>, StoreError>>;
 
 struct Pending {
     motor_id: i64,
@@ -58,7 +57,7 @@ impl GroupCommit {
         &self,
         motor_id: i64,
         cycles: Vec<NewCycle>,
-    ) -> Result<Vec<Option<Value>>, StoreError> {
+    ) -> Result<Vec<CycleWrite>, StoreError> {
         let (reply, rx) = oneshot::channel();
         self.tx
             .send(Pending {
@@ -106,7 +105,7 @@ async fn run(writer: SqlitePool, mut rx: mpsc::Receiver<Pending>) {
 async fn commit_group(
     writer: &SqlitePool,
     group: &[Pending],
-) -> Result<Vec<Result<Vec<Option<Value>>, StoreError>>, StoreError> {
+) -> Result<Vec<Result<Vec<CycleWrite>, StoreError>>, StoreError> {
     let mut conn = writer.acquire().await?;
     sqlx::query("begin immediate").execute(&mut *conn).await?;
     let mut results = Vec::with_capacity(group.len());

@@ -71,13 +71,26 @@ impl SqliteStore {
     pub(crate) async fn insert_motor(&self, m: &NewMotor) -> Result<Motor, StoreError> {
         let mut tx = self.writer.begin().await?;
         if let Some(f) = &m.fleet_id {
-            sqlx::query(
-                "insert into fleet (tenant, fleet_id) values (?1, ?2) on conflict (tenant, fleet_id) do nothing",
-            )
-            .bind(&m.tenant)
-            .bind(f)
-            .execute(&mut *tx)
-            .await?;
+            if m.create_fleet {
+                sqlx::query(
+                    "insert into fleet (tenant, fleet_id) values (?1, ?2) on conflict (tenant, fleet_id) do nothing",
+                )
+                .bind(&m.tenant)
+                .bind(f)
+                .execute(&mut *tx)
+                .await?;
+            } else {
+                // Fleets are never deleted, so a fleet seen here is still there at the commit.
+                let found: Option<i32> =
+                    sqlx::query_scalar("select 1 from fleet where tenant = ?1 and fleet_id = ?2")
+                        .bind(&m.tenant)
+                        .bind(f)
+                        .fetch_optional(&mut *tx)
+                        .await?;
+                if found.is_none() {
+                    return Err(StoreError::MissingFleet(f.clone()));
+                }
+            }
         }
         let row: MotorRow = sqlx::query_as(concat!("insert into motor (tenant, fleet_id, name, spec, labels, auto_prognosis) values (?1, ?2, ?3, ?4, ?5, ?6) \
              returning ", motor_columns!()))
