@@ -78,7 +78,10 @@ async fn received_at_and_time_ranges_on_rest_and_grpc() {
         (before - 1..=before + 60).contains(&rx1[0].unix_seconds()),
         "{b1}"
     );
-    assert!(rx1.windows(2).all(|w| w[0] <= w[1]), "in insert order: {b1}");
+    assert!(
+        rx1.windows(2).all(|w| w[0] <= w[1]),
+        "in insert order: {b1}"
+    );
     tokio::time::sleep(Duration::from_millis(30)).await;
     let (s, b2) = h.post(&path, &cycle_json(3, &cycles[3].1)).await;
     assert_eq!(s, 201, "{b2}");
@@ -96,7 +99,11 @@ async fn received_at_and_time_ranges_on_rest_and_grpc() {
         .await
         .unwrap()
         .into_inner();
-    let rx45: Vec<UtcTime> = up.estimates.iter().map(|e| ts_time(&e.received_at)).collect();
+    let rx45: Vec<UtcTime> = up
+        .estimates
+        .iter()
+        .map(|e| ts_time(&e.received_at))
+        .collect();
     assert!(rx45[0] > rx3, "{up:?}");
 
     // An identical re-upload answers the stored time (the first upload's), on both
@@ -325,7 +332,10 @@ async fn a_motor_in_a_missing_fleet_is_not_found_unless_create_fleet_on_rest_and
     h.put_fleet("south", json!({"site": "lab"})).await;
     let m = h.create_motor(json!({"fleet": "south"})).await;
     let (_, f) = h.get("/v1/fleets/south").await;
-    assert_eq!((&f["motors"], &f["labels"]), (&json!(1), &json!({"site": "lab"})));
+    assert_eq!(
+        (&f["motors"], &f["labels"]),
+        (&json!(1), &json!({"site": "lab"}))
+    );
     // A motor without a fleet needs none either.
     h.create_motor(json!({})).await;
 
@@ -392,7 +402,10 @@ async fn the_unknown_field_error_lists_every_accepted_field() {
         .await;
     assert_error(s, &b, 400, "invalid_input", Some("colour"));
     let msg = b["error"]["message"].as_str().unwrap().to_owned();
-    assert!(msg.starts_with("unknown field `colour`, expected one of "), "{msg}");
+    assert!(
+        msg.starts_with("unknown field `colour`, expected one of "),
+        "{msg}"
+    );
     let listed: BTreeSet<String> = msg
         .split('`')
         .skip(3)
@@ -475,7 +488,10 @@ async fn a_csv_in_milliseconds_and_half_rate_data_are_rejected_naming_both_perio
     let (s, b) = h.post(&path, &cycle_json(0, &half)).await;
     assert_error(s, &b, 400, "invalid_input", Some("dt"));
     let msg = b["error"]["message"].as_str().unwrap();
-    assert!(msg.contains("period 0.01 s") && msg.contains("0.005 s"), "{b}");
+    assert!(
+        msg.contains("period 0.01 s") && msg.contains("0.005 s"),
+        "{b}"
+    );
     // Nothing was stored by either.
     let (_, page) = h.get(&format!("/v1/motors/{m}/estimates")).await;
     assert_eq!(page["items"], json!([]), "{page}");
@@ -488,7 +504,10 @@ async fn a_csv_in_milliseconds_and_half_rate_data_are_rejected_naming_both_perio
     assert_eq!(s, 201, "{b}");
     let any_rate = b["motor_id"].as_i64().unwrap();
     let (s, b) = h
-        .post(&format!("/v1/motors/{any_rate}/cycles"), &cycle_json(0, &half))
+        .post(
+            &format!("/v1/motors/{any_rate}/cycles"),
+            &cycle_json(0, &half),
+        )
         .await;
     assert_eq!(s, 201, "{b}");
     let kt = b["health"]["torque_constant"]["mean"].as_f64().unwrap();

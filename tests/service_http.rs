@@ -165,9 +165,7 @@ async fn etag_gzip_events_history_and_plots() {
         (format!("since={t1}&until={t2}"), vec![29]),
         (format!("since={t1}"), vec![29, 39]),
     ] {
-        let (s, b) = h
-            .get(&format!("/v1/motors/{m}/rul/history?{query}"))
-            .await;
+        let (s, b) = h.get(&format!("/v1/motors/{m}/rul/history?{query}")).await;
         assert_eq!(s, 200, "{b}");
         let got: Vec<u64> = b["items"]
             .as_array()
@@ -236,9 +234,7 @@ async fn etag_gzip_events_history_and_plots() {
         (format!("since={t2}&until={t1}"), "until"),
         ("cycle=3".to_owned(), "cycle"),
     ] {
-        let (s, b) = h
-            .get(&format!("/v1/motors/{m}/rul/history?{query}"))
-            .await;
+        let (s, b) = h.get(&format!("/v1/motors/{m}/rul/history?{query}")).await;
         assert_error(s, &b, 400, "invalid_input", Some(field));
     }
     let (s, b) = h.get("/v1/motors/999/rul/history").await;

@@ -227,7 +227,11 @@ async fn received_ranges_filter_the_estimates(s: &Store, m: i64, first: &[String
         async move {
             let page = s.list_estimates(m, None, &range, 1000).await.unwrap();
             for e in &page {
-                assert_eq!(e.received_at.len(), "2026-01-02T03:04:05.678Z".len(), "{e:?}");
+                assert_eq!(
+                    e.received_at.len(),
+                    "2026-01-02T03:04:05.678Z".len(),
+                    "{e:?}"
+                );
             }
             page.iter().map(|e| e.cycle).collect::<Vec<_>>()
         }

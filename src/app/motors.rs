@@ -1,9 +1,9 @@
 //! Fleets and motors: create, read, list, retire.
 
 use super::{App, AppError, AutoPrognosis, MotorEntry, Principal, records};
+use crate::codec::json::struct_fields;
 use crate::core::prognosis::Method;
 use crate::core::spec::MotorSpec;
-use crate::codec::json::struct_fields;
 use crate::store::{Fleet, Labels, MotorFilter, NewMotor, StoreError};
 use serde_json::Value;
 use std::sync::Arc;
@@ -273,7 +273,10 @@ impl NewMotorInput {
             None => Labels::new(),
             Some(v) => parse_labels("labels", v)?,
         };
-        let auto_prognosis = service.auto_prognosis.map(parse_auto_prognosis).transpose()?;
+        let auto_prognosis = service
+            .auto_prognosis
+            .map(parse_auto_prognosis)
+            .transpose()?;
         let spec = MotorSpec::from_value(document)?;
         Ok(Self {
             spec,

@@ -136,8 +136,7 @@ impl UtcTime {
             }
             _ => return None,
         };
-        let seconds =
-            days_from_civil(y, mo, d) * 86_400 + h * 3600 + mi * 60 + sec - offset;
+        let seconds = days_from_civil(y, mo, d) * 86_400 + h * 3600 + mi * 60 + sec - offset;
         Self::from_unix(seconds, i32::try_from(nanos).ok()?)
     }
 
@@ -229,8 +228,12 @@ impl TimeRange {
     /// [`AppError::InvalidInput`] naming the parameter.
     pub fn parse(since: Option<&str>, until: Option<&str>) -> Result<Self, AppError> {
         Self::new(
-            since.map(|s| UtcTime::parse_field("since", s)).transpose()?,
-            until.map(|s| UtcTime::parse_field("until", s)).transpose()?,
+            since
+                .map(|s| UtcTime::parse_field("since", s))
+                .transpose()?,
+            until
+                .map(|s| UtcTime::parse_field("until", s))
+                .transpose()?,
         )
     }
 
@@ -326,7 +329,14 @@ mod tests {
             "2027-01-01T00:00:00.000Z"
         );
         // Round trips over a span of dates, before and after the epoch.
-        for s in [-62_135_596_800i64, -1, 0, 951_782_400, 4_102_444_800, 253_402_300_799] {
+        for s in [
+            -62_135_596_800i64,
+            -1,
+            0,
+            951_782_400,
+            4_102_444_800,
+            253_402_300_799,
+        ] {
             let u = UtcTime::from_unix(s, 5_000_000).unwrap();
             assert_eq!(UtcTime::parse_rfc3339(&u.to_rfc3339()), Some(u), "{s}");
         }
@@ -338,8 +348,8 @@ mod tests {
     #[test]
     fn ranges_are_inclusive_exclusive_and_checked() {
         let t = |s| UtcTime::parse_rfc3339(s).unwrap();
-        let r = TimeRange::parse(Some("2026-01-02T00:00:00Z"), Some("2026-01-03T00:00:00Z"))
-            .unwrap();
+        let r =
+            TimeRange::parse(Some("2026-01-02T00:00:00Z"), Some("2026-01-03T00:00:00Z")).unwrap();
         assert!(r.contains(t("2026-01-02T00:00:00Z")));
         assert!(r.contains_text("2026-01-02T23:59:59.999Z"));
         assert!(!r.contains_text("2026-01-03T00:00:00.000Z"));

@@ -179,7 +179,12 @@ impl EstimateView {
 
 impl From<&EstimateItem> for EstimateView {
     fn from(i: &EstimateItem) -> Self {
-        Self::new(i.cycle, &i.estimate, i.health_index.as_ref(), &i.received_at)
+        Self::new(
+            i.cycle,
+            &i.estimate,
+            i.health_index.as_ref(),
+            &i.received_at,
+        )
     }
 }
 
