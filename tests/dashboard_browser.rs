@@ -176,7 +176,12 @@ async fn dashboard_lists_motors_in_risk_order_and_renders_every_chart() {
             // Due (≤ 100 cycles left) sorts before healthy; both by remaining life.
             expected.push((lower.saturating_sub(age), *id));
         } else {
-            assert_eq!(s, 404);
+            // No prognosis yet: the motor exists, its RUL is not known (422 infeasible).
+            assert_eq!(
+                (s, rul["error"]["kind"].as_str()),
+                (422, Some("infeasible")),
+                "{rul}"
+            );
             expected.push((u64::MAX, *id));
         }
     }
