@@ -427,6 +427,25 @@ async fn the_unknown_field_error_lists_every_accepted_field() {
         .map(str::to_owned)
         .into();
     let want: BTreeSet<String> = spec_props.union(&service).cloned().collect();
+    // (The same document types the time filters and the receive time as date-times.)
+    for path in [
+        "/v1/motors/{motor_id}/estimates",
+        "/v1/motors/{motor_id}/rul/history",
+    ] {
+        let params = api["paths"][path]["get"]["parameters"].as_array().unwrap();
+        for name in ["since", "until"] {
+            let p = params.iter().find(|p| p["name"] == name).expect(name);
+            assert_eq!(
+                (&p["in"], &p["schema"]["format"]),
+                (&json!("query"), &json!("date-time")),
+                "{path} {p}"
+            );
+        }
+    }
+    assert_eq!(
+        api["components"]["schemas"]["EstimateView"]["properties"]["received_at"]["format"],
+        "date-time"
+    );
     assert_eq!(listed, want, "{msg}");
     assert_eq!(
         motor_phm::app::motors::NewMotorInput::accepted_fields().len(),
