@@ -7,7 +7,8 @@
 //!
 //! Gated like `tests/docker.rs` (a Docker engine and `MOTOR_PHM_STATIC_BIN`; required when
 //! `MOTOR_PHM_REQUIRE_DOCKER=1`), and it needs the test PostgreSQL (`MOTOR_PHM_TEST_POSTGRES`,
-//! required when `MOTOR_PHM_REQUIRE_POSTGRES=1`): `.ci/run` provides both.
+//! required when `MOTOR_PHM_REQUIRE_DOCKER=1` or `MOTOR_PHM_REQUIRE_POSTGRES=1`): `.ci/run`
+//! provides both, so it runs wherever `tests/docker.rs` runs.
 
 mod docker_common;
 mod service_common;
@@ -42,16 +43,17 @@ async fn job_row(db: &str, job_id: i64) -> (String, Option<String>, i64) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn three_replicas_survive_a_killed_replica_mid_job() {
-    // Opt-in until it has passed on a CI machine: it was written on a loaded machine where the
-    // static binary never finished building, so it has not run once (issue 12 stays open).
-    if std::env::var("MOTOR_PHM_DOCKER_REPLICAS").as_deref() != Ok("1") {
-        eprintln!("SKIPPED docker_replicas: set MOTOR_PHM_DOCKER_REPLICAS=1 to run it");
-        return;
-    }
     let Some(bin) = gate("docker_replicas::three_replicas") else {
         return;
     };
     let Some(db) = fresh_postgres("docker") else {
+        // Where the container tests are required, so is this one: no silent skip for want of
+        // the cluster (`source .ci/postgres.sh && start_postgres` provides it).
+        assert!(
+            std::env::var("MOTOR_PHM_REQUIRE_DOCKER").as_deref() != Ok("1"),
+            "docker_replicas: MOTOR_PHM_REQUIRE_DOCKER=1 but there is no test PostgreSQL \
+             (MOTOR_PHM_TEST_POSTGRES)"
+        );
         eprintln!("SKIPPED docker_replicas: no test PostgreSQL (MOTOR_PHM_TEST_POSTGRES)");
         return;
     };
@@ -199,6 +201,10 @@ async fn three_replicas_survive_a_killed_replica_mid_job() {
     loop {
         let (status, by, attempts) = job_row(&db, victim).await;
         if attempts >= 2 {
+            eprintln!(
+                "job {victim}: replica-1 killed, taken over by {by:?} ({status}) {:?} later",
+                killed_at.elapsed()
+            );
             assert!(
                 by.as_deref() != Some("replica-1") || status != "running",
                 "{status} {by:?}"
@@ -287,5 +293,11 @@ async fn three_replicas_survive_a_killed_replica_mid_job() {
         rul_answers.insert(rul.to_string());
     }
     assert_eq!(rul_answers.len(), 1, "replicas disagree: {rul_answers:?}");
+    eprintln!(
+        "{} cycles acknowledged once each, {} jobs succeeded once, one RUL answer ({:?} after the first 40 cycles)",
+        acked.len() + 10,
+        jobs.len(),
+        start.elapsed()
+    );
     drop(scope);
 }

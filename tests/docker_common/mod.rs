@@ -121,6 +121,8 @@ pub struct Scope {
     containers: Mutex<Vec<String>>,
     volumes: Mutex<Vec<String>>,
     images: Mutex<Vec<String>>,
+    /// The label of the untagged stage image the legacy builder keeps (Dockerfile.scratch).
+    build_label: Option<String>,
 }
 
 impl Scope {
@@ -130,10 +132,12 @@ impl Scope {
         let ctx = tempfile::tempdir().unwrap();
         std::fs::copy(bin, ctx.path().join("motor-phm")).unwrap();
         let tag = format!("{}:test", unique(name));
+        let label = format!("BUILD_LABEL={tag}");
         let scope = Self {
             containers: Mutex::default(),
             volumes: Mutex::default(),
             images: Mutex::new(vec![tag.clone()]),
+            build_label: Some(tag.clone()),
         };
         let started = Instant::now();
         docker_ok(&[
@@ -141,6 +145,8 @@ impl Scope {
             "--quiet",
             "--file",
             DOCKERFILE,
+            "--build-arg",
+            &label,
             "--tag",
             &tag,
             ctx.path().to_str().unwrap(),
@@ -173,6 +179,10 @@ impl Drop for Scope {
         }
         for i in self.images.lock().unwrap().drain(..) {
             let _ = docker(&["rmi", "--force", &i]);
+        }
+        if let Some(label) = self.build_label.take() {
+            let filter = format!("label=org.motor-phm.build={label}");
+            let _ = docker(&["image", "prune", "--force", "--filter", &filter]);
         }
     }
 }
