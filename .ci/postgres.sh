@@ -3,7 +3,9 @@
 # Installs Debian's `postgresql` when no server binaries are present (apt-get update once),
 # initialises a cluster in a temporary directory (as the `postgres` user when run as root:
 # initdb refuses root), starts it on a free 127.0.0.1 port (no other address, Unix socket in
-# the temp dir), exports MOTOR_PHM_TEST_POSTGRES (an admin URL: the test harness creates one
+# the temp dir; MOTOR_PHM_PG_OPTS adds server options after the defaults, which it may override,
+# e.g. "-c fsync=on -c synchronous_commit=on -c full_page_writes=on" for stock durability),
+# exports MOTOR_PHM_TEST_POSTGRES (an admin URL: the test harness creates one
 # database per test from it), and stops and deletes the cluster when the shell exits.
 
 pg_free_port() {
@@ -43,7 +45,8 @@ start_postgres() {
   port=$(pg_free_port)
   "${PG_CTL[@]}" --pgdata="$PG_DIR/data" --log="$PG_DIR/server.log" --wait --timeout=60 \
     -o "-c listen_addresses=127.0.0.1 -c port=$port -c unix_socket_directories=$PG_DIR \
-        -c fsync=off -c synchronous_commit=off -c full_page_writes=off -c max_connections=300" \
+        -c fsync=off -c synchronous_commit=off -c full_page_writes=off -c max_connections=300 \
+        ${MOTOR_PHM_PG_OPTS:-}" \
     start >/dev/null || { cat "$PG_DIR/server.log" >&2; return 1; }
   trap stop_postgres EXIT
   export MOTOR_PHM_TEST_POSTGRES="postgres://postgres@127.0.0.1:$port/postgres"
