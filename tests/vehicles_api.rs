@@ -261,7 +261,7 @@ async fn quadcopter_flights_rotor_estimates_and_vehicle_prognosis_over_rest_and_
 }
 
 async fn token(db: &std::path::Path, tenant: &str, role: motor_phm::app::auth::Role) -> String {
-    let store = motor_phm::store::Store::open(&format!("sqlite://{}", db.display()), 1)
+    let store = motor_phm::store::Store::open(&database_url(db), 1)
         .await
         .unwrap();
     let t = motor_phm::app::auth::create_token(&store, tenant, role, Some("test"))
