@@ -17,12 +17,17 @@ use crate::core::estimate::CycleEstimate;
 use crate::core::prognosis::PrognosisReport;
 use crate::core::spec::MotorSpec;
 use crate::store::{Motor, RulRecord};
-use serde::Serialize;
 use serde::de::DeserializeOwned;
+use serde::Serialize;
 use serde_json::Value;
 use std::sync::Arc;
 
 fn decode<T: DeserializeOwned>(what: &str, v: Value) -> Result<T, AppError> {
+    // Fast path without path tracking (every read of a fleet goes through here); only a
+    // document that fails pays for the tracked second pass.
+    if let Ok(t) = T::deserialize(&v) {
+        return Ok(t);
+    }
     // The path of the offending field goes into the (logged, not served) internal error.
     serde_path_to_error::deserialize(v).map_err(|e| {
         let path = e.path().to_string();
