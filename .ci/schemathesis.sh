@@ -5,8 +5,8 @@
 #
 #   .ci/schemathesis.sh path/to/motor-phm
 #
-# Environment: SCHEMATHESIS_CHECKS (default all), SCHEMATHESIS_EXCLUDE (default: the three
-# checks the OpenAPI document fails today, see below; empty to run every check),
+# Environment: SCHEMATHESIS_CHECKS (default all), SCHEMATHESIS_EXCLUDE (checks to skip;
+# default none),
 # SCHEMATHESIS_MAX_EXAMPLES (per operation, default 30), SCHEMATHESIS_MAX_TIME (s, default 180),
 # SCHEMATHESIS_SEED (default 1), SCHEMATHESIS_VENV (default target/schemathesis-venv),
 # SCHEMATHESIS_REPORT_DIR (default target/schemathesis-report).
@@ -17,19 +17,12 @@ bin="${1:?usage: .ci/schemathesis.sh path/to/motor-phm}"
 bin="$(cd "$(dirname "$bin")" && pwd)/$(basename "$bin")"
 [ -x "$bin" ] || { echo "not an executable: $bin" >&2; exit 1; }
 
-# Every check except the three that fail today because of the OpenAPI document, not the
-# server (README, Security): status_code_conformance (400 on bad path ids and 422 are not
-# documented on every route), response_schema_conformance (GET /v1/fleets is documented as an
-# array, served as a page) and positive_data_acceptance (the document does not state the
-# validation rules: id, fleet and `limit` ranges, required fields, the content type of
-# body-less POSTs). Not a server error, content types, headers, negative-data rejection,
-# unsupported methods (405), auth (missing header, ignored auth), use after free and resource
-# availability all pass and are enforced.
+# Every check, none excluded: the document states every status a route answers (the common
+# 400/401/403/408/413/429/500 from `http::openapi`), unsigned integers with their real range,
+# ids, patterns and ranges as the server enforces them, and typed bodies everywhere.
+# Two refinements of positive_data_acceptance are in the config written below, with why.
 checks="${SCHEMATHESIS_CHECKS:-all}"
-# negative_data_rejection too, since the regenerated document (main, 14:00): it documents u32
-# fields (`after`, `capacity`) as int32, so 2147483648 is "invalid" to schemathesis and rightly
-# accepted by the server (ST201 on GET …/estimates and POST …/maintenance-plan).
-exclude="${SCHEMATHESIS_EXCLUDE-status_code_conformance,response_schema_conformance,positive_data_acceptance,negative_data_rejection}"
+exclude="${SCHEMATHESIS_EXCLUDE-}"
 max_examples="${SCHEMATHESIS_MAX_EXAMPLES:-30}"
 max_time="${SCHEMATHESIS_MAX_TIME:-180}"
 seed="${SCHEMATHESIS_SEED:-1}"
@@ -96,12 +89,45 @@ assert urllib.request.urlopen(req).status == 201
 PY
 
 mkdir -p "$report_dir"
+# positive_data_acceptance ("a request the schema allows gets 2xx"), refined in two ways:
+# - 422 counts as accepted: it is this API's `infeasible` kind, an answer about the state of
+#   the resource (no cycles, no prognosis, too few flights yet), never about the request,
+#   whose validation errors are 400; every route that can answer it documents it.
+# - The check is off for the operations whose validity has a rule across fields or on the
+#   stored resource, which a JSON schema cannot state (each answers 400 naming the field):
+#   the motor document (health_parameters name parameters of `model`; duration/dt samples
+#   under the configured limit; the estimate time within the cycle), a cycle upload (the
+#   samples must fit the motor's own cycle: dt, count), the vehicle document (the healthy
+#   rotor must reach the hover speed at max_voltage), a flight upload (every channel the same
+#   length, at least 2 samples), both maintenance plans (window <= horizon), a system (k <=
+#   members, members distinct), what-if (`replace` names the motor's own health parameters)
+#   and the RUL lists (`after` pages the summary view only). Every other check, negative data
+#   rejection included, still runs on them.
+cat >"$work/schemathesis.toml" <<'TOML'
+[checks.positive_data_acceptance]
+expected-statuses = ["2xx", "3xx", "401", "403", "404", "409", "422", "429", "5xx"]
+
+[[operations]]
+include-name = [
+  "POST /v1/motors",
+  "POST /v1/motors/{motor_id}/cycles",
+  "POST /v1/vehicles",
+  "POST /v1/vehicles/{vehicle_id}/flights",
+  "POST /v1/fleets/{fleet_id}/maintenance-plan",
+  "POST /v1/systems/maintenance-plan",
+  "POST /v1/systems",
+  "POST /v1/motors/{motor_id}/what-if",
+  "GET /v1/rul",
+  "GET /v1/fleets/{fleet_id}/rul",
+]
+checks.positive_data_acceptance.enabled = false
+TOML
 status=0
 # One worker: with two (threads), CPython 3.11's ast module state is shared between them and
 # hypothesis's lambda-source parsing raised "AST constructor recursion depth mismatch" (a
 # runtime error of the tool, not a finding) in CI on 2026-12-17.
 # From the report directory: schemathesis keeps its example database in the working directory.
-(cd "$report_dir" && "$venv/bin/schemathesis" run "$base/v1/openapi.json" \
+(cd "$report_dir" && "$venv/bin/schemathesis" --config-file "$work/schemathesis.toml" run "$base/v1/openapi.json" \
   --checks "$checks" \
   ${exclude:+--exclude-checks "$exclude"} \
   --max-examples "$max_examples" \

@@ -287,6 +287,16 @@ fn check_in(doc: &Value, schema: &Value, v: &Value, at: &str, strict: bool) -> R
         {
             return Err(format!("{at}: {x} > maximum {max}"));
         }
+        if let Some(min) = schema.get("exclusiveMinimum").and_then(Value::as_f64)
+            && x <= min
+        {
+            return Err(format!("{at}: {x} <= exclusive minimum {min}"));
+        }
+        if let Some(max) = schema.get("exclusiveMaximum").and_then(Value::as_f64)
+            && x >= max
+        {
+            return Err(format!("{at}: {x} >= exclusive maximum {max}"));
+        }
     }
     if let Some(obj) = v.as_object() {
         let props = schema.get("properties").and_then(Value::as_object);
@@ -315,9 +325,32 @@ fn check_in(doc: &Value, schema: &Value, v: &Value, at: &str, strict: bool) -> R
             }
         }
     }
-    if let (Some(items), Some(arr)) = (schema.get("items"), v.as_array()) {
-        for (i, x) in arr.iter().enumerate() {
-            check(doc, items, x, &format!("{at}[{i}]"))?;
+    // Tuples: `prefixItems`, then `items` (`false`: nothing more) for the rest.
+    let prefix = schema
+        .get("prefixItems")
+        .and_then(Value::as_array)
+        .map_or(&[][..], Vec::as_slice);
+    if let Some(arr) = v.as_array() {
+        for (i, (s, x)) in prefix.iter().zip(arr).enumerate() {
+            check(doc, s, x, &format!("{at}[{i}]"))?;
+        }
+        match schema.get("items") {
+            Some(Value::Bool(false)) if arr.len() > prefix.len() => {
+                return Err(format!(
+                    "{at}: {} items, the tuple has {}",
+                    arr.len(),
+                    prefix.len()
+                ));
+            }
+            Some(items @ Value::Object(_)) => {
+                for (i, x) in arr.iter().enumerate().skip(prefix.len()) {
+                    check(doc, items, x, &format!("{at}[{i}]"))?;
+                }
+            }
+            _ => {}
+        }
+        if arr.len() < prefix.len() {
+            return Err(format!("{at}: {} items, the tuple has {}", arr.len(), prefix.len()));
         }
     }
     Ok(())
@@ -878,6 +911,230 @@ async fn every_answer_matches_its_documented_schema() {
         404
     );
 
+    // ---- systems of motors, the figure data, vehicles and their flights.
+    let sy = "/v1/systems";
+    let (s, sys) = c
+        .json(
+            "post",
+            sy,
+            sy,
+            json!({"name": "pair", "members": [id], "criterion": {"kind": "series"}}),
+        )
+        .await;
+    assert_eq!(s, 201, "{sys}");
+    let sys_id = sys["system_id"].as_i64().unwrap();
+    assert_eq!(
+        c.json(
+            "post",
+            sy,
+            sy,
+            json!({"name": "k", "members": [id], "criterion": {"kind": "k_of_n", "k": 2}})
+        )
+        .await
+        .0,
+        400
+    );
+    assert_eq!(
+        c.json(
+            "post",
+            sy,
+            sy,
+            json!({"name": "x", "members": [999], "criterion": {"kind": "series"}})
+        )
+        .await
+        .0,
+        404
+    );
+    assert_eq!(c.get(sy, "/v1/systems?limit=1").await.0, 200);
+    assert_eq!(c.get(sy, "/v1/systems?limit=0").await.0, 400);
+    let sg = "/v1/systems/{system_id}";
+    assert_eq!(c.get(sg, &format!("/v1/systems/{sys_id}")).await.0, 200);
+    assert_eq!(c.get(sg, "/v1/systems/999").await.0, 404);
+    let sr = "/v1/systems/{system_id}/rul";
+    let (s, srul) = c
+        .get(sr, &format!("/v1/systems/{sys_id}/rul?samples=200&horizon=2000"))
+        .await;
+    assert_eq!(s, 200, "{srul}");
+    assert_eq!(
+        c.get(sr, &format!("/v1/systems/{sys_id}/rul?interval=1"))
+            .await
+            .0,
+        400
+    );
+    assert_eq!(c.get(sr, "/v1/systems/999/rul").await.0, 404);
+    let (s, nofit) = c
+        .json("post", "/v1/motors", "/v1/motors", {
+            let mut d = motor.clone();
+            d["name"] = json!("nofit");
+            d
+        })
+        .await;
+    assert_eq!(s, 201, "{nofit}");
+    let (s, unfitted) = c
+        .json(
+            "post",
+            sy,
+            sy,
+            json!({"name": "unfitted", "members": [nofit["motor_id"]], "criterion": {"kind": "series"}}),
+        )
+        .await;
+    assert_eq!(s, 201, "{unfitted}");
+    assert_eq!(
+        c.get(sr, &format!("/v1/systems/{}/rul", unfitted["system_id"]))
+            .await
+            .0,
+        422
+    );
+    let sp = "/v1/systems/maintenance-plan";
+    assert_eq!(
+        c.json(
+            "post",
+            sp,
+            sp,
+            json!({"systems": [sys_id], "horizon": 400, "window": 100, "capacity": 1, "risk_tolerance": 0.05})
+        )
+        .await
+        .0,
+        200
+    );
+    assert_eq!(
+        c.json(
+            "post",
+            sp,
+            sp,
+            json!({"horizon": 0, "capacity": 1, "risk_tolerance": 0.05})
+        )
+        .await
+        .0,
+        400
+    );
+    let ch = "/v1/motors/{motor_id}/cycles/{cycle}/characteristic";
+    assert_eq!(
+        c.get(ch, &format!("/v1/motors/{id}/cycles/3/characteristic"))
+            .await
+            .0,
+        200
+    );
+    assert_eq!(
+        c.get(ch, &format!("/v1/motors/{id}/cycles/9999/characteristic"))
+            .await
+            .0,
+        404
+    );
+    let dt = "/v1/jobs/{job_id}/decision";
+    assert_eq!(
+        c.get(dt, &format!("/v1/jobs/{job_id}/decision")).await.0,
+        200
+    );
+    assert_eq!(c.get(dt, "/v1/jobs/999/decision").await.0, 404);
+
+    let vh = "/v1/vehicles";
+    let vdoc: Value = serde_json::from_str(include_str!("../examples/quadcopter_vehicle.json")).unwrap();
+    let (s, veh) = c.json("post", vh, vh, vdoc.clone()).await;
+    assert_eq!(s, 201, "{veh}");
+    let vid = veh["vehicle_id"].as_i64().unwrap();
+    let mut bad = vdoc.clone();
+    bad["airframe"]["mass"] = json!(-1.0);
+    assert_eq!(c.json("post", vh, vh, bad).await.0, 400);
+    assert_eq!(c.get(vh, "/v1/vehicles?limit=5").await.0, 200);
+    let vg = "/v1/vehicles/{vehicle_id}";
+    assert_eq!(c.get(vg, &format!("/v1/vehicles/{vid}")).await.0, 200);
+    assert_eq!(c.get(vg, "/v1/vehicles/999").await.0, 404);
+    let vp = "/v1/vehicles/{vehicle_id}/prognoses";
+    let vpath = format!("/v1/vehicles/{vid}/prognoses");
+    assert_eq!(c.json("post", vp, &vpath, json!({})).await.0, 422);
+    let scenario = motor_phm::core::vehicle::VehicleScenario::from_json(include_str!(
+        "../examples/quadcopter_scenario.json"
+    ))
+    .unwrap();
+    let flights: Vec<_> = (0..14)
+        .map(|t| motor_phm::core::vehicle::simulate_flight(&scenario, t))
+        .collect();
+    let fl = "/v1/vehicles/{vehicle_id}/flights";
+    let fpath = format!("/v1/vehicles/{vid}/flights");
+    let csv = motor_phm::codec::flights::write_flights_csv(&flights[..12]);
+    let (s, up) = c.call("post", fl, &fpath, Some(("text/csv", csv))).await;
+    assert_eq!(s, 201, "{up}");
+    let one = serde_json::to_value(&flights[12]).unwrap();
+    assert_eq!(c.json("post", fl, &fpath, one.clone()).await.0, 201);
+    assert_eq!(c.json("post", fl, &fpath, one.clone()).await.0, 200);
+    assert_eq!(
+        c.json(
+            "post",
+            fl,
+            &fpath,
+            json!([serde_json::to_value(&flights[13]).unwrap()])
+        )
+        .await
+        .0,
+        201
+    );
+    let mut other = one.clone();
+    other["altitude"][0] = json!(1.5);
+    assert_eq!(c.json("post", fl, &fpath, other).await.0, 409);
+    let mut short = one.clone();
+    short["roll"].as_array_mut().unwrap().pop();
+    assert_eq!(c.json("post", fl, &fpath, short).await.0, 400);
+    assert_eq!(
+        c.json("post", fl, "/v1/vehicles/999/flights", one).await.0,
+        404
+    );
+    let ve = "/v1/vehicles/{vehicle_id}/estimates";
+    assert_eq!(
+        c.get(ve, &format!("/v1/vehicles/{vid}/estimates?limit=5&after=2"))
+            .await
+            .0,
+        200
+    );
+    assert_eq!(c.get(ve, "/v1/vehicles/999/estimates").await.0, 404);
+    let ro = "/v1/vehicles/{vehicle_id}/rotors/{rotor}/estimates";
+    assert_eq!(
+        c.get(ro, &format!("/v1/vehicles/{vid}/rotors/4/estimates"))
+            .await
+            .0,
+        200
+    );
+    assert_eq!(
+        c.get(ro, &format!("/v1/vehicles/{vid}/rotors/5/estimates"))
+            .await
+            .0,
+        400
+    );
+    let vr = "/v1/vehicles/{vehicle_id}/rul";
+    assert_eq!(c.get(vr, &format!("/v1/vehicles/{vid}/rul")).await.0, 404);
+    assert_eq!(
+        c.json("post", vp, &vpath, json!({"particles": 5})).await.0,
+        400
+    );
+    let (s, vjob) = c
+        .json(
+            "post",
+            vp,
+            &vpath,
+            json!({"particles": 200, "horizon": 200, "seed": 1}),
+        )
+        .await;
+    assert_eq!(s, 202, "{vjob}");
+    let vjob_id = vjob["job_id"].as_i64().unwrap();
+    let vj = "/v1/vehicle-jobs/{job_id}";
+    let started = std::time::Instant::now();
+    loop {
+        let (s, j) = c.get(vj, &format!("/v1/vehicle-jobs/{vjob_id}")).await;
+        assert_eq!(s, 200, "{j}");
+        match j["status"].as_str().unwrap() {
+            "succeeded" => break,
+            "failed" | "cancelled" => panic!("vehicle job: {j}"),
+            _ => {}
+        }
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(300),
+            "{j}"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    }
+    assert_eq!(c.get(vj, "/v1/vehicle-jobs/999").await.0, 404);
+    assert_eq!(c.get(vr, &format!("/v1/vehicles/{vid}/rul")).await.0, 200);
+
     // ---- every answer against the schema of its route and status.
     let mut problems = Vec::new();
     let mut covered = BTreeSet::new();
@@ -926,19 +1183,9 @@ async fn every_answer_matches_its_documented_schema() {
         "answers that disagree with the document:\n{}",
         problems.join("\n")
     );
-    // Every documented operation was exercised, except the systems and vehicles routes
-    // (tags `systems`, `vehicles`, and their two figure routes): they landed without a scripted
-    // run here and are covered by tests/systems_api.rs and tests/vehicles_api.rs instead. Known
-    // gap (issues 8 and 9): script them and type their bodies.
+    // Every documented operation was exercised, systems and vehicles included.
     for (path, ops) in doc["paths"].as_object().unwrap() {
         for (method, op) in ops.as_object().unwrap() {
-            let tags = op["tags"].as_array().cloned().unwrap_or_default();
-            if tags.iter().any(|t| t == "systems" || t == "vehicles")
-                || path.ends_with("/characteristic")
-                || path.ends_with("/decision")
-            {
-                continue;
-            }
             assert!(
                 covered.iter().any(|(m, r)| m == method && r == path),
                 "{method} {path} is not exercised by the scripted run"
@@ -972,4 +1219,12 @@ fn the_schema_check_catches_wrong_answers() {
     assert!(check(&doc, &r("U"), &json!(["c"]), "$").is_err());
     assert!(check(&doc, &r("U"), &json!("a"), "$").is_err());
     assert!(check(&doc, &r("Nope"), &json!(1), "$").is_err());
+    let pair = json!({"type": "array", "prefixItems": [{"type": "integer"}, {"type": "number"}], "items": false});
+    assert!(check(&doc, &pair, &json!([1, 0.5]), "$").is_ok());
+    assert!(check(&doc, &pair, &json!([1, 0.5, 2]), "$").is_err());
+    assert!(check(&doc, &pair, &json!([0.5, 1]), "$").is_err());
+    assert!(check(&doc, &pair, &json!([1]), "$").is_err());
+    let open = json!({"type": "number", "exclusiveMinimum": 0, "exclusiveMaximum": 1});
+    assert!(check(&doc, &open, &json!(0.5), "$").is_ok());
+    assert!(check(&doc, &open, &json!(1), "$").is_err());
 }

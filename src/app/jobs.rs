@@ -36,6 +36,7 @@ pub struct PrognosisRequest {
     /// the job, so a rerun is identical).
     pub seed: Option<u64>,
     /// Level of the predictive intervals (default 0.95), in (0, 1).
+    #[schema(exclusive_minimum = 0.0, exclusive_maximum = 1.0)]
     pub interval: Option<f64>,
     /// Predict from this cycle (default: the last uploaded one).
     pub current_cycle: Option<u32>,

@@ -36,7 +36,7 @@ pub fn validate_fleet_id(field: &str, id: &str) -> Result<(), AppError> {
 /// [`AppError::InvalidInput`] naming `field.key`.
 pub fn validate_labels(field: &str, labels: &Labels) -> Result<(), AppError> {
     for k in labels.keys() {
-        if k.is_empty() || k.len() > 64 {
+        if k.is_empty() || k.chars().count() > 64 {
             return Err(AppError::invalid(
                 format!("{field}.{k}"),
                 "label keys must be 1-64 characters",

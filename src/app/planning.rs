@@ -34,11 +34,13 @@ pub struct PlanRequest {
     pub horizon: u32,
     /// Window length (cycles), 1..=horizon; default: horizon / 4, at least 1.
     #[serde(default)]
+    #[schema(minimum = 1, maximum = 1000000)]
     pub window: Option<u32>,
     /// Replacements per window, at least 1.
     #[schema(minimum = 1)]
     pub capacity: u32,
     /// Largest acceptable probability of failure before service, in (0, 1).
+    #[schema(exclusive_minimum = 0.0, exclusive_maximum = 1.0)]
     pub risk_tolerance: f64,
 }
 

@@ -95,6 +95,7 @@ impl LiveRul {
 pub struct WhatIfRequest {
     /// Health parameters whose components are replaced: `torque_constant`, `load_torque`,
     /// `friction` (each one of the motor's, no repeats).
+    #[schema(min_items = 1, max_items = 3, value_type = Vec<HealthParameter>)]
     pub replace: Vec<String>,
     /// `frozen` (default: the replaced parameter stays nominal) or `restart` (it degrades
     /// again from the replacement cycle).

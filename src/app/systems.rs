@@ -32,12 +32,14 @@ pub const MAX_MEMBERS: usize = 64;
 pub const MAX_SYSTEM_SAMPLES: usize = 5000;
 
 /// The request of `POST /v1/systems`.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CreateSystem {
-    /// Label.
+    /// Label, 1-200 characters, not only white space.
+    #[schema(min_length = 1, max_length = 200, pattern = "\\S")]
     pub name: String,
     /// Member motor ids (of the caller's tenant, distinct, 1..=64).
+    #[schema(min_items = 1, max_items = 64)]
     pub members: Vec<i64>,
     /// When the system has failed.
     pub criterion: SystemCriterion,
@@ -56,7 +58,7 @@ pub struct SystemRulOptions {
 }
 
 /// A system as the API shows it.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct SystemView {
     /// Id.
     pub system_id: i64,
@@ -83,7 +85,7 @@ impl From<SystemRow> for SystemView {
 }
 
 /// Where a member's forecast came from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum PosteriorSource {
     /// The stored posterior of the motor's latest succeeded prognosis job.
@@ -93,7 +95,7 @@ pub enum PosteriorSource {
 }
 
 /// One member's input to the system RUL.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct MemberSource {
     /// The motor.
     pub motor_id: i64,
@@ -110,7 +112,7 @@ pub struct MemberSource {
 }
 
 /// The answer of `GET /v1/systems/{id}/rul`.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct SystemRul {
     /// The system.
     pub system_id: i64,
@@ -181,7 +183,7 @@ fn thin(mut p: HealthPosterior, n: usize) -> HealthPosterior {
 }
 
 /// The trace of a prognosis's decision function (eq 18) and what the fit flagged.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct DecisionTrace {
     /// The job.
     pub job_id: i64,
@@ -202,7 +204,7 @@ pub struct DecisionTrace {
 }
 
 /// The torque-speed characteristic of one stored cycle.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct CycleCharacteristic {
     /// The motor.
     pub motor_id: i64,
@@ -227,7 +229,7 @@ impl App {
         req: CreateSystem,
     ) -> Result<SystemView, AppError> {
         let name = req.name.trim();
-        if name.is_empty() || name.len() > 200 {
+        if name.is_empty() || name.chars().count() > 200 {
             return Err(AppError::invalid("name", "must be 1-200 characters"));
         }
         if req.members.is_empty() || req.members.len() > MAX_MEMBERS {
@@ -527,25 +529,30 @@ fn criterion_field(c: &SystemCriterion) -> &'static str {
 
 /// The request of `POST /v1/systems/maintenance-plan`: the fleet plan's parameters
 /// ([`super::planning::PlanRequest`]) over systems instead of motors.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SystemPlanRequest {
     /// Systems to plan (default: every system of the tenant, at most 1000).
     #[serde(default)]
+    #[schema(max_items = 1000)]
     pub systems: Option<Vec<i64>>,
-    /// Planning horizon (cycles from each system's current cycle).
+    /// Planning horizon (cycles from each system's current cycle), 1..=1000000.
+    #[schema(minimum = 1, maximum = 1000000)]
     pub horizon: u32,
-    /// Window length (cycles); default horizon / 4, at least 1.
+    /// Window length (cycles), 1..=horizon; default horizon / 4, at least 1.
     #[serde(default)]
+    #[schema(minimum = 1, maximum = 1000000)]
     pub window: Option<u32>,
-    /// Member replacements per window.
+    /// Member replacements per window, at least 1.
+    #[schema(minimum = 1)]
     pub capacity: u32,
     /// Largest acceptable probability of the system failing before service, in (0, 1).
+    #[schema(exclusive_minimum = 0.0, exclusive_maximum = 1.0)]
     pub risk_tolerance: f64,
 }
 
 /// One planned member replacement of a system.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct PlannedSystemService {
     /// The system.
     pub system_id: i64,
@@ -570,7 +577,7 @@ pub struct PlannedSystemService {
 }
 
 /// A maintenance plan over systems.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct SystemMaintenancePlan {
     /// Horizon (cycles).
     pub horizon: u32,

@@ -36,7 +36,7 @@ fn permits() -> Arc<Semaphore> {
 }
 
 /// A vehicle as the API shows it.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct VehicleView {
     /// Id.
     pub vehicle_id: i64,
@@ -69,7 +69,7 @@ impl From<VehicleRow> for VehicleView {
 }
 
 /// One flight of an upload answer.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct FlightUploaded {
     /// Flight index.
     pub flight: u32,
@@ -80,7 +80,7 @@ pub struct FlightUploaded {
 }
 
 /// One rotor's estimate of one flight.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct RotorEstimate {
     /// Flight.
     pub flight: u32,
@@ -91,23 +91,26 @@ pub struct RotorEstimate {
 }
 
 /// The request of `POST /v1/vehicles/{id}/prognoses` (all optional).
-#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct VehiclePrognosisRequest {
     /// Predict at this flight (default: the last uploaded).
     pub current_flight: Option<u32>,
     /// Particles per rotor (default 3000, 100..=20000).
+    #[schema(minimum = 100, maximum = 20000)]
     pub particles: Option<usize>,
     /// Interval level (default 0.9).
+    #[schema(exclusive_minimum = 0.0, exclusive_maximum = 1.0)]
     pub interval: Option<f64>,
     /// Seed (default 1).
     pub seed: Option<u64>,
     /// Flights searched beyond the current one (default 500, 1..=10000).
+    #[schema(minimum = 1, maximum = 10000)]
     pub horizon: Option<u32>,
 }
 
 /// A vehicle job's options as stored (seed fixed).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct VehicleJobParams {
     /// Flight (`None`: the last uploaded when the job runs).
@@ -160,7 +163,7 @@ impl VehiclePrognosisRequest {
 }
 
 /// A vehicle prognosis job as the API shows it.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct VehicleJobView {
     /// Id.
     pub job_id: i64,
@@ -207,7 +210,7 @@ impl VehicleJobView {
 }
 
 /// The answer of `GET /v1/vehicles/{id}/rul`.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct VehicleRul {
     /// Vehicle.
     pub vehicle_id: i64,
@@ -499,7 +502,8 @@ impl App {
     /// The vehicle's latest prognosis with its age in flights.
     ///
     /// # Errors
-    /// [`AppError::NotFound`] for an unknown vehicle or one without a finished prognosis.
+    /// [`AppError::NotFound`] for an unknown vehicle; [`AppError::Infeasible`] for one without
+    /// a finished prognosis (as a motor's RUL).
     pub async fn vehicle_rul(
         &self,
         caller: &Principal,
@@ -510,7 +514,11 @@ impl App {
             .store()
             .latest_vehicle_result(vehicle_id)
             .await?
-            .ok_or_else(|| AppError::not_found("prognosis of vehicle", vehicle_id))?;
+            .ok_or_else(|| {
+                AppError::infeasible(format!(
+                    "vehicle {vehicle_id} has no prognosis yet: run one (POST /v1/vehicles/{vehicle_id}/prognoses) first"
+                ))
+            })?;
         let job = VehicleJobView::of(row)?;
         let prognosis = job
             .result

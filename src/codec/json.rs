@@ -30,6 +30,16 @@ pub fn parse<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, JsonError> {
     if let Ok(v) = serde_json::from_slice(bytes) {
         return Ok(v);
     }
+    // JSON has one number type: `2.0` is the integer 2 (JSON Schema says so too, and clients
+    // that write every number as a double send it). serde takes it for an `f64` only, so a
+    // failed parse is retried with whole numbers spelled as integers; only if that fails too is
+    // the error reported, from the document as sent.
+    if let Ok(mut doc) = serde_json::from_slice::<serde_json::Value>(bytes)
+        && whole_numbers_as_integers(&mut doc)
+        && let Ok(v) = serde_json::from_value(doc)
+    {
+        return Ok(v);
+    }
     let de = &mut serde_json::Deserializer::from_slice(bytes);
     let result: Result<T, _> = serde_path_to_error::deserialize(de);
     let value = result.map_err(|e| {
@@ -65,9 +75,71 @@ pub fn parse<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, JsonError> {
     Ok(value)
 }
 
+/// Rewrites every float with no fractional part (within ±2⁵³, where a double spells each
+/// integer exactly) as an integer; true if it changed anything.
+fn whole_numbers_as_integers(v: &mut serde_json::Value) -> bool {
+    use serde_json::Value;
+    const EXACT: f64 = 9_007_199_254_740_992.0; // 2^53
+    match v {
+        Value::Number(n) if n.is_f64() => {
+            let x = n.as_f64().unwrap_or(f64::NAN);
+            if x.is_finite() && x.fract() == 0.0 && x.abs() <= EXACT {
+                // In range and whole, so the casts are exact.
+                *v = if x < 0.0 {
+                    Value::from(x as i64)
+                } else {
+                    Value::from(x as u64)
+                };
+                true
+            } else {
+                false
+            }
+        }
+        Value::Array(a) => a
+            .iter_mut()
+            .fold(false, |changed, x| whole_numbers_as_integers(x) | changed),
+        Value::Object(o) => o
+            .values_mut()
+            .fold(false, |changed, x| whole_numbers_as_integers(x) | changed),
+        _ => false,
+    }
+}
+
 fn strip_position(msg: &str) -> String {
     match msg.find(" at line ") {
         Some(i) => msg[..i].to_owned(),
         None => msg.to_owned(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(serde::Deserialize, Debug, PartialEq)]
+    #[serde(deny_unknown_fields)]
+    struct T {
+        n: u32,
+        ids: Vec<i64>,
+        x: f64,
+    }
+
+    #[test]
+    fn whole_floats_are_integers_and_fractions_are_not() {
+        let t: T = parse(br#"{"n": 3.0, "ids": [-2.0, 5], "x": 2.0}"#).unwrap();
+        assert_eq!(
+            t,
+            T {
+                n: 3,
+                ids: vec![-2, 5],
+                x: 2.0
+            }
+        );
+        let e = parse::<T>(br#"{"n": 3.5, "ids": [], "x": 1}"#).unwrap_err();
+        assert_eq!(e.field, "n");
+        let e = parse::<T>(br#"{"n": 1, "ids": [1e300], "x": 1}"#).unwrap_err();
+        assert_eq!(e.field, "ids[0]");
+        let e = parse::<T>(br#"{"n": -1.0, "ids": [], "x": 1}"#).unwrap_err();
+        assert_eq!(e.field, "n");
     }
 }

@@ -14,7 +14,7 @@ use crate::core::spec::MotorSpec;
 use serde::{Deserialize, Serialize};
 
 /// One (ω, T) point.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct TorqueSpeedPoint {
     /// Speed (rad/s).
     pub speed: f64,
@@ -23,7 +23,7 @@ pub struct TorqueSpeedPoint {
 }
 
 /// The characteristic of one cycle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Characteristic {
     /// J·Δω/Δt of the measured samples at the mid speeds.
     pub measured: Vec<TorqueSpeedPoint>,

@@ -25,19 +25,21 @@ use crate::core::truth::first_cycle;
 use serde::{Deserialize, Serialize};
 
 /// When a system of members has failed.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SystemCriterion {
     /// Any member below its own threshold.
     Series,
     /// The sum of the members' performance below `requirement` (same unit as the members').
     SumBelow {
-        /// The requirement.
+        /// The requirement (> 0).
+        #[schema(exclusive_minimum = 0.0)]
         requirement: f64,
     },
     /// Fewer than `k` members at or above their thresholds.
     KOfN {
-        /// Members that must work.
+        /// Members that must work, 1..=members.
+        #[schema(minimum = 1, maximum = 64)]
         k: usize,
     },
 }
@@ -86,7 +88,7 @@ pub struct Member<'a> {
 }
 
 /// One member in a system report.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct MemberPrognosis {
     /// Name.
     pub name: String,
@@ -101,7 +103,7 @@ pub struct MemberPrognosis {
 }
 
 /// The system EOL after replacing one member.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SystemWhatIf {
     /// The replaced member.
     pub replace: String,
@@ -113,7 +115,7 @@ pub struct SystemWhatIf {
 }
 
 /// A system report.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SystemPrognosis {
     /// The criterion.
     pub criterion: SystemCriterion,

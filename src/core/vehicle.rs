@@ -42,7 +42,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 /// Take-off conditions of eq 22 (the mass is the airframe's).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TakeOffConditions {
     /// Take-off acceleration a (m/s²).
@@ -58,7 +58,7 @@ pub struct TakeOffConditions {
 }
 
 /// Noise settings of the two online filters (defaults: the paper's Sect. 5.4.1 values).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct HoverEstimator {
     /// Process-noise std of the force KF (0.1).
@@ -84,7 +84,7 @@ impl Default for HoverEstimator {
 }
 
 /// The vehicle document: airframe, the rotor motor, max voltage, take-off conditions.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct VehicleSpec {
     /// Name.
@@ -259,7 +259,7 @@ pub const PARROT_MAMBO: &str = r#"{"name": "parrot-mambo",
 
 /// One hover flight: the flight log (pose and rates) and the motor control data (voltage per
 /// motor), all at period `dt`. One flight is one cycle of the vehicle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct HoverFlight {
     /// Flight index (the vehicle's cycle).
@@ -369,7 +369,7 @@ impl HoverFlight {
 }
 
 /// The online result of one flight.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct FlightEstimate {
     /// Flight index.
     pub flight: u32,
@@ -659,7 +659,7 @@ impl Default for VehiclePrognosisOptions {
 }
 
 /// One rotor's prognosis.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct RotorPrognosis {
     /// Rotor 1-4.
     pub rotor: usize,
@@ -683,7 +683,7 @@ pub struct RotorPrognosis {
 }
 
 /// The offline result of a vehicle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct VehiclePrognosis {
     /// Current flight.
     pub current_flight: u32,

@@ -38,7 +38,7 @@ pub async fn metrics(
 /// One chart of a motor.
 #[utoipa::path(get, path = "/v1/motors/{motor_id}/plots/{file}", tag = "motors",
     params(("motor_id" = i64, Path, description = "Motor id"),
-           ("file" = String, Path, description = "NAME.svg, NAME one of ekf-trace, health, performance, rul, rul-history, decision, characteristic")),
+           ("file" = String, Path, pattern = "^(ekf-trace|health|performance|rul|rul-history|decision|characteristic)\\.svg$", description = "NAME.svg, NAME one of ekf-trace, health, performance, rul, rul-history, decision, characteristic")),
     responses((status = 200, description = "SVG document (image/svg+xml) with <title> and <desc>", content_type = "image/svg+xml", body = String),
               (status = 400, description = "Unknown chart name", body = super::error::ErrorBody),
               (status = 404, description = "Unknown motor", body = super::error::ErrorBody),
@@ -502,27 +502,34 @@ pub async fn motor_page(
 #[derive(Debug, serde::Serialize, utoipa::ToSchema)]
 pub struct RulHistoryItem {
     /// `job` or `live`.
+    #[schema(pattern = "^(job|live)$")]
     pub source: String,
     /// The job, for job results.
     pub job_id: Option<i64>,
     /// Cycle the prediction was made at.
     pub cycle: u32,
     /// System RUL `{median, lower, upper}` from `cycle` (`null`: beyond the search horizon).
-    #[schema(value_type = Object)]
     pub system_rul: CycleInterval,
     /// When it was computed (RFC 3339, UTC).
     pub computed_at: String,
 }
 
+/// `GET /v1/motors/{id}/rul/history` answer.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct RulHistory {
+    /// Ascending by cycle.
+    pub items: Vec<RulHistoryItem>,
+}
+
 /// A motor's RUL history: every succeeded prognosis job and the current live result, with
 /// the cycle each was made at and its wall-clock time, ascending by cycle.
 #[utoipa::path(get, path = "/v1/motors/{motor_id}/rul/history", tag = "rul", params(("motor_id" = i64, Path, description = "Motor id")),
-    responses((status = 200, description = "`{\"items\": [RulHistoryItem]}`", body = Object), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
+    responses((status = 200, description = "Predictions, ascending by cycle", body = RulHistory), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
 pub async fn rul_history(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
-) -> HttpResult<axum::Json<serde_json::Value>> {
+) -> HttpResult<axum::Json<RulHistory>> {
     let items: Vec<RulHistoryItem> = app
         .rul_history(&caller, parse_id("motor_id", &id)?)
         .await?
@@ -535,7 +542,7 @@ pub async fn rul_history(
             computed_at: e.at,
         })
         .collect();
-    Ok(axum::Json(serde_json::json!({ "items": items })))
+    Ok(axum::Json(RulHistory { items }))
 }
 
 /// One row of the RUL summary (`GET /v1/rul`, default view).
@@ -548,13 +555,15 @@ pub struct RulSummaryRow {
     /// Fleet.
     pub fleet: Option<String>,
     /// The motor's labels.
-    #[schema(value_type = Object)]
+    #[schema(value_type = std::collections::BTreeMap<String, String>)]
     pub labels: crate::store::Labels,
     /// `failed`, `due`, `healthy` or `no_prognosis`.
+    #[schema(pattern = "^(failed|due|healthy|no_prognosis)$")]
     pub status: String,
     /// Last uploaded cycle.
     pub last_cycle: Option<u32>,
-    /// `job` or `live` (absent without a prognosis).
+    /// `job` or `live` (`null` without a prognosis).
+    #[schema(pattern = "^(job|live)$")]
     pub source: Option<String>,
     /// Cycle the prognosis was computed at.
     pub computed_at_cycle: Option<u32>,
@@ -564,7 +573,6 @@ pub struct RulSummaryRow {
     pub age_seconds: Option<f64>,
     /// System RUL `{median, lower, upper}` from `computed_at_cycle` (`null` bound: beyond the
     /// horizon).
-    #[schema(value_type = Object)]
     pub system_rul: Option<CycleInterval>,
     /// The lower bound less the age: cycles left at the pessimistic end (`null`: beyond).
     pub remaining_lower: Option<u32>,
@@ -573,8 +581,8 @@ pub struct RulSummaryRow {
     pub horizon: Option<u32>,
     /// Critical component.
     pub critical_component: Option<String>,
-    /// Health index per component.
-    #[schema(value_type = Object)]
+    /// Health index per component: (h₀ − h)/(h₀ − h_threshold), 0 healthy, 1 failed (`null`
+    /// where it is not defined); empty without a prognosis.
     pub health_index: std::collections::BTreeMap<String, Option<f64>>,
     /// Sort key of this row, the `after` cursor of the next page.
     pub cursor: String,
@@ -616,7 +624,7 @@ pub async fn rul_summary(
     limit: u32,
     path: &str,
     query_without_after: &str,
-) -> Result<serde_json::Value, AppError> {
+) -> Result<RulSummaryPage, AppError> {
     if !(1..=1000).contains(&limit) {
         return Err(AppError::invalid(
             "limit",
@@ -680,5 +688,28 @@ pub async fn rul_summary(
     } else {
         None
     };
-    Ok(serde_json::json!({"view": "summary", "items": rows, "next": next}))
+    Ok(RulSummaryPage {
+        view: SummaryView::Summary,
+        items: rows,
+        next,
+    })
+}
+
+/// `summary`: the tag of [`RulSummaryPage`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SummaryView {
+    /// The summary view.
+    Summary,
+}
+
+/// `GET /v1/rul` (default view `summary`): one row per motor, riskiest first.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct RulSummaryPage {
+    /// `summary`.
+    pub view: SummaryView,
+    /// Rows, riskiest first.
+    pub items: Vec<RulSummaryRow>,
+    /// The link of the next page (the query with a new `after`); `null` on the last page.
+    pub next: Option<String>,
 }

@@ -116,10 +116,10 @@ fn motor_query(q: &Query, fleet: Option<String>) -> Result<MotorQuery, AppError>
 
 /// Lists motors (keyset paging by id).
 #[utoipa::path(get, path = "/v1/motors", tag = "motors",
-    params(("fleet" = Option<String>, Query, description = "Only this fleet"),
-           ("label" = Option<String>, Query, description = "key=value on the motor's or its fleet's labels; repeat to AND"),
+    params(("fleet" = Option<String>, Query, pattern = "^[A-Za-z0-9._-]{1,64}$", description = "Only this fleet"),
+           ("label" = Option<String>, Query, pattern = "^[^=]+=", description = "key=value on the motor's or its fleet's labels; repeat to AND"),
            ("include_retired" = Option<bool>, Query, description = "Default false"),
-           ("after" = Option<i64>, Query, description = "Motor id cursor"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100")),
+           ("after" = Option<i64>, Query, description = "Motor id cursor"), ("limit" = Option<u32>, Query, minimum = 1, maximum = 1000, description = "1..=1000, default 100")),
     responses((status = 200, description = "A page", body = MotorPage), (status = 400, description = "Bad parameter", body = super::error::ErrorBody)))]
 pub async fn list_motors(
     State(app): State<App>,
@@ -153,17 +153,28 @@ pub async fn get_motor(
 
 /// Retires a motor (history kept; no new cycles or jobs).
 #[utoipa::path(post, path = "/v1/motors/{motor_id}/retire", tag = "motors", params(("motor_id" = i64, Path, description = "Motor id")),
+    request_body(content = NoOptions, description = "No options: an empty body or `{}` (with `Content-Type: application/json`)"),
     responses((status = 200, description = "The retired motor", body = MotorView), (status = 404, description = "Unknown motor", body = super::error::ErrorBody),
               (status = 409, description = "Already retired", body = super::error::ErrorBody)))]
 pub async fn retire_motor(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
+    req: Request,
 ) -> HttpResult<Json<MotorView>> {
-    let m = app
-        .retire_motor(&caller, parse_id("motor_id", &id)?)
-        .await?;
+    let motor_id = parse_id("motor_id", &id)?;
+    no_options(req).await?;
+    let m = app.retire_motor(&caller, motor_id).await?;
     Ok(Json(MotorView::from(&*m)))
+}
+
+/// Reads the body of a `POST` without options: empty or `{}` ([`NoOptions`]).
+async fn no_options(req: Request) -> Result<(), HttpError> {
+    let bytes = read_body(req, &()).await?;
+    if !bytes.iter().all(u8::is_ascii_whitespace) {
+        let NoOptions {} = parse_json(&bytes)?;
+    }
+    Ok(())
 }
 
 // ------------------------------------------------------------------ cycles
@@ -294,7 +305,7 @@ pub async fn upload_cycles(
 /// Health history: per-cycle estimates (with health indices once a prognosis exists).
 #[utoipa::path(get, path = "/v1/motors/{motor_id}/estimates", tag = "cycles",
     params(("motor_id" = i64, Path, description = "Motor id"), ("after" = Option<u32>, Query, description = "Cycle cursor"),
-           ("limit" = Option<u32>, Query, description = "1..=1000, default 100")),
+           ("limit" = Option<u32>, Query, minimum = 1, maximum = 1000, description = "1..=1000, default 100")),
     responses((status = 200, description = "A page, by cycle", body = EstimatePage), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
 pub async fn list_estimates(
     State(app): State<App>,
@@ -322,6 +333,7 @@ pub async fn list_estimates(
     request_body(content = PrognosisRequest, description = "Every field is optional; an empty body takes every default"),
     responses((status = 202, description = "Queued", body = JobCreated), (status = 400, description = "Bad option", body = super::error::ErrorBody),
               (status = 404, description = "Unknown motor", body = super::error::ErrorBody),
+              (status = 409, description = "The motor is retired", body = super::error::ErrorBody),
               (status = 422, description = "No cycles to fit", body = super::error::ErrorBody),
               (status = 503, description = "Queue full (Retry-After)", body = super::error::ErrorBody)))]
 pub async fn start_prognosis(
@@ -352,7 +364,7 @@ pub async fn start_prognosis(
 
 /// Lists a motor's jobs, newest first.
 #[utoipa::path(get, path = "/v1/motors/{motor_id}/prognoses", tag = "prognosis",
-    params(("motor_id" = i64, Path, description = "Motor id"), ("limit" = Option<u32>, Query, description = "1..=1000, default 20")),
+    params(("motor_id" = i64, Path, description = "Motor id"), ("limit" = Option<u32>, Query, minimum = 1, maximum = 1000, description = "1..=1000, default 20")),
     responses((status = 200, description = "Jobs", body = JobList), (status = 404, description = "Unknown motor", body = super::error::ErrorBody)))]
 pub async fn list_jobs(
     State(app): State<App>,
@@ -389,18 +401,18 @@ pub async fn get_job(
 
 /// Cancels a queued or running job.
 #[utoipa::path(post, path = "/v1/jobs/{job_id}/cancel", tag = "prognosis", params(("job_id" = i64, Path, description = "Job id")),
+    request_body(content = NoOptions, description = "No options: an empty body or `{}` (with `Content-Type: application/json`)"),
     responses((status = 200, description = "The job after the request", body = JobView), (status = 404, description = "Unknown job", body = super::error::ErrorBody),
               (status = 409, description = "Already finished", body = super::error::ErrorBody)))]
 pub async fn cancel_job(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,
     Path(id): Path<String>,
+    req: Request,
 ) -> HttpResult<Json<JobView>> {
-    Ok(Json(
-        app.cancel_job(&caller, parse_id("job_id", &id)?)
-            .await?
-            .into(),
-    ))
+    let job_id = parse_id("job_id", &id)?;
+    no_options(req).await?;
+    Ok(Json(app.cancel_job(&caller, job_id).await?.into()))
 }
 
 // ------------------------------------------------------------------ RUL, what-if, planning
@@ -461,7 +473,7 @@ async fn rul_list(
                 &rest.join("&"),
             )
             .await?;
-            Ok(Json(body).into_response())
+            Ok(Json(RulList::Summary(body)).into_response())
         }
         "full" => {
             if q.get("after").is_some() {
@@ -470,10 +482,10 @@ async fn rul_list(
                 );
             }
             let items = app.list_rul(caller, &query, limit).await?;
-            Ok(Json(RulFullList {
-                view: "full",
+            Ok(Json(RulList::Full(RulFullList {
+                view: FullView::Full,
                 items,
-            })
+            }))
             .into_response())
         }
         other => {
@@ -486,10 +498,11 @@ async fn rul_list(
 /// row per motor with status, RUL interval, remaining life, horizon; keyset-paged with `after`
 /// and a `next` link), or `view=full`: the latest prognosis documents, lowest RUL lower bound first.
 #[utoipa::path(get, path = "/v1/rul", tag = "rul",
-    params(("fleet" = Option<String>, Query, description = "Only this fleet"), ("label" = Option<String>, Query, description = "key=value; repeat to AND"),
-           ("include_retired" = Option<bool>, Query, description = "Default false"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100"),
-           ("view" = Option<String>, Query, description = "summary (default) or full"), ("after" = Option<String>, Query, description = "Cursor (summary view): a row's `cursor`")),
-    responses((status = 200, description = "`view=summary` (default): `{\"view\": \"summary\", \"items\": [RulSummaryRow], \"next\": link or null}`; `view=full`: RulFullList (`{\"view\": \"full\", \"items\": [RulView]}`)", body = Object), (status = 400, description = "Bad parameter", body = super::error::ErrorBody)))]
+    params(("fleet" = Option<String>, Query, pattern = "^[A-Za-z0-9._-]{1,64}$", description = "Only this fleet"), ("label" = Option<String>, Query, pattern = "^[^=]+=", description = "key=value; repeat to AND"),
+           ("include_retired" = Option<bool>, Query, description = "Default false"), ("limit" = Option<u32>, Query, minimum = 1, maximum = 1000, description = "1..=1000, default 100"),
+           ("view" = Option<String>, Query, pattern = "^(summary|full)$", description = "summary (default) or full"), ("after" = Option<String>, Query, pattern = "^([01]?[0-9]?[0-9]|2[0-4][0-9]|25[0-5])\\.[0-9]{1,19}\\.-?[0-9]{1,18}$", description = "Cursor (summary view): a row's `cursor`")),
+    responses((status = 200, description = "`view=summary` (default): RulSummaryPage; `view=full`: RulFullList", body = RulList), (status = 400, description = "Bad parameter", body = super::error::ErrorBody),
+              (status = 404, description = "Unknown fleet (`fleet`)", body = super::error::ErrorBody)))]
 pub async fn list_rul(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,
@@ -500,10 +513,10 @@ pub async fn list_rul(
 
 /// A fleet's motors, riskiest first (as `GET /v1/rul`).
 #[utoipa::path(get, path = "/v1/fleets/{fleet_id}/rul", tag = "rul",
-    params(("fleet_id" = String, Path, description = "Fleet id"), ("label" = Option<String>, Query, description = "key=value; repeat to AND"),
-           ("include_retired" = Option<bool>, Query, description = "Default false"), ("limit" = Option<u32>, Query, description = "1..=1000, default 100"),
-           ("view" = Option<String>, Query, description = "summary (default) or full"), ("after" = Option<String>, Query, description = "Cursor (summary view)")),
-    responses((status = 200, description = "As `GET /v1/rul`: `view=summary` (default) `{view, items: [RulSummaryRow], next}`, `view=full` RulFullList", body = Object), (status = 400, description = "Bad parameter", body = super::error::ErrorBody), (status = 404, description = "Unknown fleet", body = super::error::ErrorBody)))]
+    params(("fleet_id" = String, Path, description = "Fleet id"), ("label" = Option<String>, Query, pattern = "^[^=]+=", description = "key=value; repeat to AND"),
+           ("include_retired" = Option<bool>, Query, description = "Default false"), ("limit" = Option<u32>, Query, minimum = 1, maximum = 1000, description = "1..=1000, default 100"),
+           ("view" = Option<String>, Query, pattern = "^(summary|full)$", description = "summary (default) or full"), ("after" = Option<String>, Query, pattern = "^([01]?[0-9]?[0-9]|2[0-4][0-9]|25[0-5])\\.[0-9]{1,19}\\.-?[0-9]{1,18}$", description = "Cursor (summary view)")),
+    responses((status = 200, description = "As `GET /v1/rul`: `view=summary` (default) RulSummaryPage, `view=full` RulFullList", body = RulList), (status = 400, description = "Bad parameter", body = super::error::ErrorBody), (status = 404, description = "Unknown fleet", body = super::error::ErrorBody)))]
 pub async fn fleet_rul(
     State(app): State<App>,
     Extension(caller): Extension<Principal>,

@@ -10,6 +10,7 @@ pub mod dashboard;
 pub mod error;
 pub mod extract;
 pub mod handlers;
+pub mod openapi;
 pub mod stream;
 pub mod systems;
 pub mod views;
@@ -17,6 +18,7 @@ pub mod views;
 use crate::app::auth::Authenticator;
 use crate::app::{App, AppError};
 use auth::BrowserPolicy;
+use openapi::Contract;
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
 use axum::http::StatusCode;
@@ -41,7 +43,8 @@ use utoipa_swagger_ui::SwaggerUi;
         dashboard::motor_plot, dashboard::rul_history, stream::job_events,
         systems::create_system, systems::list_systems, systems::plan_systems, systems::get_system, systems::system_rul, systems::create_vehicle, systems::list_vehicles, systems::get_vehicle, systems::upload_flights, systems::list_flight_estimates, systems::rotor_estimates, systems::start_vehicle_prognosis, systems::get_vehicle_job, systems::vehicle_rul, systems::cycle_characteristic, systems::decision_trace,
     ),
-    components(schemas(error::ErrorBody, error::ErrorDetail, views::RulFullList, crate::app::rul::RulView, dashboard::RulSummaryRow)),
+    components(schemas(error::ErrorBody, error::ErrorDetail, views::RulFullList, crate::app::rul::RulView, dashboard::RulSummaryRow, dashboard::RulSummaryPage)),
+    modifiers(&Contract),
     tags((name = "motors"), (name = "fleets"), (name = "cycles"), (name = "prognosis"), (name = "rul"), (name = "health"), (name = "systems"), (name = "vehicles"))
 )]
 pub struct ApiDoc;

@@ -315,12 +315,19 @@ pub struct JobList {
     pub items: Vec<JobView>,
 }
 
+/// `full`: the tag of [`RulFullList`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum FullView {
+    /// The full view.
+    Full,
+}
+
 /// `GET /v1/rul?view=full` answer: the latest prognosis documents, most urgent first.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct RulFullList {
     /// `full`.
-    #[schema(example = "full")]
-    pub view: &'static str,
+    pub view: FullView,
     /// Ordered by the lower bound of the system RUL (beyond the horizon last).
     pub items: Vec<RulView>,
 }
@@ -334,6 +341,23 @@ pub enum CycleUpload {
     /// A batch, stored in one transaction (answered with [`BatchUpload`]).
     Batch(Vec<CycleBody>),
 }
+
+/// The answer of `GET /v1/rul` and `GET /v1/fleets/{id}/rul`, by `view`.
+#[derive(Debug, Serialize, ToSchema)]
+#[serde(untagged)]
+pub enum RulList {
+    /// `view=summary` (the default).
+    Summary(super::dashboard::RulSummaryPage),
+    /// `view=full`.
+    Full(RulFullList),
+}
+
+/// The body of a `POST` that takes no options (`…/retire`, `…/cancel`): empty, or `{}`. The
+/// content type is still required (`application/json`), as on every state-changing request.
+#[derive(Debug, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+#[schema(example = json!({}))]
+pub struct NoOptions {}
 
 /// The answer of `POST /v1/motors/{id}/cycles`: [`SingleUpload`] for one JSON cycle,
 /// [`BatchUpload`] for a JSON array or a CSV.

@@ -95,7 +95,7 @@ impl CycleData {
 }
 
 /// A mean and a standard deviation.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct MeanStd {
     /// Mean.
     pub mean: f64,
@@ -104,7 +104,7 @@ pub struct MeanStd {
 }
 
 /// The health estimate of one cycle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CycleEstimate {
     /// Filter mean and std of each of the motor's health parameters at the estimate time.
     pub health: BTreeMap<HealthParameter, MeanStd>,

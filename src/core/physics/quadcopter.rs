@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 pub const GRAVITY: f64 = 9.81;
 
 /// Airframe parameters.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Airframe {
     /// Mass m (kg).
