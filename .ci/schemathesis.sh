@@ -5,7 +5,7 @@
 #
 #   .ci/schemathesis.sh path/to/motor-phm
 #
-# Environment: SCHEMATHESIS_CHECKS (default all), SCHEMATHESIS_EXCLUDE (checks to skip;
+# Environment: SCHEMATHESIS_CHECKS (default: every check), SCHEMATHESIS_EXCLUDE (checks to skip;
 # default none),
 # SCHEMATHESIS_MAX_EXAMPLES (per operation, default 30), SCHEMATHESIS_MAX_TIME (s, default 180),
 # SCHEMATHESIS_SEED (default 1), SCHEMATHESIS_VENV (default target/schemathesis-venv),
@@ -21,7 +21,9 @@ bin="$(cd "$(dirname "$bin")" && pwd)/$(basename "$bin")"
 # 400/401/403/408/413/429/500 from `http::openapi`), unsigned integers with their real range,
 # ids, patterns and ranges as the server enforces them, and typed bodies everywhere.
 # Two refinements of positive_data_acceptance are in the config written below, with why.
-checks="${SCHEMATHESIS_CHECKS:-all}"
+# (`--checks` on the command line would override the per-operation settings of the config, so
+# the default "every check" is the config's `[checks] enabled = true`.)
+checks="${SCHEMATHESIS_CHECKS-}"
 exclude="${SCHEMATHESIS_EXCLUDE-}"
 max_examples="${SCHEMATHESIS_MAX_EXAMPLES:-30}"
 max_time="${SCHEMATHESIS_MAX_TIME:-180}"
@@ -104,6 +106,9 @@ mkdir -p "$report_dir"
 #   and the RUL lists (`after` pages the summary view only). Every other check, negative data
 #   rejection included, still runs on them.
 cat >"$work/schemathesis.toml" <<'TOML'
+[checks]
+enabled = true
+
 [checks.positive_data_acceptance]
 expected-statuses = ["2xx", "3xx", "401", "403", "404", "409", "422", "429", "5xx"]
 
@@ -128,7 +133,7 @@ status=0
 # runtime error of the tool, not a finding) in CI on 2026-12-17.
 # From the report directory: schemathesis keeps its example database in the working directory.
 (cd "$report_dir" && "$venv/bin/schemathesis" --config-file "$work/schemathesis.toml" run "$base/v1/openapi.json" \
-  --checks "$checks" \
+  ${checks:+--checks "$checks"} \
   ${exclude:+--exclude-checks "$exclude"} \
   --max-examples "$max_examples" \
   --max-time "$max_time" \

@@ -64,7 +64,7 @@ pub fn amend(doc: &mut Value) {
         {
             labels.insert(
                 "propertyNames".into(),
-                json!({"minLength": 1, "maxLength": 64}),
+                json!({"type": "string", "minLength": 1, "maxLength": 64}),
             );
         }
         c.entry("securitySchemes").or_insert_with(|| json!({}))["bearer"] = json!({
