@@ -1101,7 +1101,7 @@ async fn every_answer_matches_its_documented_schema() {
         400
     );
     let vr = "/v1/vehicles/{vehicle_id}/rul";
-    assert_eq!(c.get(vr, &format!("/v1/vehicles/{vid}/rul")).await.0, 404);
+    assert_eq!(c.get(vr, &format!("/v1/vehicles/{vid}/rul")).await.0, 422);
     assert_eq!(
         c.json("post", vp, &vpath, json!({"particles": 5})).await.0,
         400

@@ -116,6 +116,7 @@ pub struct SystemWhatIf {
 
 /// A system report.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[schema(as = SystemOfMembersPrognosis)]
 pub struct SystemPrognosis {
     /// The criterion.
     pub criterion: SystemCriterion,
