@@ -164,7 +164,8 @@ async fn openapi_matches_the_routes_and_swagger_ui_is_served() {
 
 /// A small JSON-schema check (the subset utoipa emits for OpenAPI 3.1): `$ref`, `type`
 /// (one or a list, `null` included), `properties`/`required`/`additionalProperties`,
-/// `items`, `oneOf` (exactly one), `anyOf`, `allOf`, `enum`, `minimum`/`maximum`.
+/// `items`, `prefixItems` (tuples), `oneOf` (exactly one), `anyOf`, `allOf`, `enum`,
+/// `minimum`/`maximum`, `exclusiveMinimum`/`exclusiveMaximum`.
 /// Returns the first violation as `path: problem`.
 ///
 /// Stricter than JSON Schema in one way: an object schema that lists `properties` and says
@@ -350,7 +351,11 @@ fn check_in(doc: &Value, schema: &Value, v: &Value, at: &str, strict: bool) -> R
             _ => {}
         }
         if arr.len() < prefix.len() {
-            return Err(format!("{at}: {} items, the tuple has {}", arr.len(), prefix.len()));
+            return Err(format!(
+                "{at}: {} items, the tuple has {}",
+                arr.len(),
+                prefix.len()
+            ));
         }
     }
     Ok(())
@@ -515,6 +520,52 @@ async fn every_answer_matches_its_documented_schema() {
             }
         }
     }
+    // The common error answers are on every operation (`http::openapi`), and no unsigned
+    // integer is left with the range of an `int32`.
+    for (path, ops) in doc["paths"].as_object().unwrap() {
+        for (method, op) in ops.as_object().unwrap() {
+            let want: &[&str] = if path == "/healthz" {
+                &["403", "408", "500"]
+            } else {
+                &["401", "403", "408", "429", "500"]
+            };
+            for status in want {
+                assert!(
+                    op["responses"][*status]["content"]["application/json"].is_object(),
+                    "{method} {path}: no {status} ErrorBody"
+                );
+            }
+        }
+    }
+    fn int32_unsigned(v: &Value, at: &str, bad: &mut Vec<String>) {
+        match v {
+            Value::Object(o) => {
+                if o.get("format") == Some(&json!("int32"))
+                    && o.get("minimum") == Some(&json!(0))
+                    && o.get("maximum").is_none()
+                {
+                    bad.push(at.to_owned());
+                }
+                for (k, x) in o {
+                    int32_unsigned(x, &format!("{at}/{k}"), bad);
+                }
+            }
+            Value::Array(a) => {
+                for (i, x) in a.iter().enumerate() {
+                    int32_unsigned(x, &format!("{at}/{i}"), bad);
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut narrow = Vec::new();
+    int32_unsigned(&doc, "#", &mut narrow);
+    assert!(narrow.is_empty(), "u32 documented as int32: {narrow:?}");
+    assert_eq!(
+        doc["components"]["schemas"]["CycleBody"]["properties"]["cycle"]["maximum"],
+        json!(u32::MAX)
+    );
+
     // Enums are enums, units are in the descriptions, required is stated.
     let schemas = &doc["components"]["schemas"];
     let method = &schemas["Method"]["enum"];
@@ -952,7 +1003,10 @@ async fn every_answer_matches_its_documented_schema() {
     assert_eq!(c.get(sg, "/v1/systems/999").await.0, 404);
     let sr = "/v1/systems/{system_id}/rul";
     let (s, srul) = c
-        .get(sr, &format!("/v1/systems/{sys_id}/rul?samples=200&horizon=2000"))
+        .get(
+            sr,
+            &format!("/v1/systems/{sys_id}/rul?samples=200&horizon=2000"),
+        )
         .await;
     assert_eq!(s, 200, "{srul}");
     assert_eq!(
@@ -1029,7 +1083,8 @@ async fn every_answer_matches_its_documented_schema() {
     assert_eq!(c.get(dt, "/v1/jobs/999/decision").await.0, 404);
 
     let vh = "/v1/vehicles";
-    let vdoc: Value = serde_json::from_str(include_str!("../examples/quadcopter_vehicle.json")).unwrap();
+    let vdoc: Value =
+        serde_json::from_str(include_str!("../examples/quadcopter_vehicle.json")).unwrap();
     let (s, veh) = c.json("post", vh, vh, vdoc.clone()).await;
     assert_eq!(s, 201, "{veh}");
     let vid = veh["vehicle_id"].as_i64().unwrap();
@@ -1185,7 +1240,7 @@ async fn every_answer_matches_its_documented_schema() {
     );
     // Every documented operation was exercised, systems and vehicles included.
     for (path, ops) in doc["paths"].as_object().unwrap() {
-        for (method, op) in ops.as_object().unwrap() {
+        for method in ops.as_object().unwrap().keys() {
             assert!(
                 covered.iter().any(|(m, r)| m == method && r == path),
                 "{method} {path} is not exercised by the scripted run"

@@ -163,7 +163,10 @@ fn integers(v: &mut Value) {
                 Some(Value::Array(ts)) => ts.iter().any(|t| t == "integer"),
                 _ => false,
             };
-            let unsigned = o.get("minimum").and_then(Value::as_f64).is_some_and(|m| m >= 0.0);
+            let unsigned = o
+                .get("minimum")
+                .and_then(Value::as_f64)
+                .is_some_and(|m| m >= 0.0);
             if is_integer && unsigned && !o.contains_key("maximum") {
                 match o.get("format").and_then(Value::as_str) {
                     Some("int32") => {

@@ -3,16 +3,15 @@
 //! trace. Parse, call one `App` use case, render; the rules live in `app::systems` and
 //! `app::vehicles`.
 
-use super::error::{HttpError, HttpResult};
 use super::error::ErrorBody;
+use super::error::{HttpError, HttpResult};
 use super::extract::{JsonBody, Query, is_json, parse_id, parse_json, read_body};
 use crate::app::systems::{
     CreateSystem, CycleCharacteristic, DecisionTrace, SystemMaintenancePlan, SystemPlanRequest,
     SystemRul, SystemRulOptions, SystemView,
 };
 use crate::app::vehicles::{
-    FlightUploaded, RotorEstimate, VehicleJobView, VehiclePrognosisRequest, VehicleRul,
-    VehicleView,
+    FlightUploaded, RotorEstimate, VehicleJobView, VehiclePrognosisRequest, VehicleRul, VehicleView,
 };
 use crate::app::{App, AppError, Principal};
 use crate::core::vehicle::{FlightEstimate, HoverFlight, VehicleSpec};
@@ -93,7 +92,7 @@ pub struct RotorEstimates {
 #[serde(untagged)]
 pub enum FlightUploadBody {
     /// One flight.
-    One(HoverFlight),
+    One(Box<HoverFlight>),
     /// Several, stored in one transaction.
     Batch(Vec<HoverFlight>),
 }
@@ -290,7 +289,7 @@ pub async fn upload_flights(
         };
         match body {
             FlightUploadBody::Batch(f) => (f, true),
-            FlightUploadBody::One(f) => (vec![f], false),
+            FlightUploadBody::One(f) => (vec![*f], false),
         }
     } else {
         return Err(HttpError(AppError::invalid(
