@@ -961,6 +961,15 @@ async fn every_answer_matches_its_documented_schema() {
             .0,
         404
     );
+    // A body-less POST takes `{}` or nothing, not another document.
+    for body in [json!([]), json!({"reason": "worn"}), json!("x")] {
+        assert_eq!(
+            c.json("post", rt, &format!("/v1/motors/{id}/retire"), body)
+                .await
+                .0,
+            400
+        );
+    }
 
     // ---- systems of motors, the figure data, vehicles and their flights.
     let sy = "/v1/systems";
