@@ -7,7 +7,7 @@
 #
 # Environment: SCHEMATHESIS_CHECKS (comma-separated; default: every check, see below),
 # SCHEMATHESIS_EXCLUDE (checks to skip; default none: the 2026-12-18 runs of every check, seeds
-# 1 and 2, found no failure), SCHEMATHESIS_MAX_EXAMPLES (per operation, default 30),
+# 1 and 2, 13,654 and 15,049 cases, found no failure), SCHEMATHESIS_MAX_EXAMPLES (per operation, default 30),
 # SCHEMATHESIS_MAX_TIME (s, default 180),
 # SCHEMATHESIS_SEED (default 1), SCHEMATHESIS_VENV (default target/schemathesis-venv),
 # SCHEMATHESIS_REPORT_DIR (default target/schemathesis-report).
