@@ -104,7 +104,8 @@ mkdir -p "$report_dir"
 #   rotor must reach the hover speed at max_voltage), a flight upload (every channel the same
 #   length, at least 2 samples), both maintenance plans (window <= horizon), a system (k <=
 #   members, members distinct), what-if (`replace` names the motor's own health parameters)
-#   and the RUL lists (`after` pages the summary view only). Every other check, negative data
+#   the RUL lists (`after` pages the summary view only), and the estimates list and RUL history
+#   (`until` must be later than `since`). Every other check, negative data
 #   rejection included, still runs on them.
 cat >"$work/schemathesis.toml" <<'TOML'
 [checks]
@@ -125,6 +126,8 @@ include-name = [
   "POST /v1/motors/{motor_id}/what-if",
   "GET /v1/rul",
   "GET /v1/fleets/{fleet_id}/rul",
+  "GET /v1/motors/{motor_id}/estimates",
+  "GET /v1/motors/{motor_id}/rul/history",
 ]
 checks.positive_data_acceptance.enabled = false
 TOML
