@@ -11,8 +11,7 @@ mod service_common;
 
 use motor_phm::store::{
     CycleSamples, JobStatus, NewCycle, NewMotor, ReceivedRange, RulDoc, Store, StoreError,
-    StoreOptions,
-    encode_f64s,
+    StoreOptions, encode_f64s,
 };
 use serde_json::json;
 use service_common::{Harness, case3_cycles, database_url, fresh_postgres};

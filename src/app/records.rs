@@ -17,8 +17,8 @@ use crate::core::estimate::CycleEstimate;
 use crate::core::prognosis::PrognosisReport;
 use crate::core::spec::MotorSpec;
 use crate::store::{Motor, RulRecord};
-use serde::de::DeserializeOwned;
 use serde::Serialize;
+use serde::de::DeserializeOwned;
 use serde_json::Value;
 use std::sync::Arc;
 

@@ -902,7 +902,7 @@ pub fn report_from_posterior(
     let current = opts.current_cycle.unwrap_or(posterior.current_cycle);
     let perf = spec.performance_model();
     let (s0, threshold) = spec.initial_performance_and_threshold();
-    let engine = Engine::new(perf.clone(), spec.model, threshold, posterior);
+    let engine = Engine::new(perf, spec.model, threshold, posterior);
     let at = At {
         engine: &engine,
         current,
