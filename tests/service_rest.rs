@@ -221,26 +221,7 @@ async fn case3_over_rest_from_upload_to_maintenance_plan() {
         }
         v
     };
-    let url = database_url(&dir.path().join("phm.db"));
-    let deleted = if url.starts_with("sqlite:") {
-        let mut c = <sqlx::SqliteConnection as sqlx::Connection>::connect(&url)
-            .await
-            .unwrap();
-        sqlx::query("delete from rul_summary")
-            .execute(&mut c)
-            .await
-            .unwrap()
-            .rows_affected()
-    } else {
-        let mut c = <sqlx::PgConnection as sqlx::Connection>::connect(&url)
-            .await
-            .unwrap();
-        sqlx::query("delete from rul_summary")
-            .execute(&mut c)
-            .await
-            .unwrap()
-            .rows_affected()
-    };
+    let deleted = db_execute(&dir.path().join("phm.db"), "delete from rul_summary", &[]).await;
     assert_eq!(deleted, 2, "one summary per motor with a prognosis");
     let (_, legacy) = h.get("/v1/rul").await;
     assert_eq!(without_age(legacy), without_age(all.clone()));
