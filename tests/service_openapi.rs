@@ -970,6 +970,10 @@ async fn every_answer_matches_its_documented_schema() {
             400
         );
     }
+    // Nor does any other object body take an array (serde's structs would: schemathesis
+    // found `PUT /v1/fleets/{id}` with `[]` answering 200).
+    let fp = "/v1/fleets/{fleet_id}";
+    assert_eq!(c.json("put", fp, "/v1/fleets/arr", json!([])).await.0, 400);
 
     // ---- systems of motors, the figure data, vehicles and their flights.
     let sy = "/v1/systems";

@@ -26,6 +26,14 @@ impl JsonError {
 /// # Errors
 /// [`JsonError`] with `field` = the path (`.` for the document).
 pub fn parse<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, JsonError> {
+    // serde's derived structs also take a JSON array (their fields in order), so `[]` would
+    // pass for a struct whose fields all have defaults: a struct body must be an object.
+    if let Some(&first) = bytes.iter().find(|b| !b.is_ascii_whitespace())
+        && first != b'{'
+        && expects_object::<T>()
+    {
+        return Err(JsonError::new(".", "expected a JSON object"));
+    }
     // Fast path without path tracking; only a failed parse pays for a second, tracked one.
     if let Ok(v) = serde_json::from_slice(bytes) {
         return Ok(v);
@@ -112,6 +120,48 @@ fn strip_position(msg: &str) -> String {
     }
 }
 
+/// True if `T` deserializes from a map or a struct (its `Deserialize` asks for one), so that
+/// its JSON must be an object.
+fn expects_object<T: DeserializeOwned>() -> bool {
+    use serde::de::{self, Visitor};
+
+    /// A deserializer that records what was asked of it and then fails.
+    struct Probe<'a>(&'a mut bool);
+
+    impl<'de> de::Deserializer<'de> for Probe<'_> {
+        type Error = de::value::Error;
+
+        fn deserialize_any<V: Visitor<'de>>(self, _: V) -> Result<V::Value, Self::Error> {
+            Err(de::Error::custom("probe"))
+        }
+
+        fn deserialize_struct<V: Visitor<'de>>(
+            self,
+            _name: &'static str,
+            _fields: &'static [&'static str],
+            _visitor: V,
+        ) -> Result<V::Value, Self::Error> {
+            *self.0 = true;
+            Err(de::Error::custom("probe"))
+        }
+
+        fn deserialize_map<V: Visitor<'de>>(self, _: V) -> Result<V::Value, Self::Error> {
+            *self.0 = true;
+            Err(de::Error::custom("probe"))
+        }
+
+        serde::forward_to_deserialize_any! {
+            bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string bytes
+            byte_buf option unit unit_struct newtype_struct seq tuple tuple_struct enum
+            identifier ignored_any
+        }
+    }
+
+    let mut object = false;
+    let _ = T::deserialize(Probe(&mut object));
+    object
+}
+
 /// The field names a struct's derived `Deserialize` accepts, read from the derive itself
 /// (serde hands them to `Deserializer::deserialize_struct`), so that an error can list them
 /// without a hand-kept copy. Empty for a type that is not a plain struct (a `flatten`ed
@@ -161,6 +211,30 @@ mod tests {
         n: u32,
         ids: Vec<i64>,
         x: f64,
+    }
+
+    #[derive(serde::Deserialize, Debug, PartialEq, Default)]
+    #[serde(default, deny_unknown_fields)]
+    struct Options {
+        labels: std::collections::BTreeMap<String, String>,
+    }
+
+    #[test]
+    fn a_struct_body_must_be_an_object() {
+        assert_eq!(parse::<Options>(b" {}").unwrap(), Options::default());
+        for body in [&b"[]"[..], b" [ ]", b"\"x\"", b"1", b"null"] {
+            let e = parse::<Options>(body).unwrap_err();
+            assert_eq!(
+                (e.field.as_str(), e.reason.as_str()),
+                (".", "expected a JSON object")
+            );
+        }
+        // Arrays and values stay what they are.
+        assert_eq!(parse::<Vec<u32>>(b"[1]").unwrap(), vec![1]);
+        assert_eq!(
+            parse::<serde_json::Value>(b"[]").unwrap(),
+            serde_json::json!([])
+        );
     }
 
     #[test]

@@ -173,19 +173,11 @@ pub async fn retire_motor(
 /// Reads the body of a `POST` without options: empty or `{}` ([`NoOptions`]).
 async fn no_options(req: Request) -> Result<(), HttpError> {
     let bytes = read_body(req, &()).await?;
-    match bytes.iter().find(|b| !b.is_ascii_whitespace()) {
-        None => Ok(()),
-        // serde would also take `[]` for a struct without fields: only an object is one.
-        Some(b'{') => {
-            let NoOptions {} = parse_json(&bytes)?;
-            Ok(())
-        }
-        Some(_) => Err(AppError::invalid(
-            ".",
-            "expected `{}` or an empty body: this request takes no options",
-        )
-        .into()),
+    // Not an array either: the shared JSON decoder wants an object for a struct.
+    if !bytes.iter().all(u8::is_ascii_whitespace) {
+        let NoOptions {} = parse_json(&bytes)?;
     }
+    Ok(())
 }
 
 // ------------------------------------------------------------------ cycles
