@@ -177,6 +177,6 @@ pub(crate) fn rul_docs(report: &PrognosisReport) -> Result<(Value, Value, f64), 
 
 /// The system RUL lower bound as the store's ranking column (beyond the horizon = +∞, so such
 /// motors sort last; the column is never served).
-pub(crate) fn rul_lower_key(report: &PrognosisReport) -> f64 {
+fn rul_lower_key(report: &PrognosisReport) -> f64 {
     report.system.rul.lower.map_or(f64::INFINITY, f64::from)
 }

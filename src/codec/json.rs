@@ -120,13 +120,17 @@ fn strip_position(msg: &str) -> String {
     }
 }
 
-/// True if `T` deserializes from a map or a struct (its `Deserialize` asks for one), so that
-/// its JSON must be an object.
-fn expects_object<T: DeserializeOwned>() -> bool {
+/// What `T`'s `Deserialize` asks of a deserializer: a struct (with its field names) or a map
+/// (`object`), read by handing it a probe that records the request and then fails.
+struct Shape {
+    object: bool,
+    fields: &'static [&'static str],
+}
+
+fn shape<T: DeserializeOwned>() -> Shape {
     use serde::de::{self, Visitor};
 
-    /// A deserializer that records what was asked of it and then fails.
-    struct Probe<'a>(&'a mut bool);
+    struct Probe<'a>(&'a mut Shape);
 
     impl<'de> de::Deserializer<'de> for Probe<'_> {
         type Error = de::value::Error;
@@ -138,15 +142,18 @@ fn expects_object<T: DeserializeOwned>() -> bool {
         fn deserialize_struct<V: Visitor<'de>>(
             self,
             _name: &'static str,
-            _fields: &'static [&'static str],
+            fields: &'static [&'static str],
             _visitor: V,
         ) -> Result<V::Value, Self::Error> {
-            *self.0 = true;
+            *self.0 = Shape {
+                object: true,
+                fields,
+            };
             Err(de::Error::custom("probe"))
         }
 
         fn deserialize_map<V: Visitor<'de>>(self, _: V) -> Result<V::Value, Self::Error> {
-            *self.0 = true;
+            self.0.object = true;
             Err(de::Error::custom("probe"))
         }
 
@@ -157,48 +164,25 @@ fn expects_object<T: DeserializeOwned>() -> bool {
         }
     }
 
-    let mut object = false;
-    let _ = T::deserialize(Probe(&mut object));
-    object
+    let mut shape = Shape {
+        object: false,
+        fields: &[],
+    };
+    let _ = T::deserialize(Probe(&mut shape));
+    shape
+}
+
+/// True if `T` deserializes from a map or a struct, so that its JSON must be an object.
+fn expects_object<T: DeserializeOwned>() -> bool {
+    shape::<T>().object
 }
 
 /// The field names a struct's derived `Deserialize` accepts, read from the derive itself
 /// (serde hands them to `Deserializer::deserialize_struct`), so that an error can list them
 /// without a hand-kept copy. Empty for a type that is not a plain struct (a `flatten`ed
 /// struct deserializes as a map and names no fields).
-pub fn struct_fields<T: serde::de::DeserializeOwned>() -> &'static [&'static str] {
-    use serde::de::{self, Visitor};
-
-    /// A deserializer that records the field list and then fails.
-    struct Probe<'a>(&'a mut &'static [&'static str]);
-
-    impl<'de> de::Deserializer<'de> for Probe<'_> {
-        type Error = de::value::Error;
-
-        fn deserialize_any<V: Visitor<'de>>(self, _: V) -> Result<V::Value, Self::Error> {
-            Err(de::Error::custom("not a struct"))
-        }
-
-        fn deserialize_struct<V: Visitor<'de>>(
-            self,
-            _name: &'static str,
-            fields: &'static [&'static str],
-            _visitor: V,
-        ) -> Result<V::Value, Self::Error> {
-            *self.0 = fields;
-            Err(de::Error::custom("fields recorded"))
-        }
-
-        serde::forward_to_deserialize_any! {
-            bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string bytes
-            byte_buf option unit unit_struct newtype_struct seq tuple tuple_struct map enum
-            identifier ignored_any
-        }
-    }
-
-    let mut fields: &'static [&'static str] = &[];
-    let _ = T::deserialize(Probe(&mut fields));
-    fields
+pub fn struct_fields<T: DeserializeOwned>() -> &'static [&'static str] {
+    shape::<T>().fields
 }
 
 #[cfg(test)]
