@@ -377,8 +377,8 @@ fn main() {
             .rows_affected();
             // And its summary, which the fleet views read (`rul_summary`).
             sqlx::query(
-                "insert or replace into rul_summary (motor_id, current_cycle, summary) \
-                 select m.motor_id, s.current_cycle, s.summary \
+                "insert or replace into rul_summary (motor_id, current_cycle, summary, s_current, s_threshold, eol_median) \
+                 select m.motor_id, s.current_cycle, s.summary, s.s_current, s.s_threshold, s.eol_median \
                  from motor m join rul_summary s on s.motor_id = ?1 where m.motor_id > ?1",
             )
             .bind(src)
@@ -418,6 +418,24 @@ fn main() {
                         ms(percentile(&lat, 0.99))
                     );
                 }
+                // Keyset paging: the pages after the first, following `next`.
+                let mut lat = Vec::new();
+                let mut link = Some("/v1/rul?limit=100".to_owned());
+                let mut rows = 0;
+                while let Some(l) = link.take() {
+                    let t = Instant::now();
+                    let v: Value = http.get(format!("{base}{l}")).send().await.unwrap().json().await.unwrap();
+                    lat.push(t.elapsed());
+                    rows += v["items"].as_array().unwrap().len();
+                    link = v["next"].as_str().map(str::to_owned).filter(|_| lat.len() < if legacy { 5 } else { 100 });
+                }
+                lat.sort();
+                println!(
+                    "fleet: GET /v1/rul?limit=100 following `next` for {} pages ({rows} rows), reading {what}: p50 {:.1} ms, p99 {:.1} ms",
+                    lat.len(),
+                    ms(percentile(&lat, 0.5)),
+                    ms(percentile(&lat, 0.99))
+                );
             }
         }
         server.shutdown().await.unwrap();

@@ -16,6 +16,9 @@ fn rul_doc(v: &serde_json::Value, lower: f64) -> RulDoc<'_> {
         result: v,
         summary: v,
         lower,
+        current: 1.0,
+        threshold: 0.0,
+        eol_median: None,
     }
 }
 

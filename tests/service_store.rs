@@ -14,7 +14,7 @@ use motor_phm::store::{
     StoreOptions, encode_f64s,
 };
 use serde_json::json;
-use service_common::{Harness, case3_cycles, database_url, fresh_postgres};
+use service_common::{Harness, case3_cycles, database_url, db_execute, fresh_postgres};
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::Duration;
 
@@ -24,6 +24,9 @@ fn rul_doc(v: &serde_json::Value, lower: f64) -> RulDoc<'_> {
         result: v,
         summary: v,
         lower,
+        current: 1.0,
+        threshold: 0.0,
+        eol_median: None,
     }
 }
 
@@ -140,6 +143,9 @@ async fn fleet_reads_the_summary_and_falls_back_to_the_document_of_an_older_row(
         result: &doc,
         summary: &summary,
         lower: 3.0,
+        current: 1.0,
+        threshold: 0.0,
+        eol_median: None,
     };
     s.put_live(m, 5, b"state", Some(rul)).await.unwrap();
     let filter = motor_phm::store::MotorFilter {
@@ -166,6 +172,179 @@ async fn fleet_reads_the_summary_and_falls_back_to_the_document_of_an_older_row(
         .await
         .unwrap();
     assert_eq!(read(s.overview(&filter).await.unwrap()), (doc, None));
+}
+
+/// A prognosis summary (a [`motor_phm::app::overview::PrognosisSummary`] document) for the
+/// ranking test, with its numbers.
+fn ranked_summary(
+    cc: u32,
+    current: f64,
+    lower: Option<u32>,
+    eol: Option<u32>,
+) -> serde_json::Value {
+    json!({
+        "current_cycle": cc,
+        "interval": 0.95,
+        "system": {
+            "current": current,
+            "threshold": 1.0,
+            "eol": {"median": eol, "lower": eol.map(|e| e.saturating_sub(3)), "upper": eol.map(|e| e + 3)},
+            "rul": {"median": lower.map(|l| l + 5), "lower": lower, "upper": lower.map(|l| l + 9)},
+        },
+        "components": [{"parameter": "torque_constant", "health_index": 0.5, "eol": null}],
+        "critical_component": "torque_constant",
+    })
+}
+
+/// The database ranks the fleet list (`Store::rul_page` through `App::fleet_page`) exactly as
+/// the app's rule orders it (`App::fleet_overview`): over motors failed by S or by their median
+/// EOL, due by their lower bound less the cycles uploaded since, healthy, beyond the horizon,
+/// without cycles or without a prognosis; paged at several sizes, with fleet and label filters,
+/// and for rows written before the ranking columns (their documents read instead).
+#[tokio::test]
+async fn the_database_ranks_the_fleet_list_as_the_apps_rule_does() {
+    use motor_phm::app::{App, AppConfig, Principal};
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("rank.db");
+    let s = Store::open(&database_url(&db), 8).await.unwrap();
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut next = |n: u64| {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed % n
+    };
+    let mut ids = Vec::new();
+    for i in 0..90u32 {
+        let fleet = if i % 3 == 0 { "a" } else { "b" };
+        let mut labels = BTreeMap::new();
+        if i % 4 == 0 {
+            labels.insert("site".to_owned(), "north".to_owned());
+        }
+        let m = s
+            .insert_motor(&NewMotor {
+                tenant: "default".into(),
+                fleet_id: Some(fleet.into()),
+                create_fleet: true,
+                name: format!("m{i}"),
+                spec: json!({}),
+                labels,
+                auto_prognosis: None,
+            })
+            .await
+            .unwrap()
+            .motor_id;
+        ids.push(m);
+        // Cycles uploaded: none, or up to a last cycle (only the last one matters to the rank).
+        let cc = 50 + next(100) as u32;
+        let last = match next(3) {
+            0 => None,
+            1 => Some(cc),
+            _ => Some(cc + next(250) as u32),
+        };
+        if let Some(l) = last {
+            s.store_cycles(m, &[cycle(l, 1.0)]).await.unwrap();
+        }
+        if next(8) == 0 {
+            continue; // no prognosis
+        }
+        let lower = (next(5) != 0).then(|| next(300) as u32);
+        let eol = match next(4) {
+            0 => None,
+            _ => Some(cc + lower.unwrap_or(400) + next(40) as u32),
+        };
+        let current = if next(10) == 0 { 0.9 } else { 1.5 };
+        let summary = ranked_summary(cc, current, lower, eol);
+        let rul = RulDoc {
+            result: &summary,
+            summary: &summary,
+            lower: lower.map_or(f64::INFINITY, f64::from),
+            current,
+            threshold: 1.0,
+            eol_median: eol,
+        };
+        s.put_live(m, cc, b"state", Some(rul)).await.unwrap();
+    }
+    let app = App::new(s.clone(), AppConfig::default());
+    let caller = Principal::insecure();
+    let check = |label: &'static str| {
+        let app = app.clone();
+        let caller = caller.clone();
+        async move {
+            for filter in [
+                motor_phm::store::MotorFilter::default(),
+                motor_phm::store::MotorFilter {
+                    fleet_id: Some("a".into()),
+                    ..Default::default()
+                },
+                motor_phm::store::MotorFilter {
+                    labels: [("site".to_owned(), "north".to_owned())].into(),
+                    ..Default::default()
+                },
+            ] {
+                let all = app.fleet_overview(&caller, &filter).await.unwrap();
+                assert!(all.len() > 20, "{label}: {}", all.len());
+                let statuses: BTreeSet<_> = all.iter().map(|m| m.status).collect();
+                if filter.fleet_id.is_none() && filter.labels.is_empty() {
+                    assert_eq!(all.len(), 90, "{label}: every motor decodes");
+                    assert_eq!(
+                        statuses.len(),
+                        4,
+                        "{label}: every status occurs: {statuses:?}"
+                    );
+                }
+                let want: Vec<_> = all.iter().map(|m| m.cursor()).collect();
+                for limit in [1u32, 7, 1000] {
+                    let mut got = Vec::new();
+                    let mut after = None;
+                    loop {
+                        let page = app
+                            .fleet_page(&caller, &filter, after, limit)
+                            .await
+                            .unwrap();
+                        assert!(page.motors.len() <= limit as usize);
+                        got.extend(page.motors.iter().map(|m| m.cursor()));
+                        if !page.more {
+                            break;
+                        }
+                        after = got.last().copied();
+                    }
+                    assert_eq!(got, want, "{label}, limit {limit}, {filter:?}");
+                }
+            }
+        }
+    };
+    check("ranking columns").await;
+    // Rows written before the ranking columns (summaries without them), and before the summary
+    // table (no summary row): the query reads their documents instead and ranks them the same.
+    let some = ids
+        .iter()
+        .step_by(2)
+        .map(i64::to_string)
+        .collect::<Vec<_>>()
+        .join(", ");
+    let n = db_execute(
+        &db,
+        &format!("update rul_summary set s_current = null, s_threshold = null, eol_median = null where motor_id in ({some})"),
+        &[],
+    )
+    .await;
+    assert!(n > 20, "{n}");
+    let others = ids
+        .iter()
+        .skip(1)
+        .step_by(4)
+        .map(i64::to_string)
+        .collect::<Vec<_>>()
+        .join(", ");
+    let n = db_execute(
+        &db,
+        &format!("delete from rul_summary where motor_id in ({others})"),
+        &[],
+    )
+    .await;
+    assert!(n > 10, "{n}");
+    check("older rows").await;
 }
 
 async fn stored(s: &Store, m: i64) -> Vec<(u32, Vec<f64>, serde_json::Value)> {
@@ -625,6 +804,9 @@ async fn live_state_and_rul_never_go_backwards_across_replicas() {
                 result: &doc,
                 summary: &summary,
                 lower: f64::from(c),
+                current: 1.0,
+                threshold: 0.0,
+                eol_median: None,
             };
             s.put_live(m, c, &state, Some(rul)).await.unwrap();
         }));

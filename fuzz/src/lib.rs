@@ -12,6 +12,8 @@
 //! - no panic anywhere (parsers, validators, EKF, performance model);
 //! - a refusal is a typed client error (`invalid_input`, `infeasible` or `too_large`) with a
 //!   field and a message, never `internal`;
+//! - the upload handler's fast JSON cycle reader, wherever it accepts, reads the same values as
+//!   the general parser, bit for bit (and never accepts what that parser refuses);
 //! - the streaming and the in-memory CSV readers agree, and an accepted CSV written back by
 //!   `write_cycles_csv` parses to the same cycles;
 //! - an accepted cycle's estimate is finite and survives the store's JSON round trip through
@@ -22,7 +24,7 @@
 
 use motor_phm::app::numerics;
 use motor_phm::app::{AppError, ErrorKind};
-use motor_phm::codec::{csv, json};
+use motor_phm::codec::{csv, cycle_json, json};
 use motor_phm::core::estimate::{CycleData, CycleEstimate};
 use motor_phm::core::physics::{CycleConfig, simulate_cycle};
 use motor_phm::core::spec::MotorSpec;
@@ -223,6 +225,27 @@ pub fn cycle_json(bytes: &[u8]) -> Outcome {
     } else {
         json::parse::<CycleBody>(bytes).map(|b| vec![cycle_of(b)])
     };
+    // The handler's fast reader, where it accepts, reads what the general parser reads, bit
+    // for bit; where the general parser refuses, the fast reader declines.
+    let fast = if first == Some(b'[') {
+        cycle_json::batch(bytes)
+    } else {
+        cycle_json::one(bytes).map(|c| vec![c])
+    };
+    if let Some(fast) = &fast {
+        let general = cycles
+            .as_ref()
+            .unwrap_or_else(|e| panic!("the fast reader accepts what the parser refuses: {e:?}"));
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(fast.len(), general.len());
+        for (f, (c, d)) in fast.iter().zip(general) {
+            assert_eq!(f.cycle, *c);
+            assert_eq!(f.dt.to_bits(), d.dt.to_bits());
+            assert_eq!(bits(&f.voltage), bits(&d.voltage));
+            assert_eq!(bits(&f.current), bits(&d.current));
+            assert_eq!(bits(&f.speed), bits(&d.speed));
+        }
+    }
     let cycles: Vec<(u32, CycleData)> = match cycles.map_err(json_error) {
         Err(e) => return Outcome::Rejected(typed(&e)),
         Ok(c) => c,

@@ -13,7 +13,6 @@ use super::numerics::{self, PrognosisOutcome, PrognosisParams};
 use super::{App, AppError, Principal, records};
 use crate::core::prognosis::{Method, PrognosisReport};
 pub use crate::store::JobStatus;
-use crate::store::RulDoc;
 use serde::Deserialize;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -372,17 +371,8 @@ impl App {
             {
                 // A cancel accepted while the fit ran wins over its result: the job ends
                 // `cancelled` (succeed_job refuses a row with cancel_requested).
-                Ok(((report_doc, summary_doc, lower), posterior_doc)) => match store
-                    .succeed_job(
-                        &job,
-                        &posterior_doc,
-                        report.current_cycle,
-                        RulDoc {
-                            result: &report_doc,
-                            summary: &summary_doc,
-                            lower,
-                        },
-                    )
+                Ok((docs, posterior_doc)) => match store
+                    .succeed_job(&job, &posterior_doc, report.current_cycle, docs.as_doc())
                     .await
                 {
                     Ok(true) => Ok(()),

@@ -6,7 +6,7 @@ use super::{App, AppError, Principal, records};
 use crate::core::physics::HealthParameter;
 use crate::core::prognosis::{CycleInterval, PrognosisReport};
 use crate::store::overview::OverviewRow;
-use crate::store::{Labels, MotorFilter};
+use crate::store::{Labels, MotorFilter, REMAINING_NONE, RiskKey, RiskQuery};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -19,16 +19,21 @@ pub const DUE_WITHIN_CYCLES: u32 = 100;
 #[serde(rename_all = "snake_case")]
 pub enum MotorStatus {
     /// S is below the failure threshold, or the median EOL has been reached.
-    Failed,
+    Failed = 0,
     /// The lower bound of the remaining life is within [`DUE_WITHIN_CYCLES`].
-    Due,
+    Due = 1,
     /// A prognosis exists and the motor is not due.
-    Healthy,
+    Healthy = 2,
     /// No prognosis yet (no job finished and no live filter result).
-    NoPrognosis,
+    NoPrognosis = 3,
 }
 
 impl MotorStatus {
+    /// Its rank in the risk order (the store's ranking query uses the same numbers).
+    pub fn rank(self) -> u8 {
+        self as u8
+    }
+
     /// The API name.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -237,6 +242,32 @@ impl MotorOverview {
             .map_or(u64::MAX, u64::from);
         (self.status, remaining, self.motor_id)
     }
+
+    /// [`MotorOverview::risk_key`] with the status as its rank (0 failed … 3 no prognosis):
+    /// the position a paged list resumes after ([`App::fleet_page`]).
+    pub fn cursor(&self) -> (u8, u64, i64) {
+        let (s, r, id) = self.risk_key();
+        (s.rank(), r, id)
+    }
+}
+
+/// One page of the fleet list ([`App::fleet_page`]).
+#[derive(Clone, Debug)]
+pub struct FleetPage {
+    /// The page's motors, riskiest first.
+    pub motors: Vec<MotorOverview>,
+    /// More motors follow the last one.
+    pub more: bool,
+}
+
+/// A [`MotorOverview::cursor`] as the store's ranking key (a remaining life beyond the horizon
+/// as [`REMAINING_NONE`]).
+fn store_key((status, remaining, motor_id): (u8, u64, i64)) -> RiskKey {
+    RiskKey {
+        status: i64::from(status),
+        remaining: i64::try_from(remaining).map_or(REMAINING_NONE, |r| r.min(REMAINING_NONE)),
+        motor_id,
+    }
 }
 
 impl App {
@@ -270,6 +301,50 @@ impl App {
         }
         out.sort_by_key(MotorOverview::risk_key);
         Ok(out)
+    }
+
+    /// One page of [`App::fleet_overview`]'s order, ranked by the database so that only the
+    /// page's rows are read and decoded: the rows strictly after `after` (a
+    /// [`MotorOverview::risk_key`]), at most `limit`, and whether more follow.
+    ///
+    /// # Errors
+    /// [`AppError::NotFound`] for an unknown fleet; database errors.
+    pub async fn fleet_page(
+        &self,
+        caller: &Principal,
+        filter: &MotorFilter,
+        after: Option<(u8, u64, i64)>,
+        limit: u32,
+    ) -> Result<FleetPage, AppError> {
+        if let Some(f) = &filter.fleet_id {
+            self.get_fleet(caller, f).await?;
+        }
+        let filter = MotorFilter {
+            tenant: caller.tenant.clone(),
+            ..filter.clone()
+        };
+        let query = RiskQuery {
+            after: after.map(store_key),
+            limit,
+            due_within: DUE_WITHIN_CYCLES,
+        };
+        let rows = self.store().rul_page(&filter, &query).await?;
+        let more = rows.len() > limit as usize;
+        let mut motors = Vec::with_capacity(rows.len().min(limit as usize));
+        for (key, row) in rows.into_iter().take(limit as usize) {
+            let id = row.motor_id;
+            match MotorOverview::of(row) {
+                Ok(m) => {
+                    // The database's rank is this module's rule, written in SQL.
+                    debug_assert_eq!(store_key(m.cursor()), key, "motor {id}");
+                    motors.push(m);
+                }
+                Err(e) => {
+                    tracing::error!(motor_id = id, error = %e, "skipping motor in the fleet page");
+                }
+            }
+        }
+        Ok(FleetPage { motors, more })
     }
 
     /// The overview of one motor.

@@ -16,7 +16,7 @@ use crate::core::degradation::HealthPosterior;
 use crate::core::estimate::CycleEstimate;
 use crate::core::prognosis::PrognosisReport;
 use crate::core::spec::MotorSpec;
-use crate::store::{Motor, RulRecord};
+use crate::store::{Motor, RulDoc, RulRecord};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 use serde_json::Value;
@@ -165,18 +165,39 @@ pub(crate) fn summary(what: &str, v: Value) -> Result<PrognosisSummary, AppError
     Ok(s)
 }
 
-/// A prognosis as the store writes it as a motor's latest: the document, its summary and its
-/// ranking key.
-pub(crate) fn rul_docs(report: &PrognosisReport) -> Result<(Value, Value, f64), AppError> {
-    Ok((
-        encode(report)?,
-        encode(&PrognosisSummary::from(report))?,
-        rul_lower_key(report),
-    ))
+/// A prognosis as the store writes it as a motor's latest: the document, its summary and the
+/// numbers the fleet list ranks by.
+pub(crate) struct RulDocs {
+    result: Value,
+    summary: Value,
+    lower: f64,
+    current: f64,
+    threshold: f64,
+    eol_median: Option<u32>,
 }
 
-/// The system RUL lower bound as the store's ranking column (beyond the horizon = +∞, so such
-/// motors sort last; the column is never served).
-fn rul_lower_key(report: &PrognosisReport) -> f64 {
-    report.system.rul.lower.map_or(f64::INFINITY, f64::from)
+impl RulDocs {
+    /// What the store writes.
+    pub fn as_doc(&self) -> RulDoc<'_> {
+        RulDoc {
+            result: &self.result,
+            summary: &self.summary,
+            lower: self.lower,
+            current: self.current,
+            threshold: self.threshold,
+            eol_median: self.eol_median,
+        }
+    }
+}
+
+pub(crate) fn rul_docs(report: &PrognosisReport) -> Result<RulDocs, AppError> {
+    Ok(RulDocs {
+        result: encode(report)?,
+        summary: encode(&PrognosisSummary::from(report))?,
+        // Beyond the horizon = +∞, so such motors sort last (the column is never served).
+        lower: report.system.rul.lower.map_or(f64::INFINITY, f64::from),
+        current: report.system.current,
+        threshold: report.system.threshold,
+        eol_median: report.system.eol.median,
+    })
 }

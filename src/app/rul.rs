@@ -5,7 +5,6 @@ use super::numerics::{self, CycleEstimate, WhatIf};
 use super::{App, AppError, AutoPrognosis, MotorEntry, Principal, records};
 use crate::core::physics::HealthParameter;
 use crate::core::prognosis::{CycleInterval, PrognosisReport, ReplacementMode, WhatIfResult};
-use crate::store::RulDoc;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -143,11 +142,7 @@ impl App {
             return Ok(None);
         };
         let docs = report.as_ref().map(records::rul_docs).transpose()?;
-        let rul = docs.as_ref().map(|(result, summary, lower)| RulDoc {
-            result,
-            summary,
-            lower: *lower,
-        });
+        let rul = docs.as_ref().map(records::RulDocs::as_doc);
         self.store().put_live(motor_id, newest, &state, rul).await?;
         Ok(report.as_ref().map(LiveRul::of))
     }

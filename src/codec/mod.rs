@@ -4,5 +4,6 @@
 //! `http` and `grpc` use it; it uses none of them (`tests/architecture.rs` checks it).
 
 pub mod csv;
+pub mod cycle_json;
 pub mod flights;
 pub mod json;

@@ -600,8 +600,8 @@ pub struct RulSummaryRow {
 }
 
 fn cursor_of(m: &MotorOverview) -> String {
-    let (s, r, id) = m.risk_key();
-    format!("{}.{}.{}", s as u8, r, id)
+    let (s, r, id) = m.cursor();
+    format!("{s}.{r}.{id}")
 }
 
 fn parse_cursor(s: &str) -> Result<(u8, u64, i64), AppError> {
@@ -644,17 +644,10 @@ pub async fn rul_summary(
     }
     let after = after.map(parse_cursor).transpose()?;
     let horizon = crate::core::prognosis::PrognosisOptions::default().horizon;
-    let all = app.fleet_overview(caller, filter).await?;
-    let mut rows = Vec::new();
-    let mut more = false;
-    for m in all.iter().filter(|m| {
-        let (s, r, id) = m.risk_key();
-        after.is_none_or(|a| (s as u8, r, id) > a)
-    }) {
-        if rows.len() == limit as usize {
-            more = true;
-            break;
-        }
+    let page = app.fleet_page(caller, filter, after, limit).await?;
+    let more = page.more;
+    let mut rows = Vec::with_capacity(page.motors.len());
+    for m in &page.motors {
         let p = m.prognosis.as_ref();
         let rul = p.map(|p| p.system_rul());
         rows.push(RulSummaryRow {

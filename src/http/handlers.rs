@@ -269,11 +269,19 @@ pub async fn upload_cycles(
     }
     // Parsed by the first character so an error names the path within the shape sent
     // (`[3].speed` in an array, `speed` in one cycle).
+    // The usual shapes take the fast reader; anything it declines, the general parser (the
+    // same values, or the error naming the field).
     let first = bytes.iter().find(|b| !b.is_ascii_whitespace()).copied();
     let upload = if first == Some(b'[') {
-        CycleUpload::Batch(parse_json(&bytes)?)
+        match crate::codec::cycle_json::batch(&bytes) {
+            Some(cycles) => CycleUpload::Batch(cycles.into_iter().map(CycleBody::from).collect()),
+            None => CycleUpload::Batch(parse_json(&bytes)?),
+        }
     } else {
-        CycleUpload::One(parse_json(&bytes)?)
+        match crate::codec::cycle_json::one(&bytes) {
+            Some(cycle) => CycleUpload::One(cycle.into()),
+            None => CycleUpload::One(parse_json(&bytes)?),
+        }
     };
     match upload {
         CycleUpload::Batch(bodies) => {

@@ -205,6 +205,18 @@ pub struct CycleBody {
     pub speed: Vec<f64>,
 }
 
+impl From<crate::codec::cycle_json::CycleJson> for CycleBody {
+    fn from(c: crate::codec::cycle_json::CycleJson) -> Self {
+        Self {
+            cycle: c.cycle,
+            dt: c.dt,
+            voltage: c.voltage,
+            current: c.current,
+            speed: c.speed,
+        }
+    }
+}
+
 /// Result of one uploaded cycle.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct UploadedCycle {

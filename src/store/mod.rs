@@ -341,16 +341,52 @@ pub struct RulRecord {
 }
 
 /// A prognosis written as a motor's latest: the full document, the summary the fleet views
-/// read (`rul_summary`, a projection of the document) and the ranking key (the system RUL lower
-/// bound, +∞ beyond the horizon).
+/// read (`rul_summary`, a projection of the document) and the numbers the fleet list ranks by
+/// ([`Store::rul_page`]).
 #[derive(Clone, Copy, Debug)]
 pub struct RulDoc<'a> {
     /// The prognosis document.
     pub result: &'a Value,
     /// Its summary.
     pub summary: &'a Value,
-    /// The lower bound of its system RUL.
+    /// The lower bound of its system RUL (+∞ beyond the horizon).
     pub lower: f64,
+    /// S at the prognosis cycle.
+    pub current: f64,
+    /// The failure threshold on S.
+    pub threshold: f64,
+    /// The median system EOL (`None`: beyond the horizon).
+    pub eol_median: Option<u32>,
+}
+
+/// `remaining` of a [`RiskKey`] beyond the search horizon (or without a prognosis): after every
+/// cycle count.
+pub const REMAINING_NONE: i64 = 1 << 62;
+
+/// The fleet list's order, computed by the database ([`Store::rul_page`]): `status` 0 failed
+/// (S below its threshold, or the median EOL reached by the last uploaded cycle), 1 due (the
+/// remaining life at its lower bound, i.e. the system RUL's lower bound less the cycles uploaded
+/// since the prognosis, is at most the page's `due_within`), 2 healthy, 3 no prognosis; then
+/// `remaining` ([`REMAINING_NONE`] beyond the horizon); then the id. Ordered as the tuple.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct RiskKey {
+    /// 0 failed, 1 due, 2 healthy, 3 no prognosis.
+    pub status: i64,
+    /// The remaining life's lower bound in cycles, or [`REMAINING_NONE`].
+    pub remaining: i64,
+    /// The motor.
+    pub motor_id: i64,
+}
+
+/// A page of the fleet list ([`Store::rul_page`]).
+#[derive(Clone, Debug, Default)]
+pub struct RiskQuery {
+    /// Rows strictly after this key.
+    pub after: Option<RiskKey>,
+    /// At most this many rows.
+    pub limit: u32,
+    /// The due rule's bound in cycles.
+    pub due_within: u32,
 }
 
 /// Filter of the RUL and motor lists.
@@ -820,6 +856,15 @@ delegate! {
     /// # Errors
     /// Database errors; [`StoreError::Corrupt`] for an undecodable row.
     pub async fn overview_motor(&self, tenant: &str, motor_id: i64) -> Result<Option<OverviewRow>, StoreError>;
+
+    /// One page of the motors matching `filter` in [`RiskKey`] order, ranked by the database:
+    /// the key of every matching motor is computed from small columns (no document is read), and
+    /// only the page's rows are then read as [`Store::overview`] reads them. Label filters are
+    /// matched on the ranked rows until the page is full.
+    ///
+    /// # Errors
+    /// Database errors; [`StoreError::Corrupt`] for undecodable labels or rows.
+    pub async fn rul_page(&self, filter: &MotorFilter, page: &RiskQuery) -> Result<Vec<(RiskKey, OverviewRow)>, StoreError>;
 
     // ------------------------------------------------------------ tokens
 

@@ -6,8 +6,8 @@
 
 use super::overview::{OverviewRow, OverviewRul};
 use super::{
-    CycleSamples, Fleet, Job, JobStatus, Motor, MotorFilter, RulRecord, StoreError, StoredEstimate,
-    cycle_u32, labels_match, parse_json, parse_labels,
+    CycleSamples, Fleet, Job, JobStatus, Motor, MotorFilter, RiskKey, RulRecord, StoreError,
+    StoredEstimate, cycle_u32, labels_match, parse_json, parse_labels,
 };
 use crate::core::estimate::CycleData;
 use serde_json::Value;
@@ -359,6 +359,51 @@ pub(crate) fn overview_rows(
         let fleet_labels = parse_labels(&r.fleet_labels)?;
         if labels_match(&labels, &fleet_labels, &filter.labels) {
             out.push(r.into_row(labels)?);
+        }
+    }
+    Ok(out)
+}
+
+/// One ranked motor of the fleet list's first query (`rul_page`): its key and labels only.
+#[derive(sqlx::FromRow)]
+pub(crate) struct RiskDbRow {
+    motor_id: i64,
+    labels: String,
+    fleet_labels: String,
+    status: i64,
+    remaining: i64,
+}
+
+impl RiskDbRow {
+    /// Its key, if its labels match the filter.
+    pub fn matching(&self, filter: &MotorFilter) -> Result<Option<RiskKey>, StoreError> {
+        if !filter.labels.is_empty() {
+            let ml = parse_labels(&self.labels)?;
+            let fl = parse_labels(&self.fleet_labels)?;
+            if !labels_match(&ml, &fl, &filter.labels) {
+                return Ok(None);
+            }
+        }
+        Ok(Some(RiskKey {
+            status: self.status,
+            remaining: self.remaining,
+            motor_id: self.motor_id,
+        }))
+    }
+}
+
+/// The page's overview rows (read in any order) in the order of its keys; a key whose row is
+/// gone (the motor deleted between the two queries) is dropped.
+pub(crate) fn risk_page(
+    keys: Vec<RiskKey>,
+    rows: Vec<OverviewDbRow>,
+) -> Result<Vec<(RiskKey, OverviewRow)>, StoreError> {
+    let mut by_id: std::collections::HashMap<i64, OverviewDbRow> =
+        rows.into_iter().map(|r| (r.motor_id, r)).collect();
+    let mut out = Vec::with_capacity(keys.len());
+    for k in keys {
+        if let Some(r) = by_id.remove(&k.motor_id) {
+            out.push((k, r.into_row_parsed()?));
         }
     }
     Ok(out)

@@ -2,8 +2,9 @@
 
 use super::SqliteStore;
 use crate::store::overview::OverviewRow;
-use crate::store::rows::{OverviewDbRow, overview_rows};
-use crate::store::{MotorFilter, StoreError};
+use crate::store::rows::{OverviewDbRow, RiskDbRow, overview_rows, risk_page};
+use crate::store::{MotorFilter, REMAINING_NONE, RiskKey, RiskQuery, StoreError};
+use futures::TryStreamExt;
 
 /// The overview columns; `$doc` is the full-document column (`r.result`, or `null` for the
 /// fleet query, which reads the small summary only).
@@ -25,7 +26,102 @@ macro_rules! overview_select {
     };
 }
 
+/// Every matching motor's [`RiskKey`] from small columns, in key order after `?5..?7`, at most
+/// `?8` rows (-1: all). S now, its threshold and the median EOL come from `rul_summary`'s
+/// columns, or for a row without them (written before they existed) from its documents.
+const RISK_KEYS: &str = "\
+with base as (
+  select m.motor_id, m.labels, coalesce(f.labels, '{}') as fleet_labels,
+    (select max(cycle) from cycle c where c.motor_id = m.motor_id) as last_cycle,
+    r.current_cycle as cc, r.system_rul_lower as lower,
+    case when s.s_current is not null then s.s_current
+         else json_extract(coalesce(s.summary, r.result), '$.system.current') end as s_now,
+    case when s.s_current is not null then s.s_threshold
+         else json_extract(coalesce(s.summary, r.result), '$.system.threshold') end as s_thr,
+    case when s.s_current is not null then s.eol_median
+         else json_extract(coalesce(s.summary, r.result), '$.system.eol.median') end as eol_med
+  from motor m left join fleet f on f.tenant = m.tenant and f.fleet_id = m.fleet_id
+    left join rul r on r.motor_id = m.motor_id
+    left join rul_summary s on s.motor_id = m.motor_id
+  where m.tenant = ?1 and (?2 is null or m.fleet_id = ?2) and (?3 or m.retired_at is null)
+), aged as (
+  select *, coalesce(last_cycle, cc) as now_cycle,
+    case when cc is null or lower > 4294967295.0 then null
+         else max(cast(lower as integer) - max(coalesce(last_cycle, cc) - cc, 0), 0) end as rem
+  from base
+), ranked as (
+  select motor_id, labels, fleet_labels,
+    case when cc is null then 3
+         when s_now < s_thr or eol_med <= now_cycle then 0
+         when rem <= ?4 then 1
+         else 2 end as status,
+    coalesce(rem, ?9) as remaining
+  from aged
+)
+select motor_id, labels, fleet_labels, status, remaining from ranked
+where (status, remaining, motor_id) > (?5, ?6, ?7)
+order by status, remaining, motor_id
+limit ?8";
+
 impl SqliteStore {
+    pub(crate) async fn rul_page(
+        &self,
+        filter: &MotorFilter,
+        page: &RiskQuery,
+    ) -> Result<Vec<(RiskKey, OverviewRow)>, StoreError> {
+        // One row more than the page tells the caller whether another page follows.
+        let want = page.limit as usize + 1;
+        let after = page.after.unwrap_or(RiskKey {
+            status: -1,
+            remaining: -1,
+            motor_id: -1,
+        });
+        let mut keys = Vec::with_capacity(want.min(1024));
+        {
+            let mut rows = sqlx::query_as::<_, RiskDbRow>(RISK_KEYS)
+                .bind(&filter.tenant)
+                .bind(&filter.fleet_id)
+                .bind(filter.include_retired)
+                .bind(i64::from(page.due_within))
+                .bind(after.status)
+                .bind(after.remaining)
+                .bind(after.motor_id)
+                // Label filters are matched here, on the ranked rows, until the page is full.
+                .bind(if filter.labels.is_empty() {
+                    want as i64
+                } else {
+                    -1
+                })
+                .bind(REMAINING_NONE)
+                .fetch(&self.pool);
+            while keys.len() < want {
+                let Some(row) = rows.try_next().await? else {
+                    break;
+                };
+                if let Some(k) = row.matching(filter)? {
+                    keys.push(k);
+                }
+            }
+        }
+        if keys.is_empty() {
+            return Ok(Vec::new());
+        }
+        let ids = serde_json::to_string(&keys.iter().map(|k| k.motor_id).collect::<Vec<_>>())
+            .map_err(|e| StoreError::Corrupt {
+                what: "motor ids",
+                reason: e.to_string(),
+            })?;
+        let rows: Vec<OverviewDbRow> = sqlx::query_as(concat!(
+            overview_select!("null"),
+            "where m.tenant = ?1 and m.motor_id in (select value from json_each(?2))"
+        ))
+        .bind(&filter.tenant)
+        .bind(ids)
+        .fetch_all(&self.pool)
+        .await?;
+        risk_page(keys, rows)
+    }
+
     pub(crate) async fn overview(
         &self,
         filter: &MotorFilter,
