@@ -38,8 +38,8 @@ pub struct SqliteStore {
 
 impl SqliteStore {
     /// Opens (creating if missing) the database at `url` (`sqlite://path.db`,
-    /// `sqlite::memory:`), with WAL journaling, a busy timeout, foreign keys on, and runs the
-    /// embedded migrations.
+    /// `sqlite::memory:`), with WAL journaling, a busy timeout, foreign keys on (and 1 KiB
+    /// pages for a new file), and runs the embedded migrations.
     pub(super) async fn open(url: &str, options: &StoreOptions) -> Result<Self, StoreError> {
         let sync = match options.durability {
             Durability::Normal => SqliteSynchronous::Normal,
@@ -47,6 +47,10 @@ impl SqliteStore {
         };
         let connect = SqliteConnectOptions::from_str(url)?
             .create_if_missing(true)
+            // For a new database only (an existing one keeps its own): a cycle row is mostly
+            // overflow pages, and small pages waste less of the last one
+            // (migrations/0091_cycle_layout.sql).
+            .page_size(1024)
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(sync)
             .busy_timeout(Duration::from_secs(5))
