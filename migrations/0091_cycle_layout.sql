@@ -1,15 +1,21 @@
--- The cycle table with its small columns first and the three sample channels last (issue 10,
--- database size and estimate reads). A row is ~15 KB for a 600-sample cycle, so most of it
--- lives in overflow pages, and SQLite reads a column by walking the record from its start:
--- with the estimate after the channels, every estimate read (the estimates list, the history
--- a prognosis or the live filter reads) walked the whole overflow chain of its row. With the
--- estimate before them it is in the row's first page or the next.
+-- The cycle table as an ordinary rowid table with its small columns first and the three sample
+-- channels last (issue 10: database size, estimate reads, per-motor seeks).
 --
--- Databases created from now on also use 1 KiB pages (`SqliteStore::open`): a row's last
--- overflow page is on average half empty, which at 4 KiB pages was ~2 KB per 600-sample cycle
--- (1.18x the raw f64 payload); at 1 KiB it is ~0.5 KB. Existing databases keep their page size
--- (SQLite changes it only with VACUUM: `sqlite3 motor-phm.db 'pragma page_size=1024; vacuum'`,
--- with the server stopped).
+-- A row is ~15 KB for a 600-sample cycle. As a WITHOUT ROWID table (since 0001) it was a
+-- b-tree of whole rows: SQLite keeps at most ~1/4 of a page of such a row in the tree and the
+-- rest in overflow pages whose last one is on average half empty (~2 KB per cycle at 4 KiB
+-- pages: 1.18x the raw f64 payload), and even a seek for a motor's last cycle
+-- (`max(cycle)`, done per motor by the fleet list) walked interior pages holding few, large
+-- cells. As a rowid table the row's overflow pages are full and the `(motor_id, cycle)` key is a
+-- compact index of its own, which answers `max(cycle)` and `count(*)` per motor without
+-- touching a row. SQLite also reads a column by walking the record from its start: with the
+-- estimate after the channels, every estimate read (the estimates list, the history a
+-- prognosis or the live filter reads) walked the row's whole overflow chain; now the estimate
+-- comes before them.
+--
+-- Databases created from now on also use 1 KiB pages (`SqliteStore::open`), which shrinks what
+-- a row's partly filled pages waste. Existing databases keep their page size (SQLite changes it
+-- only with VACUUM: `sqlite3 motor-phm.db 'pragma page_size=1024; vacuum'`, server stopped).
 --
 -- Nothing references `cycle`, so it is rebuilt inside the migration's transaction.
 create table cycle_new
@@ -25,7 +31,7 @@ create table cycle_new
     current     blob    not null,
     speed       blob    not null,
     primary key (motor_id, cycle)
-) without rowid;
+);
 
 insert into cycle_new (motor_id, cycle, dt, samples, performance, created_at, estimate, voltage, current, speed)
 select motor_id, cycle, dt, samples, performance, created_at, estimate, voltage, current, speed

@@ -229,5 +229,38 @@ async fn an_unreadable_stored_estimate_is_skipped_not_a_failed_page() {
         .wait_job(b["job_id"].as_i64().unwrap(), Duration::from_secs(120))
         .await;
     assert_eq!(job["status"], "succeeded", "{job}");
+    // A stored prognosis this version cannot read (an older one wrote null for a non-finite
+    // number): the estimates are served without their health index instead of failing.
+    let (_, before) = h.get(&format!("/v1/motors/{m}/estimates")).await;
+    assert!(before["items"][0]["health_index"].is_object(), "{before}");
+    {
+        use service_common::{Backend, Bind, backend, db_execute};
+        let set_null = match backend() {
+            Backend::Sqlite => "json_set(result, '$.system.current', json('null'))",
+            Backend::Postgres => "jsonb_set(result::jsonb, '{system,current}', 'null')::text",
+        };
+        let n = db_execute(
+            &db,
+            &format!("update rul set result = {set_null} where motor_id = $1"),
+            &[Bind::I(m)],
+        )
+        .await;
+        assert_eq!(n, 1);
+    }
+    let (s, b) = h.get(&format!("/v1/motors/{m}/estimates")).await;
+    assert_eq!(s, 200, "{b}");
+    assert_eq!(b["items"].as_array().unwrap().len(), 4, "{b}");
+    assert!(b["items"][0]["health_index"].is_null(), "{b}");
+    let page = c
+        .list_estimates(motor_phm::grpc::pb::ListEstimatesRequest {
+            motor_id: m,
+            after: None,
+            limit: 100,
+            ..Default::default()
+        })
+        .await
+        .expect("gRPC ListEstimates answers")
+        .into_inner();
+    assert_eq!(page.estimates.len(), 4);
     h.server.shutdown().await.unwrap();
 }

@@ -350,12 +350,20 @@ impl App {
     }
 
     /// The (initial, threshold) of every component of the motor's latest prognosis that has
-    /// a threshold; `None` before any prognosis.
+    /// a threshold; `None` before any prognosis, or when the stored prognosis is unreadable.
     async fn health_index_scale(&self, motor_id: i64) -> Result<Option<HealthScale>, AppError> {
         let Some(r) = self.store().get_rul(motor_id).await? else {
             return Ok(None);
         };
-        let view = records::rul_view(r)?;
+        // A prognosis document this version cannot read (written by an older one) must not
+        // take the estimates down with it: they are served without a health index.
+        let view = match records::rul_view(r) {
+            Ok(v) => v,
+            Err(e) => {
+                tracing::error!(motor_id, error = %e, "estimates without a health index");
+                return Ok(None);
+            }
+        };
         Ok(Some(HealthScale(
             view.result
                 .components

@@ -30,8 +30,10 @@ macro_rules! overview_select {
 /// `?8` rows (-1: all). S now, its threshold and the median EOL come from `rul_summary`'s
 /// columns, or for a row without them (written before they existed) from its documents.
 const RISK_KEYS: &str = "\
-with base as (
-  select m.motor_id, m.labels, coalesce(f.labels, '{}') as fleet_labels,
+with base as materialized (
+  select m.motor_id,
+    case when ?10 then m.labels else '{}' end as labels,
+    case when ?10 then coalesce(f.labels, '{}') else '{}' end as fleet_labels,
     (select max(cycle) from cycle c where c.motor_id = m.motor_id) as last_cycle,
     r.current_cycle as cc, r.system_rul_lower as lower,
     case when s.s_current is not null then s.s_current
@@ -93,6 +95,8 @@ impl SqliteStore {
                     -1
                 })
                 .bind(REMAINING_NONE)
+                // The labels are read only to match a label filter.
+                .bind(!filter.labels.is_empty())
                 .fetch(&self.pool);
             while keys.len() < want {
                 let Some(row) = rows.try_next().await? else {
