@@ -91,31 +91,45 @@ impl PgStore {
     }
 }
 
+/// Inserts one cycle (nothing on a conflict) and returns its `created_at`.
+const INSERT: &str = "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) \
+     values ($1, $2, $3, $4, $5, $6, $7, $8, $9) on conflict (motor_id, cycle) do nothing \
+     returning created_at";
+
+/// [`INSERT`] that also moves the motor's `last_cycle`, in the same statement (a one-cycle
+/// upload runs in autocommit mode). The update runs after the insert, so the motor row's lock
+/// is the statement's last.
+const INSERT_ONE: &str = "with ins as (insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) \
+     values ($1, $2, $3, $4, $5, $6, $7, $8, $9) on conflict (motor_id, cycle) do nothing \
+     returning cycle, created_at), \
+     upd as (update motor set last_cycle = greatest(coalesce(motor.last_cycle, -1), ins.cycle) \
+     from ins where motor.motor_id = $1) \
+     select created_at from ins";
+
 async fn store_cycles_on(
     conn: &mut sqlx::PgConnection,
     motor_id: i64,
     cycles: &[NewCycle],
 ) -> Result<Vec<CycleWrite>, StoreError> {
+    let single = cycles.len() == 1;
     let mut out = Vec::with_capacity(cycles.len());
+    let mut newest: Option<u32> = None;
     for (index, c) in cycles.iter().enumerate() {
         let s = &c.samples;
-        let inserted: Option<String> = sqlx::query_scalar(
-            "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) \
-             values ($1, $2, $3, $4, $5, $6, $7, $8, $9) on conflict (motor_id, cycle) do nothing \
-             returning created_at",
-        )
-        .bind(motor_id)
-        .bind(i64::from(s.cycle))
-        .bind(s.dt)
-        .bind(s.samples() as i64)
-        .bind(&s.voltage)
-        .bind(&s.current)
-        .bind(&s.speed)
-        .bind(c.performance)
-        .bind(json_text(&c.estimate))
-        .fetch_optional(&mut *conn)
-        .await?;
+        let inserted: Option<String> = sqlx::query_scalar(if single { INSERT_ONE } else { INSERT })
+            .bind(motor_id)
+            .bind(i64::from(s.cycle))
+            .bind(s.dt)
+            .bind(s.samples() as i64)
+            .bind(&s.voltage)
+            .bind(&s.current)
+            .bind(&s.speed)
+            .bind(c.performance)
+            .bind(json_text(&c.estimate))
+            .fetch_optional(&mut *conn)
+            .await?;
         if let Some(received_at) = inserted {
+            newest = newest.max(Some(s.cycle));
             out.push(CycleWrite {
                 received_at,
                 existing: None,
@@ -140,6 +154,17 @@ async fn store_cycles_on(
             existing: Some(row.estimate()?),
             received_at: row.created_at,
         });
+    }
+    // A batch moves the motor's last cycle once, after its inserts (see INSERT_ONE for one
+    // cycle): the motor row's lock is the transaction's last, so it cannot close a deadlock.
+    if let (false, Some(newest)) = (single, newest) {
+        sqlx::query(
+            "update motor set last_cycle = greatest(coalesce(last_cycle, -1), $2) where motor_id = $1",
+        )
+        .bind(motor_id)
+        .bind(i64::from(newest))
+        .execute(&mut *conn)
+        .await?;
     }
     Ok(out)
 }

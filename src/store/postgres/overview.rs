@@ -26,7 +26,8 @@ macro_rules! overview_select {
     };
 }
 
-/// Every matching motor's [`RiskKey`] from small columns, in key order after `$5..$7`, at most
+/// Every matching motor's [`RiskKey`] from small columns (the last cycle is the motor row's,
+/// kept by a trigger: migrations 0092), in key order after `$5..$7`, at most
 /// `$8` rows (null: all); as the SQLite backend's query, the documents read only for a row
 /// without the summary's columns.
 const RISK_KEYS: &str = "\
@@ -34,7 +35,7 @@ with base as materialized (
   select m.motor_id,
     case when $10 then m.labels else '{}' end as labels,
     case when $10 then coalesce(f.labels, '{}') else '{}' end as fleet_labels,
-    (select max(cycle) from cycle c where c.motor_id = m.motor_id) as last_cycle,
+    m.last_cycle,
     r.current_cycle as cc, r.system_rul_lower as lower,
     case when s.s_current is not null then s.s_current
          else (coalesce(s.summary, r.result)::jsonb #>> '{system,current}')::float8 end as s_now,
