@@ -377,9 +377,19 @@ fn main() {
             .rows_affected();
             // And its summary, which the fleet views read (`rul_summary`).
             sqlx::query(
-                "insert or replace into rul_summary (motor_id, current_cycle, summary, s_current, s_threshold, eol_median) \
-                 select m.motor_id, s.current_cycle, s.summary, s.s_current, s.s_threshold, s.eol_median \
+                "insert or replace into rul_summary (motor_id, current_cycle, summary) \
+                 select m.motor_id, s.current_cycle, s.summary \
                  from motor m join rul_summary s on s.motor_id = ?1 where m.motor_id > ?1",
+            )
+            .bind(src)
+            .execute(&mut c)
+            .await
+            .unwrap();
+            // And the numbers the ranking reads (`rul_rank`).
+            sqlx::query(
+                "insert or replace into rul_rank (motor_id, current_cycle, lower, s_current, s_threshold, eol_median) \
+                 select m.motor_id, k.current_cycle, k.lower, k.s_current, k.s_threshold, k.eol_median \
+                 from motor m join rul_rank k on k.motor_id = ?1 where m.motor_id > ?1",
             )
             .bind(src)
             .execute(&mut c)
@@ -398,8 +408,9 @@ fn main() {
                 if legacy {
                     let mut c = sqlx::SqliteConnection::connect(&url).await.unwrap();
                     sqlx::query("delete from rul_summary").execute(&mut c).await.unwrap();
+                    sqlx::query("delete from rul_rank").execute(&mut c).await.unwrap();
                 }
-                let what = if legacy { "full documents (no rul_summary rows)" } else { "summaries" };
+                let what = if legacy { "full documents (no rul_summary or rul_rank rows)" } else { "summaries" };
                 for limit in [100, 1000] {
                     let mut lat = Vec::new();
                     let n = if legacy { queries.min(20) } else { queries };

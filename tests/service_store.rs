@@ -315,34 +315,13 @@ async fn the_database_ranks_the_fleet_list_as_the_apps_rule_does() {
         }
     };
     check("ranking columns").await;
-    // Rows written before the ranking columns (summaries without them), and before the summary
-    // table (no summary row): the query reads their documents instead and ranks them the same.
-    let some = ids
-        .iter()
-        .step_by(2)
-        .map(i64::to_string)
-        .collect::<Vec<_>>()
-        .join(", ");
-    let n = db_execute(
-        &db,
-        &format!("update rul_summary set s_current = null, s_threshold = null, eol_median = null where motor_id in ({some})"),
-        &[],
-    )
-    .await;
+    // Prognoses written before the ranking table (no `rul_rank` row), and before the summary
+    // table too (neither row): the query reads their documents instead and ranks them the same.
+    let some = ids.iter().step_by(2).map(i64::to_string).collect::<Vec<_>>().join(", ");
+    let n = db_execute(&db, &format!("delete from rul_rank where motor_id in ({some})"), &[]).await;
     assert!(n > 20, "{n}");
-    let others = ids
-        .iter()
-        .skip(1)
-        .step_by(4)
-        .map(i64::to_string)
-        .collect::<Vec<_>>()
-        .join(", ");
-    let n = db_execute(
-        &db,
-        &format!("delete from rul_summary where motor_id in ({others})"),
-        &[],
-    )
-    .await;
+    let others = ids.iter().step_by(4).map(i64::to_string).collect::<Vec<_>>().join(", ");
+    let n = db_execute(&db, &format!("delete from rul_summary where motor_id in ({others})"), &[]).await;
     assert!(n > 10, "{n}");
     check("older rows").await;
 }

@@ -1,12 +1,25 @@
--- The fleet list's ranking computed in SQL (as migrations/0090_rul_rank.sql in SQLite): S now,
--- its threshold and the median system EOL beside the summary, so that a page of GET /v1/rul
--- reads and decodes only its own rows. The rank depends on the last uploaded cycle, so it is
--- computed per query, not stored.
-alter table rul_summary add column s_current double precision;
-alter table rul_summary add column s_threshold double precision;
-alter table rul_summary add column eol_median bigint;
+-- The fleet list's ranking computed in SQL (as migrations/0090_rul_rank.sql in SQLite): the
+-- numbers of each motor's latest prognosis the rank needs, in a narrow table written with `rul`
+-- and `rul_summary` in the same transaction; rows written before it get theirs here.
+create table rul_rank
+(
+    motor_id      bigint primary key references motor (motor_id) on delete cascade,
+    current_cycle bigint           not null,
+    lower         double precision not null,
+    s_current     double precision not null,
+    s_threshold   double precision not null,
+    eol_median    bigint
+);
 
-update rul_summary
-set s_current   = (summary::jsonb #>> '{system,current}')::double precision,
-    s_threshold = (summary::jsonb #>> '{system,threshold}')::double precision,
-    eol_median  = (summary::jsonb #>> '{system,eol,median}')::bigint;
+insert into rul_rank (motor_id, current_cycle, lower, s_current, s_threshold, eol_median)
+select motor_id, current_cycle, lower, s_current, s_threshold, eol_median
+from (select r.motor_id,
+             r.current_cycle,
+             r.system_rul_lower                                                                as lower,
+             (coalesce(s.summary, r.result)::jsonb #>> '{system,current}')::double precision   as s_current,
+             (coalesce(s.summary, r.result)::jsonb #>> '{system,threshold}')::double precision as s_threshold,
+             (coalesce(s.summary, r.result)::jsonb #>> '{system,eol,median}')::bigint          as eol_median
+      from rul r
+               left join rul_summary s on s.motor_id = r.motor_id) d
+where s_current is not null
+  and s_threshold is not null;

@@ -9,3 +9,8 @@ alter table motor add column last_cycle bigint;
 
 update motor
 set last_cycle = (select max(cycle) from cycle c where c.motor_id = motor.motor_id);
+
+-- The ranking scans a tenant's motors (optionally one fleet, without the retired) reading only
+-- these columns: a covering index, so that it does not read the wide motor rows (their
+-- documents) unless a label filter needs the labels.
+create index motor_rank_idx on motor (tenant, motor_id, fleet_id, retired_at, last_cycle);

@@ -110,15 +110,23 @@ pub(super) async fn upsert_rul(
     .execute(&mut **tx)
     .await?;
     // The summary under the same rule, so it is always the summary of the row above.
-    // With the numbers the fleet list ranks by (`rul_page`).
-    sqlx::query("insert into rul_summary (motor_id, current_cycle, summary, s_current, s_threshold, eol_median) \
-         values ($1, $2, $3, $4, $5, $6) \
-         on conflict (motor_id) do update set current_cycle = excluded.current_cycle, summary = excluded.summary, \
-         s_current = excluded.s_current, s_threshold = excluded.s_threshold, eol_median = excluded.eol_median \
+    sqlx::query("insert into rul_summary (motor_id, current_cycle, summary) values ($1, $2, $3) \
+         on conflict (motor_id) do update set current_cycle = excluded.current_cycle, summary = excluded.summary \
          where excluded.current_cycle >= rul_summary.current_cycle")
     .bind(motor_id)
     .bind(i64::from(current_cycle))
     .bind(json_text(rul.summary))
+    .execute(&mut **tx)
+    .await?;
+    // And the numbers the fleet list ranks by (`rul_page`), in their narrow table.
+    sqlx::query("insert into rul_rank (motor_id, current_cycle, lower, s_current, s_threshold, eol_median) \
+         values ($1, $2, $3, $4, $5, $6) \
+         on conflict (motor_id) do update set current_cycle = excluded.current_cycle, lower = excluded.lower, \
+         s_current = excluded.s_current, s_threshold = excluded.s_threshold, eol_median = excluded.eol_median \
+         where excluded.current_cycle >= rul_rank.current_cycle")
+    .bind(motor_id)
+    .bind(i64::from(current_cycle))
+    .bind(rul.lower)
     .bind(rul.current)
     .bind(rul.threshold)
     .bind(rul.eol_median.map(i64::from))

@@ -26,26 +26,29 @@ macro_rules! overview_select {
     };
 }
 
-/// Every matching motor's [`RiskKey`] from small columns (the last cycle is the motor row's,
-/// kept by a trigger: migrations 0092), in key order after `?5..?7`, at most
-/// `?8` rows (-1: all). S now, its threshold and the median EOL come from `rul_summary`'s
-/// columns, or for a row without them (written before they existed) from its documents.
-const RISK_KEYS: &str = "\
-with base as materialized (
-  select m.motor_id,
-    case when ?10 then m.labels else '{}' end as labels,
-    case when ?10 then coalesce(f.labels, '{}') else '{}' end as fleet_labels,
-    m.last_cycle,
-    r.current_cycle as cc, r.system_rul_lower as lower,
-    case when s.s_current is not null then s.s_current
-         else json_extract(coalesce(s.summary, r.result), '$.system.current') end as s_now,
-    case when s.s_current is not null then s.s_threshold
-         else json_extract(coalesce(s.summary, r.result), '$.system.threshold') end as s_thr,
-    case when s.s_current is not null then s.eol_median
-         else json_extract(coalesce(s.summary, r.result), '$.system.eol.median') end as eol_med
-  from motor m left join fleet f on f.tenant = m.tenant and f.fleet_id = m.fleet_id
-    left join rul r on r.motor_id = m.motor_id
-    left join rul_summary s on s.motor_id = m.motor_id
+/// The ranking query's text with `$labels` as its label columns (read only for a label
+/// filter, so that without one the scan of the motors stays on `motor_rank_idx`): every matching
+/// motor's [`RiskKey`] in key order after `?5..?7`, at most `?8` rows (-1: all). The
+/// numbers come from `rul_rank` and the motor row's `last_cycle`; a motor with a prognosis but
+/// no `rul_rank` row (written before it existed) has them read from its documents.
+macro_rules! risk_keys {
+    ($labels:literal) => {
+        concat!(
+            "with base as materialized (
+  select m.motor_id, ",
+            $labels,
+            ", m.last_cycle,
+    case when k.motor_id is not null then k.current_cycle
+         else (select r.current_cycle from rul r where r.motor_id = m.motor_id) end as cc,
+    case when k.motor_id is not null then k.lower
+         else (select r.system_rul_lower from rul r where r.motor_id = m.motor_id) end as lower,
+    case when k.motor_id is not null then k.s_current
+         else (select json_extract(coalesce(s.summary, r.result), '$.system.current') from rul r left join rul_summary s on s.motor_id = r.motor_id where r.motor_id = m.motor_id) end as s_now,
+    case when k.motor_id is not null then k.s_threshold
+         else (select json_extract(coalesce(s.summary, r.result), '$.system.threshold') from rul r left join rul_summary s on s.motor_id = r.motor_id where r.motor_id = m.motor_id) end as s_thr,
+    case when k.motor_id is not null then k.eol_median
+         else (select json_extract(coalesce(s.summary, r.result), '$.system.eol.median') from rul r left join rul_summary s on s.motor_id = r.motor_id where r.motor_id = m.motor_id) end as eol_med
+  from motor m left join rul_rank k on k.motor_id = m.motor_id
   where m.tenant = ?1 and (?2 is null or m.fleet_id = ?2) and (?3 or m.retired_at is null)
 ), aged as (
   select *, coalesce(last_cycle, cc) as now_cycle,
@@ -64,7 +67,15 @@ with base as materialized (
 select motor_id, labels, fleet_labels, status, remaining from ranked
 where (status, remaining, motor_id) > (?5, ?6, ?7)
 order by status, remaining, motor_id
-limit ?8";
+limit ?8"
+        )
+    };
+}
+
+const RISK_KEYS: &str = risk_keys!("'{}' as labels, '{}' as fleet_labels");
+const RISK_KEYS_LABELS: &str = risk_keys!(
+    "m.labels, coalesce((select f.labels from fleet f where f.tenant = m.tenant and f.fleet_id = m.fleet_id), '{}') as fleet_labels"
+);
 
 impl SqliteStore {
     pub(crate) async fn rul_page(
@@ -81,7 +92,12 @@ impl SqliteStore {
         });
         let mut keys = Vec::with_capacity(want.min(1024));
         {
-            let mut rows = sqlx::query_as::<_, RiskDbRow>(RISK_KEYS)
+            let sql = if filter.labels.is_empty() {
+                RISK_KEYS
+            } else {
+                RISK_KEYS_LABELS
+            };
+            let mut rows = sqlx::query_as::<_, RiskDbRow>(sql)
                 .bind(&filter.tenant)
                 .bind(&filter.fleet_id)
                 .bind(filter.include_retired)
@@ -96,8 +112,6 @@ impl SqliteStore {
                     -1
                 })
                 .bind(REMAINING_NONE)
-                // The labels are read only to match a label filter.
-                .bind(!filter.labels.is_empty())
                 .fetch(&self.pool);
             while keys.len() < want {
                 let Some(row) = rows.try_next().await? else {
