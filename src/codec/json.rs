@@ -51,7 +51,12 @@ pub fn parse<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, JsonError> {
     let de = &mut serde_json::Deserializer::from_slice(bytes);
     let result: Result<T, _> = serde_path_to_error::deserialize(de);
     let value = result.map_err(|e| {
-        let path = e.path().to_string();
+        let mut path = e.path().to_string();
+        // An empty key (`{"": 1}`) is an empty path segment: spell it as JSON does, so that
+        // the error still names a field (libFuzzer found `field: ""`).
+        if path.is_empty() || (path.ends_with('.') && path != ".") {
+            path.push_str("\"\"");
+        }
         let inner = e.into_inner();
         if inner.is_eof() || (inner.is_syntax() && path == ".") {
             return JsonError::new(".", format!("malformed JSON: {inner}"));
@@ -188,6 +193,15 @@ pub fn struct_fields<T: DeserializeOwned>() -> &'static [&'static str] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_empty_key_is_named_as_json_spells_it() {
+        let e = parse::<T>(br#"{"n": 1, "": 0}"#).unwrap_err();
+        assert_eq!(e.field, "\"\"", "{e:?}");
+        assert!(e.reason.contains("unknown field"), "{e:?}");
+        let e = parse::<Vec<T>>(br#"[{"n": 1, "": 0}]"#).unwrap_err();
+        assert!(!e.field.is_empty() && e.field.ends_with("\"\""), "{e:?}");
+    }
 
     #[derive(serde::Deserialize, Debug, PartialEq)]
     #[serde(deny_unknown_fields)]
