@@ -84,7 +84,7 @@ pub fn parse_selector(selectors: &[String]) -> Result<Labels, AppError> {
 
 fn parse_auto_prognosis(v: Value) -> Result<AutoPrognosis, AppError> {
     let a: AutoPrognosis = serde_path_to_error::deserialize(v).map_err(|e| {
-        let path = e.path().to_string();
+        let path = crate::core::spec::field_path(e.path());
         let field = if path == "." {
             "auto_prognosis".to_owned()
         } else {
@@ -268,7 +268,12 @@ impl NewMotorInput {
             }
         }
         let service: ServiceFields = serde_path_to_error::deserialize(Value::Object(service))
-            .map_err(|e| AppError::invalid(e.path().to_string(), e.into_inner().to_string()))?;
+            .map_err(|e| {
+                AppError::invalid(
+                    crate::core::spec::field_path(e.path()),
+                    e.into_inner().to_string(),
+                )
+            })?;
         let labels = match &service.labels {
             None => Labels::new(),
             Some(v) => parse_labels("labels", v)?,

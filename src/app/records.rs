@@ -30,7 +30,7 @@ fn decode<T: DeserializeOwned>(what: &str, v: Value) -> Result<T, AppError> {
     }
     // The path of the offending field goes into the (logged, not served) internal error.
     serde_path_to_error::deserialize(v).map_err(|e| {
-        let path = e.path().to_string();
+        let path = crate::core::spec::field_path(e.path());
         AppError::internal(format!("stored {what} at {path}: {}", e.into_inner()))
     })
 }

@@ -51,12 +51,7 @@ pub fn parse<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, JsonError> {
     let de = &mut serde_json::Deserializer::from_slice(bytes);
     let result: Result<T, _> = serde_path_to_error::deserialize(de);
     let value = result.map_err(|e| {
-        let mut path = e.path().to_string();
-        // An empty key (`{"": 1}`) is an empty path segment: spell it as JSON does, so that
-        // the error still names a field (libFuzzer found `field: ""`).
-        if path.is_empty() || (path.ends_with('.') && path != ".") {
-            path.push_str("\"\"");
-        }
+        let path = crate::core::spec::field_path(e.path());
         let inner = e.into_inner();
         if inner.is_eof() || (inner.is_syntax() && path == ".") {
             return JsonError::new(".", format!("malformed JSON: {inner}"));

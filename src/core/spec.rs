@@ -118,6 +118,17 @@ pub struct MotorSpec {
     pub estimator: EstimatorSettings,
 }
 
+/// A JSON path from `serde_path_to_error` as an error's field name: `.` for the document
+/// itself, `cycle.dt`, `[3].speed`; an empty key (`{"": 1}`) is an empty segment, spelled `""`
+/// as JSON spells it, so that every error still names a field (libFuzzer found `field: ""`).
+pub fn field_path(path: &serde_path_to_error::Path) -> String {
+    let mut p = path.to_string();
+    if p.is_empty() || (p.ends_with('.') && p != ".") {
+        p.push_str("\"\"");
+    }
+    p
+}
+
 impl MotorSpec {
     /// Parses and validates a JSON document.
     ///
@@ -126,7 +137,7 @@ impl MotorSpec {
     pub fn from_json(text: &str) -> Result<Self, SpecError> {
         let de = &mut serde_json::Deserializer::from_str(text);
         let spec: Self = serde_path_to_error::deserialize(de).map_err(|e| {
-            let path = e.path().to_string();
+            let path = field_path(e.path());
             SpecError::new(path, e.into_inner().to_string())
         })?;
         spec.validate()?;
@@ -145,7 +156,7 @@ impl MotorSpec {
 
     fn decode_value(value: serde_json::Value) -> Result<Self, SpecError> {
         serde_path_to_error::deserialize(value).map_err(|e| {
-            let path = e.path().to_string();
+            let path = field_path(e.path());
             SpecError::new(path, e.into_inner().to_string())
         })
     }

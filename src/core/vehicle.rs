@@ -113,8 +113,12 @@ impl VehicleSpec {
     /// [`SpecError`] naming the field path.
     pub fn from_json(text: &str) -> Result<Self, SpecError> {
         let de = &mut serde_json::Deserializer::from_str(text);
-        let spec: Self = serde_path_to_error::deserialize(de)
-            .map_err(|e| SpecError::new(e.path().to_string(), e.into_inner().to_string()))?;
+        let spec: Self = serde_path_to_error::deserialize(de).map_err(|e| {
+            SpecError::new(
+                crate::core::spec::field_path(e.path()),
+                e.into_inner().to_string(),
+            )
+        })?;
         spec.validate()?;
         Ok(spec)
     }
@@ -465,8 +469,12 @@ impl VehicleScenario {
     /// [`SpecError`] naming the field.
     pub fn from_json(text: &str) -> Result<Self, SpecError> {
         let de = &mut serde_json::Deserializer::from_str(text);
-        let s: Self = serde_path_to_error::deserialize(de)
-            .map_err(|e| SpecError::new(e.path().to_string(), e.into_inner().to_string()))?;
+        let s: Self = serde_path_to_error::deserialize(de).map_err(|e| {
+            SpecError::new(
+                crate::core::spec::field_path(e.path()),
+                e.into_inner().to_string(),
+            )
+        })?;
         s.vehicle
             .validate()
             .map_err(|e| SpecError::new(format!("vehicle.{}", e.field), e.reason))?;
