@@ -392,6 +392,33 @@ impl RiskDbRow {
     }
 }
 
+/// The cursor the first page starts after: before every key.
+pub(crate) const BEFORE_ALL: RiskKey = RiskKey {
+    status: -1,
+    remaining: -1,
+    motor_id: -1,
+};
+
+/// The keys of the ranked rows whose labels match, until `want` of them (both backends'
+/// `rul_page` stream their ranking query through this).
+pub(crate) async fn matching_keys(
+    mut rows: impl futures::Stream<Item = Result<RiskDbRow, sqlx::Error>> + Unpin,
+    filter: &MotorFilter,
+    want: usize,
+) -> Result<Vec<RiskKey>, StoreError> {
+    use futures::TryStreamExt;
+    let mut keys = Vec::with_capacity(want.min(1024));
+    while keys.len() < want {
+        let Some(row) = rows.try_next().await? else {
+            break;
+        };
+        if let Some(k) = row.matching(filter)? {
+            keys.push(k);
+        }
+    }
+    Ok(keys)
+}
+
 /// The page's overview rows (read in any order) in the order of its keys; a key whose row is
 /// gone (the motor deleted between the two queries) is dropped.
 pub(crate) fn risk_page(

@@ -2,9 +2,10 @@
 
 use super::SqliteStore;
 use crate::store::overview::OverviewRow;
-use crate::store::rows::{OverviewDbRow, RiskDbRow, overview_rows, risk_page};
+use crate::store::rows::{
+    BEFORE_ALL, OverviewDbRow, RiskDbRow, matching_keys, overview_rows, risk_page,
+};
 use crate::store::{MotorFilter, REMAINING_NONE, RiskKey, RiskQuery, StoreError};
-use futures::TryStreamExt;
 
 /// The overview columns; `$doc` is the full-document column (`r.result`, or `null` for the
 /// fleet query, which reads the small summary only).
@@ -85,19 +86,14 @@ impl SqliteStore {
     ) -> Result<Vec<(RiskKey, OverviewRow)>, StoreError> {
         // One row more than the page tells the caller whether another page follows.
         let want = page.limit as usize + 1;
-        let after = page.after.unwrap_or(RiskKey {
-            status: -1,
-            remaining: -1,
-            motor_id: -1,
-        });
-        let mut keys = Vec::with_capacity(want.min(1024));
-        {
+        let after = page.after.unwrap_or(BEFORE_ALL);
+        let keys = {
             let sql = if filter.labels.is_empty() {
                 RISK_KEYS
             } else {
                 RISK_KEYS_LABELS
             };
-            let mut rows = sqlx::query_as::<_, RiskDbRow>(sql)
+            let rows = sqlx::query_as::<_, RiskDbRow>(sql)
                 .bind(&filter.tenant)
                 .bind(&filter.fleet_id)
                 .bind(filter.include_retired)
@@ -113,15 +109,8 @@ impl SqliteStore {
                 })
                 .bind(REMAINING_NONE)
                 .fetch(&self.pool);
-            while keys.len() < want {
-                let Some(row) = rows.try_next().await? else {
-                    break;
-                };
-                if let Some(k) = row.matching(filter)? {
-                    keys.push(k);
-                }
-            }
-        }
+            matching_keys(rows, filter, want).await?
+        };
         if keys.is_empty() {
             return Ok(Vec::new());
         }
