@@ -14,7 +14,9 @@ use motor_phm::store::{
     StoreOptions, encode_f64s,
 };
 use serde_json::json;
-use service_common::{Harness, case3_cycles, database_url, db_execute, fresh_postgres};
+use service_common::{
+    Backend, Harness, backend, case3_cycles, database_url, db_execute, fresh_postgres,
+};
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::Duration;
 
@@ -200,7 +202,7 @@ fn ranked_summary(
 /// the app's rule orders it (`App::fleet_overview`): over motors failed by S or by their median
 /// EOL, due by their lower bound less the cycles uploaded since, healthy, beyond the horizon,
 /// without cycles or without a prognosis; paged at several sizes, with fleet and label filters,
-/// and for rows written before the ranking columns (their documents read instead).
+/// and for rows written before the ranking columns (their keys computed from their documents).
 #[tokio::test]
 async fn the_database_ranks_the_fleet_list_as_the_apps_rule_does() {
     use motor_phm::app::{App, AppConfig, Principal};
@@ -343,6 +345,25 @@ async fn the_database_ranks_the_fleet_list_as_the_apps_rule_does() {
     )
     .await;
     assert!(n > 10, "{n}");
+    // Their stored keys are what migration 0093 computed for them, from their documents: wipe
+    // every motor's key, then run its backfill (the same rule, `motor_risk`) again.
+    db_execute(
+        &db,
+        "update motor set rank_class = 0, rank_remaining = 0",
+        &[],
+    )
+    .await;
+    let backfill = match backend() {
+        Backend::Sqlite => {
+            "update motor set (rank_class, rank_remaining) = (select v.rank_class, v.rank_remaining \
+             from motor_risk v where v.motor_id = motor.motor_id)"
+        }
+        Backend::Postgres => {
+            "update motor set (rank_class, rank_remaining) = (select v.rank_class, v.rank_remaining \
+             from motor_risk(motor.motor_id, motor.last_cycle) v)"
+        }
+    };
+    assert!(db_execute(&db, backfill, &[]).await >= ids.len() as u64);
     check("older rows").await;
 }
 

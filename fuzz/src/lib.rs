@@ -14,8 +14,10 @@
 //!   field and a message, never `internal`;
 //! - the upload handler's fast JSON cycle reader, wherever it accepts, reads the same values as
 //!   the general parser, bit for bit (and never accepts what that parser refuses);
-//! - the streaming and the in-memory CSV readers agree, and an accepted CSV written back by
-//!   `write_cycles_csv` parses to the same cycles;
+//! - the streaming and the in-memory CSV readers agree with the general line reader (the fast
+//!   path for plain rows changes no value and no error), the segmented parallel parse answers
+//!   only with the same cycles, and an accepted CSV written back by `write_cycles_csv` parses
+//!   to the same cycles;
 //! - an accepted cycle's estimate is finite and survives the store's JSON round trip through
 //!   the stored-estimate reader (the poisoning bug of issue 7 was a `null` there);
 //! - an accepted motor document has a sample count within the service limit and a finite S0
@@ -129,6 +131,32 @@ fn upload_all(cycles: &[(u32, CycleData)]) -> Outcome {
 /// When a property of the module documentation does not hold.
 pub fn cycles_csv(bytes: &[u8]) -> Outcome {
     let streamed = csv::read_cycles_csv(bytes);
+    // The one-pass reading of plain rows changes nothing: the same cycles bit for bit, or the
+    // same error, as the general line reader alone.
+    let general = csv::parse_cycles_bytes_general(bytes);
+    assert_eq!(
+        format!("{:?}", csv::parse_cycles_bytes(bytes)),
+        format!("{general:?}"),
+        "the fast path and the general reader disagree"
+    );
+    assert_eq!(
+        format!("{streamed:?}"),
+        format!("{general:?}"),
+        "the streaming reader and the general reader disagree"
+    );
+    // The segmented parse on all cores answers only with the one reader's cycles.
+    let copied = csv::map_cycles_csv_parallel(bytes, |_, d| d.clone()).expect("reads a slice");
+    match (&copied, &general) {
+        (None, _) => {}
+        (Some(p), Ok(g)) => assert_eq!(
+            format!("{p:?}"),
+            format!("{g:?}"),
+            "the parallel parse and the general reader disagree"
+        ),
+        (Some(p), Err(e)) => {
+            panic!("the parallel parse accepts what the reader refuses ({e}): {p:?}")
+        }
+    }
     let parsed = match std::str::from_utf8(bytes) {
         // The service refuses a non-UTF-8 CSV body before parsing; the CLI streams bytes.
         Err(_) => {

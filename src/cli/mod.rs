@@ -134,8 +134,7 @@ pub fn read_motor(path: &std::path::Path) -> Result<MotorSpec> {
 /// I/O or [`csv::CsvError`] with the file name and line.
 pub fn read_cycles(path: &std::path::Path) -> Result<Vec<(u32, CycleData)>> {
     let file = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
-    csv::read_cycles_csv(std::io::BufReader::with_capacity(1 << 16, file))
-        .with_context(|| format!("invalid cycles CSV {}", path.display()))
+    csv::read_cycles_csv(file).with_context(|| format!("invalid cycles CSV {}", path.display()))
 }
 
 fn serve(args: crate::server::ServeArgs) -> Result<()> {
@@ -228,7 +227,20 @@ fn write_truth(path: Option<&std::path::Path>, text: &str) -> Result<()> {
 
 fn estimate(motor: &std::path::Path, cycles: &std::path::Path) -> Result<()> {
     let spec = read_motor(motor)?;
-    let cycles = read_cycles(cycles)?;
+    // Read and estimated on all cores, a segment of the file at a time (each cycle's filter is
+    // independent of the others'); where that cannot answer exactly as one reader would, the
+    // file is read again by one, for its error.
+    let file =
+        std::fs::File::open(cycles).with_context(|| format!("reading {}", cycles.display()))?;
+    let parallel = csv::map_cycles_csv_parallel(file, |_, data| estimate_cycle(&spec, data))
+        .with_context(|| format!("reading {}", cycles.display()))?;
+    let estimates = match parallel {
+        Some(e) => e,
+        None => read_cycles(cycles)?
+            .iter()
+            .map(|(cycle, data)| (*cycle, estimate_cycle(&spec, data)))
+            .collect(),
+    };
     /// One output line (keys in the order the JSON object always had: alphabetical).
     #[derive(serde::Serialize)]
     struct Line<'a> {
@@ -242,12 +254,13 @@ fn estimate(motor: &std::path::Path, cycles: &std::path::Path) -> Result<()> {
     }
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::with_capacity(1 << 16, stdout.lock());
-    for (cycle, data) in &cycles {
-        let e = estimate_cycle(&spec, data).with_context(|| format!("cycle {cycle}"))?;
+    // In order, up to the first cycle whose estimate fails.
+    for (cycle, e) in estimates {
+        let e = e.with_context(|| format!("cycle {cycle}"))?;
         serde_json::to_writer(
             &mut out,
             &Line {
-                cycle: *cycle,
+                cycle,
                 health: &e.health,
                 integrator: spec.integrator,
                 performance: e.performance,

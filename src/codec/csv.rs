@@ -6,14 +6,19 @@
 //! column, which must be uniformly spaced. A UTF-8 byte-order mark before the header is
 //! accepted (spreadsheet exports write one).
 //!
-//! The reader streams: [`read_cycles_csv`] takes any [`BufRead`] and reuses one line buffer,
-//! [`parse_cycles_csv`] walks a string in place; neither allocates per line, and the numbers
-//! are parsed with `fast-float2` (correctly rounded, the same values as `str::parse::<f64>`).
+//! The reader streams: [`read_cycles_csv`] takes any [`Read`] and reuses one buffer,
+//! [`parse_cycles_csv`] (and [`parse_cycles_bytes`]) walks the text in place, and
+//! [`map_cycles_csv_parallel`] reads segments on all cores; none allocates per line, and the numbers are parsed with `fast-float2` (correctly
+//! rounded, the same values as `str::parse::<f64>`). In place, a plainly written row (no
+//! padding, whole numbers) is read in one pass, each number parsed where it starts and the
+//! separators checked after it; any other row goes to the general line reader, which gives the
+//! same values or names the error, so the fast path changes no result
+//! ([`parse_cycles_bytes_general`] is the reference it is tested against).
 
 use crate::core::estimate::CycleData;
 use std::collections::HashSet;
 use std::fmt::Write as _;
-use std::io::BufRead;
+use std::io::Read;
 
 /// The header [`write_cycles_csv`] writes (and the columns a file must have, in any order).
 pub const HEADER: &str = "cycle,time,voltage,current,speed";
@@ -51,19 +56,29 @@ struct Building {
 }
 
 impl Building {
-    fn new(cycle: u32, first_line: usize, capacity: usize) -> Self {
+    /// A new cycle, in `spare`'s buffers if there is one.
+    fn new(cycle: u32, first_line: usize, capacity: usize, spare: Option<CycleData>) -> Self {
+        let data = match spare {
+            Some(mut d) => {
+                d.voltage.clear();
+                d.current.clear();
+                d.speed.clear();
+                d
+            }
+            None => CycleData {
+                dt: 0.0,
+                voltage: Vec::with_capacity(capacity),
+                current: Vec::with_capacity(capacity),
+                speed: Vec::with_capacity(capacity),
+            },
+        };
         Self {
             cycle,
             first_line,
             t0: 0.0,
             t_prev: 0.0,
             dt: 0.0,
-            data: CycleData {
-                dt: 0.0,
-                voltage: Vec::with_capacity(capacity),
-                current: Vec::with_capacity(capacity),
-                speed: Vec::with_capacity(capacity),
-            },
+            data,
         }
     }
 
@@ -134,6 +149,8 @@ struct Parser {
     out: Vec<(u32, CycleData)>,
     seen: HashSet<u32>,
     current: Option<Building>,
+    /// Buffers of cycles done with, for the next cycles (see [`map_cycles_csv_parallel`]).
+    spare: Vec<CycleData>,
 }
 
 #[inline]
@@ -185,6 +202,7 @@ impl Parser {
             out: Vec::new(),
             seen: HashSet::new(),
             current: None,
+            spare: Vec::new(),
         }
     }
 
@@ -296,6 +314,113 @@ impl Parser {
             }
             v[j] = x;
         }
+        self.sample(line, cycle, v)
+    }
+
+    /// The fast path of [`Parser::feed_all`]: one plainly written row at the start of `text`
+    /// (every field unpadded, each number whole as `fast_float2` reads it, the cycle plain
+    /// digits), read in one pass without splitting it first. Returns the row's values and its
+    /// length with its line end (`\n` or `\r\n`, or none at the end of the text), or `None`
+    /// for anything else, which [`Parser::feed`] then reads (the same values, or the error).
+    #[inline]
+    fn plain_row(roles: &[u8], text: &[u8]) -> Option<(u32, [f64; 4], usize)> {
+        let mut pos = 0;
+        let mut cycle = None;
+        let mut v = [0.0; 4];
+        for (k, &role) in roles.iter().enumerate() {
+            let rest = &text[pos..];
+            let n = match role {
+                0 => {
+                    let n = rest
+                        .iter()
+                        .take(10)
+                        .take_while(|b| b.is_ascii_digit())
+                        .count();
+                    // At most 9 digits: no overflow check needed (10 go to the general path).
+                    if n == 0 || n > 9 {
+                        return None;
+                    }
+                    cycle = Some(
+                        rest[..n]
+                            .iter()
+                            .fold(0u32, |c, &b| c * 10 + u32::from(b - b'0')),
+                    );
+                    n
+                }
+                IGNORED => rest
+                    .iter()
+                    .position(|&b| b == b',' || b == b'\n' || b == b'\r')
+                    .unwrap_or(rest.len()),
+                r => {
+                    let (x, n) = fast_float2::parse_partial::<f64, _>(rest).ok()?;
+                    if !x.is_finite() {
+                        return None;
+                    }
+                    v[usize::from(r) - 1] = x;
+                    n
+                }
+            };
+            pos += n;
+            if k + 1 < roles.len() {
+                if text.get(pos) != Some(&b',') {
+                    return None;
+                }
+                pos += 1;
+            }
+        }
+        let end = match &text[pos..] {
+            [] => 0,
+            [b'\n', ..] | [b'\r'] => 1,
+            [b'\r', b'\n', ..] => 2,
+            _ => return None,
+        };
+        Some((cycle?, v, pos + end))
+    }
+
+    /// Feeds the lines of `text` that end with `\n` (plainly written rows through
+    /// [`Parser::plain_row`] unless `general_only`) and returns how many bytes that was: all of
+    /// `text` up to and including its last `\n`.
+    fn feed_lines(&mut self, text: &[u8], general_only: bool) -> Result<usize, CsvError> {
+        let Some(last) = text.iter().rposition(|&b| b == b'\n') else {
+            return Ok(0);
+        };
+        let text = &text[..=last];
+        let mut pos = 0;
+        while pos < text.len() {
+            let plain = match (&self.roles, general_only) {
+                (Some(roles), false) => Self::plain_row(roles, &text[pos..]),
+                _ => None,
+            };
+            if let Some((cycle, v, n)) = plain {
+                // A plain row here always ends with its line end (the text does).
+                self.line += 1;
+                self.sample(self.line, cycle, v)?;
+                pos += n;
+                continue;
+            }
+            let n = text[pos..]
+                .iter()
+                .position(|&b| b == b'\n')
+                .expect("the text ends with a line end");
+            self.feed(&text[pos..pos + n])?;
+            pos += n + 1;
+        }
+        Ok(text.len())
+    }
+
+    /// Feeds every line of `text`, the last one with or without its `\n`.
+    fn feed_all(&mut self, text: &[u8], general_only: bool) -> Result<(), CsvError> {
+        let n = self.feed_lines(text, general_only)?;
+        if n < text.len() {
+            self.feed(&text[n..])?;
+        }
+        Ok(())
+    }
+
+    /// Appends one sample of `cycle`, read at `line`, closing the previous cycle if it was
+    /// another one.
+    #[inline]
+    fn sample(&mut self, line: usize, cycle: u32, v: [f64; 4]) -> Result<(), CsvError> {
         if self.current.as_ref().is_none_or(|b| b.cycle != cycle) {
             let mut capacity = 0;
             if let Some(done) = self.current.take() {
@@ -310,7 +435,7 @@ impl Parser {
                     ),
                 ));
             }
-            self.current = Some(Building::new(cycle, line, capacity));
+            self.current = Some(Building::new(cycle, line, capacity, self.spare.pop()));
         }
         self.current.as_mut().expect("set above").push(line, v)
     }
@@ -337,35 +462,270 @@ impl Parser {
 /// number, a cycle index that is not a non-negative integer, a cycle whose rows are split, or
 /// a non-uniform time column.
 pub fn parse_cycles_csv(text: &str) -> Result<Vec<(u32, CycleData)>, CsvError> {
+    parse_cycles_bytes(text.as_bytes())
+}
+
+/// [`parse_cycles_csv`] on bytes (a file read whole; text that is not UTF-8 is named lossily in
+/// messages, and is never a number).
+///
+/// # Errors
+/// As [`parse_cycles_csv`].
+pub fn parse_cycles_bytes(text: &[u8]) -> Result<Vec<(u32, CycleData)>, CsvError> {
     let mut p = Parser::new();
-    let bytes = text.as_bytes();
-    let bytes = bytes.strip_suffix(b"\n").unwrap_or(bytes);
-    if !bytes.is_empty() {
-        for line in bytes.split(|b| *b == b'\n') {
-            p.feed(line)?;
-        }
-    }
+    p.feed_all(text, false)?;
     p.finish()
 }
 
-/// Parses a cycles CSV from a reader, one reused line buffer (wrap a file in a
+/// The cycle of a plainly written row: its cycle field as plain digits (at most 9), or `None`.
+fn row_cycle(roles: &[u8], line: &[u8]) -> Option<u32> {
+    let column = roles.iter().position(|&r| r == 0)?;
+    let field = line.split(|&b| b == b',').nth(column)?;
+    if field.is_empty() || field.len() > 9 || !field.iter().all(u8::is_ascii_digit) {
+        return None;
+    }
+    Some(field.iter().fold(0, |c, &b| c * 10 + u32::from(b - b'0')))
+}
+
+/// Where `text` (whole rows from a cycle's first) can be cut before a change of cycle: the
+/// start of the last complete line's cycle run, or `None` if every complete line is of one
+/// cycle (or a line on the way is not plainly written).
+fn cycle_cut(roles: &[u8], text: &[u8]) -> Option<usize> {
+    let end = text.iter().rposition(|&b| b == b'\n')?;
+    let line_start = |at: usize| {
+        text[..at]
+            .iter()
+            .rposition(|&b| b == b'\n')
+            .map_or(0, |i| i + 1)
+    };
+    let mut start = line_start(end);
+    let last = row_cycle(roles, &text[start..end])?;
+    while start > 0 {
+        let before = line_start(start - 1);
+        if row_cycle(roles, &text[before..start - 1])? != last {
+            return Some(start);
+        }
+        start = before;
+    }
+    None
+}
+
+/// Reads until `buf` holds at least `upto` bytes or the reader ends (then `true`).
+fn fill(reader: &mut impl Read, buf: &mut Vec<u8>, upto: usize) -> std::io::Result<bool> {
+    while buf.len() < upto {
+        let want = (upto - buf.len()) as u64;
+        if reader.by_ref().take(want).read_to_end(buf)? == 0 {
+            return Ok(true);
+        }
+    }
+    Ok(false)
+}
+
+/// Reads a cycles CSV and maps every cycle through `f` on all cores, in file order: the CLI's
+/// `estimate`, which needs each cycle's samples only until its estimate is computed.
+///
+/// The text is read in segments of about [`SEGMENT`] bytes, each cut where the cycle changes;
+/// each segment is parsed by a worker thread (one per core) with its own reader, its cycles
+/// mapped through `f` as soon as it is parsed and its memory then reused, so that neither the
+/// text nor the samples are ever held whole (fresh memory costs a page fault per 4 KiB). The
+/// result is `None` wherever it could differ from [`read_cycles_csv`]'s: a segment that fails
+/// to parse, a cycle found in two segments, a header that does not parse. The caller then reads
+/// the text again with the one reader, for its error.
+///
+/// # Errors
+/// Read errors.
+pub fn map_cycles_csv_parallel<T: Send>(
+    reader: impl Read,
+    f: impl Fn(u32, &CycleData) -> T + Sync,
+) -> std::io::Result<Option<Vec<(u32, T)>>> {
+    map_segments(reader, f, SEGMENT)
+}
+
+/// [`map_cycles_csv_parallel`] with segments of about `segment` bytes.
+fn map_segments<T: Send>(
+    mut reader: impl Read,
+    f: impl Fn(u32, &CycleData) -> T + Sync,
+    segment: usize,
+) -> std::io::Result<Option<Vec<(u32, T)>>> {
+    use std::sync::{Mutex, mpsc};
+    let workers = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(8);
+    // The header, from the first lines.
+    let mut head = Parser::new();
+    let mut cur = Vec::with_capacity(segment + segment / 2);
+    let mut eof = false;
+    let mut fed = 0;
+    while head.roles.is_none() {
+        if eof {
+            return Ok(None);
+        }
+        eof = fill(&mut reader, &mut cur, fed + segment)?;
+        while head.roles.is_none() {
+            let Some(n) = cur[fed..].iter().position(|&b| b == b'\n') else {
+                break;
+            };
+            if head.feed(&cur[fed..fed + n]).is_err() {
+                return Ok(None);
+            }
+            fed += n + 1;
+        }
+    }
+    cur.drain(..fed);
+    let roles = head.roles.clone().expect("read above");
+    let header = head.header.clone();
+    let (job_tx, job_rx) = mpsc::sync_channel::<(usize, Vec<u8>)>(workers);
+    let job_rx = Mutex::new(job_rx);
+    let (free_tx, free_rx) = mpsc::channel::<Vec<u8>>();
+    let (done_tx, done_rx) = mpsc::channel::<(usize, Option<Vec<(u32, T)>>)>();
+    std::thread::scope(|scope| -> std::io::Result<Option<Vec<(u32, T)>>> {
+        for _ in 0..workers {
+            let (job_rx, free_tx, done_tx) = (&job_rx, free_tx.clone(), done_tx.clone());
+            let (roles, header, f) = (&roles, &header, &f);
+            scope.spawn(move || {
+                // The samples of the cycles done with, for the next segment's.
+                let mut spare = Vec::new();
+                loop {
+                    let job = job_rx.lock().map(|rx| rx.recv());
+                    let Ok(Ok((k, text))) = job else {
+                        break;
+                    };
+                    let mut p = Parser::new();
+                    p.roles = Some(roles.clone());
+                    p.header = header.clone();
+                    p.spare = std::mem::take(&mut spare);
+                    let out =
+                        p.feed_all(&text, false)
+                            .and_then(|()| p.finish())
+                            .ok()
+                            .map(|cycles| {
+                                let mut out = Vec::with_capacity(cycles.len());
+                                for (c, d) in cycles {
+                                    out.push((c, f(c, &d)));
+                                    spare.push(d);
+                                }
+                                out
+                            });
+                    let _ = free_tx.send(text);
+                    if done_tx.send((k, out)).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(done_tx);
+        // At most this many segment buffers exist; the reader waits for a free one.
+        let mut buffers = 1;
+        let mut next_buffer = || {
+            if let Ok(mut b) = free_rx.try_recv() {
+                b.clear();
+                return b;
+            }
+            if buffers < workers + 2 {
+                buffers += 1;
+                return Vec::with_capacity(segment + segment / 2);
+            }
+            let mut b = free_rx.recv().expect("a worker returns each buffer");
+            b.clear();
+            b
+        };
+        let mut segments = 0;
+        let mut want = segment;
+        loop {
+            if !eof {
+                eof = fill(&mut reader, &mut cur, want)?;
+            }
+            if eof {
+                if !cur.is_empty() {
+                    job_tx.send((segments, cur)).expect("the workers run");
+                    segments += 1;
+                }
+                break;
+            }
+            match cycle_cut(&roles, &cur) {
+                Some(cut) => {
+                    let mut next = next_buffer();
+                    next.extend_from_slice(&cur[cut..]);
+                    cur.truncate(cut);
+                    job_tx.send((segments, cur)).expect("the workers run");
+                    segments += 1;
+                    cur = next;
+                    want = segment;
+                }
+                // One cycle so far: read on until it ends.
+                None => want = cur.len() + segment,
+            }
+        }
+        drop(job_tx);
+        let mut parts: Vec<Option<Vec<(u32, T)>>> = (0..segments).map(|_| None).collect();
+        for (k, out) in done_rx.iter() {
+            match out {
+                Some(out) => parts[k] = Some(out),
+                None => return Ok(None),
+            }
+        }
+        let mut seen = HashSet::new();
+        let mut all = Vec::new();
+        for part in parts {
+            let Some(part) = part else {
+                return Ok(None);
+            };
+            for (c, t) in part {
+                if !seen.insert(c) {
+                    return Ok(None);
+                }
+                all.push((c, t));
+            }
+        }
+        Ok(Some(all))
+    })
+}
+
+/// Bytes per segment of [`map_cycles_csv_parallel`] (about 5 cycles of 500 samples).
+const SEGMENT: usize = 1 << 17;
+
+/// [`parse_cycles_bytes`] through the general line reader only (no fast path): the reference
+/// the fast path is checked against, here and by the `cycles_csv` fuzz target.
+///
+/// # Errors
+/// As [`parse_cycles_csv`].
+#[doc(hidden)]
+pub fn parse_cycles_bytes_general(text: &[u8]) -> Result<Vec<(u32, CycleData)>, CsvError> {
+    let mut p = Parser::new();
+    p.feed_all(text, true)?;
+    p.finish()
+}
+
+/// Parses a cycles CSV from a reader, through one reused buffer of whole lines (a file needs no
 /// [`std::io::BufReader`]).
 ///
 /// # Errors
 /// As [`parse_cycles_csv`]; a read error is reported at the line being read.
-pub fn read_cycles_csv(mut reader: impl BufRead) -> Result<Vec<(u32, CycleData)>, CsvError> {
+pub fn read_cycles_csv(mut reader: impl Read) -> Result<Vec<(u32, CycleData)>, CsvError> {
     let mut p = Parser::new();
-    let mut buf = Vec::with_capacity(256);
+    let mut buf = vec![0; 1 << 16];
+    let mut filled = 0;
     loop {
-        buf.clear();
-        let n = reader
-            .read_until(b'\n', &mut buf)
-            .map_err(|e| err(p.line + 1, format!("reading: {e}")))?;
+        if filled == buf.len() {
+            // A line longer than the buffer.
+            buf.resize(buf.len() * 2, 0);
+        }
+        let n = loop {
+            match reader.read(&mut buf[filled..]) {
+                Ok(n) => break n,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(err(p.line + 1, format!("reading: {e}"))),
+            }
+        };
         if n == 0 {
             break;
         }
-        let line = buf.strip_suffix(b"\n").unwrap_or(&buf);
-        p.feed(line)?;
+        filled += n;
+        let fed = p.feed_lines(&buf[..filled], false)?;
+        buf.copy_within(fed..filled, 0);
+        filled -= fed;
+    }
+    if filled > 0 {
+        p.feed(&buf[..filled])?;
     }
     p.finish()
 }
@@ -498,6 +858,203 @@ mod tests {
         let e =
             parse_cycles_csv("\u{feff}cycle,time,voltage,current,speed\n0,0,10,x,0\n").unwrap_err();
         assert_eq!(e.line, 2);
+    }
+
+    /// The fast path (plainly written rows read in one pass) gives exactly what the general
+    /// line reader gives, values bit for bit and errors with their lines and messages, over
+    /// random files mixing plain rows with every kind of irregular one.
+    #[test]
+    fn the_fast_path_reads_what_the_general_reader_reads() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = |n: u64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed % n
+        };
+        let odd = [
+            " 1.5", "1.5 ", "+2", ".5", "5.", "1E5", "-0", "-0.0", "1e-310", "inf", "NaN", "abc",
+            "", "1.0.0", "1e", "0x10", "1_0", "\u{e9}",
+        ];
+        let (mut plain, mut errors) = (0, 0);
+        for case in 0..400 {
+            let shuffled = case % 3 == 1;
+            let eol = if case % 5 == 0 { "\r\n" } else { "\n" };
+            let mut t = String::new();
+            if case % 7 == 0 {
+                t.push('\u{feff}');
+            }
+            t.push_str(if shuffled {
+                "speed,note,current,cycle,voltage,time"
+            } else {
+                HEADER
+            });
+            t.push_str(eol);
+            let rows = 1 + next(40);
+            let mut cycle = next(3) as u32;
+            let mut k = 0;
+            for _ in 0..rows {
+                if next(10) == 0 {
+                    cycle += 1;
+                    k = 0;
+                }
+                let time = k as f64 * 0.005;
+                k += 1;
+                let num = |next: &mut dyn FnMut(u64) -> u64, t: &mut String| {
+                    let x = (next(2_000_001) as f64 - 1e6) * 10f64.powi(next(12) as i32 - 8);
+                    match next(60) {
+                        0 => t.push_str(odd[next(odd.len() as u64) as usize]),
+                        1 => t.push_str(&format!("{x:e}")),
+                        2 => t.push_str(&format!("{x:.3}")),
+                        _ => t.push_str(&format!("{x}")),
+                    }
+                };
+                let cycle_text = match next(80) {
+                    0 => format!("+{cycle}"),
+                    1 => format!("00{cycle}"),
+                    2 => "4294967296".to_owned(),
+                    3 => "1234567890".to_owned(),
+                    4 => format!(" {cycle}"),
+                    _ => cycle.to_string(),
+                };
+                let time_text = if next(50) == 0 {
+                    format!("{}", time + 0.001)
+                } else {
+                    format!("{time}")
+                };
+                if shuffled {
+                    num(&mut next, &mut t);
+                    t.push_str(if next(20) == 0 { ",x y," } else { ",n," });
+                    num(&mut next, &mut t);
+                    t.push(',');
+                    t.push_str(&cycle_text);
+                    t.push(',');
+                    num(&mut next, &mut t);
+                    t.push(',');
+                    t.push_str(&time_text);
+                } else {
+                    t.push_str(&cycle_text);
+                    t.push(',');
+                    t.push_str(&time_text);
+                    for _ in 0..3 {
+                        t.push(',');
+                        num(&mut next, &mut t);
+                    }
+                }
+                match next(100) {
+                    0 => t.push_str(",9"),
+                    1 => t.push('\r'),
+                    2 => t.push_str(eol),
+                    _ => {}
+                }
+                t.push_str(eol);
+            }
+            if next(2) == 0 {
+                t.truncate(t.len() - eol.len());
+            }
+            let fast = parse_cycles_bytes(t.as_bytes());
+            let general = parse_cycles_bytes_general(t.as_bytes());
+            assert_eq!(format!("{fast:?}"), format!("{general:?}"), "{t:?}");
+            if fast.is_ok() {
+                plain += 1
+            } else {
+                errors += 1
+            }
+        }
+        // Both outcomes are exercised.
+        assert!(
+            plain > 50 && errors > 50,
+            "{plain} parsed, {errors} refused"
+        );
+    }
+
+    /// A reader that hands out at most `step` bytes per read.
+    struct Trickle<'a> {
+        text: &'a [u8],
+        step: usize,
+    }
+
+    impl Read for Trickle<'_> {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            let n = self.step.min(buf.len()).min(self.text.len());
+            buf[..n].copy_from_slice(&self.text[..n]);
+            self.text = &self.text[n..];
+            Ok(n)
+        }
+    }
+
+    /// The segmented parse on all cores gives the one reader's cycles, in order, whatever the
+    /// segment size and however the reader hands out the bytes; and where it would not (a bad
+    /// row or a repeated cycle in any segment, a cycle longer than a segment) it says so
+    /// instead of answering.
+    #[test]
+    fn the_parallel_map_reads_what_the_one_reader_reads() {
+        let cycles: Vec<(u32, CycleData)> = (0..30)
+            .map(|c| {
+                let n = 20 + c as usize * 7;
+                let d = CycleData {
+                    dt: 0.005,
+                    voltage: (0..n).map(|k| 24.0 - k as f64 / 7.0).collect(),
+                    current: (0..n).map(|k| (k as f64 * 0.37).sin()).collect(),
+                    speed: (0..n).map(|k| k as f64 * 1e-3 / 3.0).collect(),
+                };
+                (c * 2 + 1, d)
+            })
+            .collect();
+        let text = write_cycles_csv(cycles.iter().map(|(c, d)| (*c, d)));
+        let copy = |_: u32, d: &CycleData| d.clone();
+        for segment in [64, 1000, 4096, 1 << 19] {
+            for step in [7, 4096, usize::MAX] {
+                let r = Trickle {
+                    text: text.as_bytes(),
+                    step,
+                };
+                let got = map_segments(r, copy, segment).unwrap().unwrap();
+                assert_eq!(
+                    format!("{got:?}"),
+                    format!("{cycles:?}"),
+                    "{segment} {step}"
+                );
+            }
+        }
+        // The same with CRLF line ends and no final line end.
+        let crlf = text.trim_end().replace('\n', "\r\n");
+        let got = map_segments(crlf.as_bytes(), copy, 1000).unwrap().unwrap();
+        assert_eq!(format!("{got:?}"), format!("{cycles:?}"));
+        let lines: Vec<&str> = text.lines().collect();
+        for at in [1, 3, lines.len() / 3, lines.len() / 2 + 5, lines.len() - 1] {
+            let mut bad = lines.clone();
+            bad[at] = "5,0,1,x,0";
+            let bad = bad.join("\n");
+            assert!(parse_cycles_bytes_general(bad.as_bytes()).is_err());
+            assert!(
+                map_segments(bad.as_bytes(), copy, 1000).unwrap().is_none(),
+                "{at}"
+            );
+            let mut again = lines.clone();
+            let first = again[1].to_owned();
+            again.insert(at + 1, &first);
+            let again = again.join("\n");
+            assert!(parse_cycles_bytes_general(again.as_bytes()).is_err());
+            assert!(
+                map_segments(again.as_bytes(), copy, 1000)
+                    .unwrap()
+                    .is_none(),
+                "{at}"
+            );
+        }
+        assert!(
+            map_segments("cycle,time\n".as_bytes(), copy, 1000)
+                .unwrap()
+                .is_none()
+        );
+        assert!(map_segments("".as_bytes(), copy, 1000).unwrap().is_none());
+        // The one reader reads the same through any reader.
+        let r = Trickle {
+            text: text.as_bytes(),
+            step: 7,
+        };
+        assert_eq!(read_cycles_csv(r).unwrap(), cycles);
     }
 
     #[test]

@@ -858,9 +858,10 @@ delegate! {
     pub async fn overview_motor(&self, tenant: &str, motor_id: i64) -> Result<Option<OverviewRow>, StoreError>;
 
     /// One page of the motors matching `filter` in [`RiskKey`] order, ranked by the database:
-    /// the key of every matching motor is computed from small columns (no document is read), and
-    /// only the page's rows are then read as [`Store::overview`] reads them. Label filters are
-    /// matched on the ranked rows until the page is full.
+    /// the key is stored on the motor row, kept by every upload and prognosis write, and
+    /// indexed, so that the page is a range scan of its own rows (no document is read); only the
+    /// page's rows are then read as [`Store::overview`] reads them. Label filters are matched on
+    /// the ranked rows until the page is full.
     ///
     /// # Errors
     /// Database errors; [`StoreError::Corrupt`] for undecodable labels or rows.

@@ -399,6 +399,14 @@ pub(crate) const BEFORE_ALL: RiskKey = RiskKey {
     motor_id: -1,
 };
 
+/// The class a key's status is stored and indexed under (migration 0093): due (1) and healthy
+/// (2) are one class, in which the order by remaining life alone is the order by status and
+/// remaining life, since a motor is due exactly when its remaining life is within the page's
+/// `due_within`. A cursor's status is compared as its class.
+pub(crate) fn risk_class(status: i64) -> i64 {
+    if status == 2 { 1 } else { status }
+}
+
 /// The keys of the ranked rows whose labels match, until `want` of them (both backends'
 /// `rul_page` stream their ranking query through this).
 pub(crate) async fn matching_keys(

@@ -96,13 +96,16 @@ const INSERT: &str = "insert into cycle (motor_id, cycle, dt, samples, voltage, 
      values ($1, $2, $3, $4, $5, $6, $7, $8, $9) on conflict (motor_id, cycle) do nothing \
      returning created_at";
 
-/// [`INSERT`] that also moves the motor's `last_cycle`, in the same statement (a one-cycle
+/// [`INSERT`] that also moves the motor's `last_cycle` and with it its fleet-list key
+/// (migration 0093), in the same statement (a one-cycle
 /// upload runs in autocommit mode). The update runs after the insert, so the motor row's lock
 /// is the statement's last.
 const INSERT_ONE: &str = "with ins as (insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) \
      values ($1, $2, $3, $4, $5, $6, $7, $8, $9) on conflict (motor_id, cycle) do nothing \
      returning cycle, created_at), \
-     upd as (update motor set last_cycle = greatest(coalesce(motor.last_cycle, -1), ins.cycle) \
+     upd as (update motor set last_cycle = greatest(coalesce(motor.last_cycle, -1), ins.cycle), \
+     (rank_class, rank_remaining) = (select v.rank_class, v.rank_remaining \
+     from motor_risk(motor.motor_id, greatest(coalesce(motor.last_cycle, -1), ins.cycle)) v) \
      from ins where motor.motor_id = $1) \
      select created_at from ins";
 
@@ -159,7 +162,9 @@ async fn store_cycles_on(
     // cycle): the motor row's lock is the transaction's last, so it cannot close a deadlock.
     if let (false, Some(newest)) = (single, newest) {
         sqlx::query(
-            "update motor set last_cycle = greatest(coalesce(last_cycle, -1), $2) where motor_id = $1",
+            "update motor set last_cycle = greatest(coalesce(last_cycle, -1), $2), \
+             (rank_class, rank_remaining) = (select v.rank_class, v.rank_remaining \
+             from motor_risk(motor_id, greatest(coalesce(last_cycle, -1), $2)) v) where motor_id = $1",
         )
         .bind(motor_id)
         .bind(i64::from(newest))

@@ -132,5 +132,14 @@ pub(super) async fn upsert_rul(
     .bind(rul.eol_median.map(i64::from))
     .execute(&mut **tx)
     .await?;
+    // Then the motor's fleet-list key from them (migration 0093), the transaction's last lock on
+    // the motor row, as in the upload's statements.
+    sqlx::query(
+        "update motor set (rank_class, rank_remaining) = (select v.rank_class, v.rank_remaining \
+         from motor_risk(motor_id, last_cycle) v) where motor_id = $1",
+    )
+    .bind(motor_id)
+    .execute(&mut **tx)
+    .await?;
     Ok(())
 }
