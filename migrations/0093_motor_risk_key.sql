@@ -68,7 +68,8 @@ drop index motor_rank_idx;
 create index motor_risk_idx on motor (tenant, rank_class, rank_remaining, motor_id, retired_at);
 create index motor_fleet_risk_idx on motor (tenant, fleet_id, rank_class, rank_remaining, motor_id, retired_at);
 
--- Every upload moves `last_cycle` (0092's trigger), every prognosis writes `rul_rank`.
+-- Every upload moves `last_cycle` (0092's trigger), every prognosis writes `rul_rank`. A key
+-- that did not change (no prognosis, or beyond the horizon) is not written again.
 create trigger motor_risk_on_last_cycle
     after update of last_cycle
     on motor
@@ -77,7 +78,10 @@ begin
     set (rank_class, rank_remaining) = (select v.rank_class, v.rank_remaining
                                         from motor_risk v
                                         where v.motor_id = new.motor_id)
-    where motor_id = new.motor_id;
+    where motor_id = new.motor_id
+      and (rank_class, rank_remaining) is not (select v.rank_class, v.rank_remaining
+                                               from motor_risk v
+                                               where v.motor_id = new.motor_id);
 end;
 
 create trigger motor_risk_on_rank_insert
@@ -88,7 +92,10 @@ begin
     set (rank_class, rank_remaining) = (select v.rank_class, v.rank_remaining
                                         from motor_risk v
                                         where v.motor_id = new.motor_id)
-    where motor_id = new.motor_id;
+    where motor_id = new.motor_id
+      and (rank_class, rank_remaining) is not (select v.rank_class, v.rank_remaining
+                                               from motor_risk v
+                                               where v.motor_id = new.motor_id);
 end;
 
 create trigger motor_risk_on_rank_update
@@ -99,7 +106,10 @@ begin
     set (rank_class, rank_remaining) = (select v.rank_class, v.rank_remaining
                                         from motor_risk v
                                         where v.motor_id = new.motor_id)
-    where motor_id = new.motor_id;
+    where motor_id = new.motor_id
+      and (rank_class, rank_remaining) is not (select v.rank_class, v.rank_remaining
+                                               from motor_risk v
+                                               where v.motor_id = new.motor_id);
 end;
 
 create trigger motor_risk_on_rank_delete
@@ -110,5 +120,8 @@ begin
     set (rank_class, rank_remaining) = (select v.rank_class, v.rank_remaining
                                         from motor_risk v
                                         where v.motor_id = old.motor_id)
-    where motor_id = old.motor_id;
+    where motor_id = old.motor_id
+      and (rank_class, rank_remaining) is not (select v.rank_class, v.rank_remaining
+                                               from motor_risk v
+                                               where v.motor_id = old.motor_id);
 end;

@@ -27,28 +27,52 @@ macro_rules! overview_select {
     };
 }
 
-/// The ranking query's text with `$labels` as its label columns (read only for a label
-/// filter, so that without one the scan stays on a covering index) and `$fleet` as its fleet
-/// condition (`?2 is null`, or `m.fleet_id = ?2` for the fleet's own index): the matching motors'
-/// [`RiskKey`]s in key order after `?5..?7` (the cursor's class, see [`risk_class`]), at most
-/// `?8` rows (-1: all). The key is stored on the motor row (migration 0093) and the status of
-/// class 1 is split here by the page's `due_within` (`?4`).
-macro_rules! risk_keys {
-    ($labels:expr, $fleet:literal) => {
+/// One arm of the ranking query: the motors matching the filter whose key is after the cursor
+/// in the way `$after` says, in key order. `$labels` are its label columns (read only for a
+/// label filter, so that without one the scan stays on a covering index) and `$fleet` its
+/// fleet condition (`?2 is null`, or `m.fleet_id = ?2` for the fleet's own index). The key is
+/// stored on the motor row (migration 0093); the status of class 1 is split here by the page's
+/// `due_within` (`?4`).
+macro_rules! risk_arm {
+    ($labels:expr, $fleet:expr, $after:expr) => {
         concat!(
             "select m.motor_id, ",
             $labels,
-            ",
-  case when m.rank_class = 1 then case when m.rank_remaining <= ?4 then 1 else 2 end
-       else m.rank_class end as status,
-  m.rank_remaining as remaining
-from motor m
-where m.tenant = ?1 and ",
+            ", case when m.rank_class = 1 then case when m.rank_remaining <= ?4 then 1 else 2 end \
+               else m.rank_class end as status, \
+             m.rank_remaining as remaining, m.rank_class as rank_class \
+             from motor m where m.tenant = ?1 and ",
             $fleet,
-            " and (?3 or m.retired_at is null)
-  and (m.rank_class, m.rank_remaining, m.motor_id) > (?5, ?6, ?7)
-order by m.rank_class, m.rank_remaining, m.motor_id
-limit ?8"
+            " and (?3 or m.retired_at is null) and ",
+            $after
+        )
+    };
+}
+
+/// The ranking query: every matching motor's [`RiskKey`] in key order after the cursor `?5..?7`
+/// (its status as the stored class, see [`risk_class`]), at most `?8` rows (-1: all). "After"
+/// is three arms, each one index seek, merged in order: the cursor's own class and remaining
+/// life with a greater id, its class with a greater remaining life, a greater class. (SQLite
+/// cannot seek a row value that ends in the rowid, and seeks `(a, b) > (x, y)` as `>=` and
+/// skips the equal run: paging through motors of equal keys, such as the many without a
+/// prognosis, would read every earlier one.)
+macro_rules! risk_keys {
+    ($labels:expr, $fleet:expr) => {
+        concat!(
+            risk_arm!(
+                $labels,
+                $fleet,
+                "m.rank_class = ?5 and m.rank_remaining = ?6 and m.motor_id > ?7"
+            ),
+            " union all ",
+            risk_arm!(
+                $labels,
+                $fleet,
+                "m.rank_class = ?5 and m.rank_remaining > ?6"
+            ),
+            " union all ",
+            risk_arm!($labels, $fleet, "m.rank_class > ?5"),
+            " order by rank_class, remaining, motor_id limit ?8"
         )
     };
 }
@@ -147,5 +171,56 @@ impl SqliteStore {
         .fetch_optional(&self.pool)
         .await?;
         row.map(OverviewDbRow::into_row_parsed).transpose()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{RISK_KEYS, SqliteStore};
+    use crate::store::StoreOptions;
+
+    /// Every variant of the ranking query is index seeks merged in key order: no scan of the
+    /// motors and no sort, so a page costs the same at any fleet size and cursor.
+    #[tokio::test]
+    async fn the_ranking_query_seeks_and_never_sorts() {
+        let dir = tempfile::tempdir().unwrap();
+        let url = format!("sqlite://{}", dir.path().join("plan.db").display());
+        let s = SqliteStore::open(&url, &StoreOptions::default())
+            .await
+            .unwrap();
+        for sql in RISK_KEYS {
+            let plan: Vec<(i64, i64, i64, String)> =
+                sqlx::query_as(sqlx::AssertSqlSafe(format!("explain query plan {sql}")))
+                    .bind("t")
+                    .bind(None::<String>)
+                    .bind(false)
+                    .bind(30)
+                    .bind(1)
+                    .bind(100)
+                    .bind(7)
+                    .bind(101)
+                    .fetch_all(&s.pool)
+                    .await
+                    .unwrap();
+            let steps: Vec<&str> = plan.iter().map(|p| p.3.as_str()).collect();
+            assert!(
+                steps.iter().any(|d| d.starts_with("MERGE")),
+                "{steps:?}\n{sql}"
+            );
+            assert!(
+                steps
+                    .iter()
+                    .all(|d| !d.contains("TEMP B-TREE") && !d.starts_with("SCAN m")),
+                "{steps:?}\n{sql}"
+            );
+            let seeks = steps
+                .iter()
+                .filter(|d| {
+                    d.starts_with("SEARCH m USING COVERING INDEX motor_")
+                        || d.starts_with("SEARCH m USING INDEX motor_")
+                })
+                .count();
+            assert_eq!(seeks, 3, "{steps:?}\n{sql}");
+        }
     }
 }
