@@ -8,8 +8,9 @@
 //!
 //! The reader streams: [`read_cycles_csv`] takes any [`Read`] and reuses one buffer,
 //! [`parse_cycles_csv`] (and [`parse_cycles_bytes`]) walks the text in place, and
-//! [`map_cycles_csv_parallel`] reads segments on all cores; none allocates per line, and the numbers are parsed with `fast-float2` (correctly
-//! rounded, the same values as `str::parse::<f64>`). In place, a plainly written row (no
+//! [`map_cycles_csv_parallel`] reads segments on all cores; none allocates per line, and the
+//! numbers are parsed with `fast-float2` (correctly rounded, the same values as
+//! `str::parse::<f64>`). In place, a plainly written row (no
 //! padding, whole numbers) is read in one pass, each number parsed where it starts and the
 //! separators checked after it; any other row goes to the general line reader, which gives the
 //! same values or names the error, so the fast path changes no result
@@ -585,8 +586,13 @@ fn map_segments<T: Send>(
                 // The samples of the cycles done with, for the next segment's.
                 let mut spare = Vec::new();
                 loop {
-                    let job = job_rx.lock().map(|rx| rx.recv());
-                    let Ok(Ok((k, text))) = job else {
+                    // A worker that panicked (in `f`) poisons the lock; the others go on, and
+                    // the scope re-raises the panic once they are done.
+                    let job = job_rx
+                        .lock()
+                        .unwrap_or_else(std::sync::PoisonError::into_inner)
+                        .recv();
+                    let Ok((k, text)) = job else {
                         break;
                     };
                     let mut p = Parser::new();
