@@ -68,20 +68,20 @@ drop index motor_rank_idx;
 create index motor_risk_idx on motor (tenant, rank_class, rank_remaining, motor_id, retired_at);
 create index motor_fleet_risk_idx on motor (tenant, fleet_id, rank_class, rank_remaining, motor_id, retired_at);
 
--- Every upload moves `last_cycle` (0092's trigger), every prognosis writes `rul_rank`. A key
--- that did not change (no prognosis, or beyond the horizon) is not written again.
+-- Every upload moves `last_cycle` (0092's trigger), every prognosis writes `rul_rank`. Each
+-- trigger evaluates the rule once (UPDATE ... FROM), and a key that did not change (no
+-- prognosis, or beyond the horizon) is not written again. SQLite has no trigger on several
+-- events, hence one per event with the same body.
 create trigger motor_risk_on_last_cycle
     after update of last_cycle
     on motor
 begin
     update motor
-    set (rank_class, rank_remaining) = (select v.rank_class, v.rank_remaining
-                                        from motor_risk v
-                                        where v.motor_id = new.motor_id)
-    where motor_id = new.motor_id
-      and (rank_class, rank_remaining) is not (select v.rank_class, v.rank_remaining
-                                               from motor_risk v
-                                               where v.motor_id = new.motor_id);
+    set rank_class     = v.rank_class,
+        rank_remaining = v.rank_remaining
+    from (select rank_class, rank_remaining from motor_risk where motor_id = new.motor_id) as v
+    where motor.motor_id = new.motor_id
+      and (motor.rank_class, motor.rank_remaining) is not (v.rank_class, v.rank_remaining);
 end;
 
 create trigger motor_risk_on_rank_insert
@@ -89,13 +89,11 @@ create trigger motor_risk_on_rank_insert
     on rul_rank
 begin
     update motor
-    set (rank_class, rank_remaining) = (select v.rank_class, v.rank_remaining
-                                        from motor_risk v
-                                        where v.motor_id = new.motor_id)
-    where motor_id = new.motor_id
-      and (rank_class, rank_remaining) is not (select v.rank_class, v.rank_remaining
-                                               from motor_risk v
-                                               where v.motor_id = new.motor_id);
+    set rank_class     = v.rank_class,
+        rank_remaining = v.rank_remaining
+    from (select rank_class, rank_remaining from motor_risk where motor_id = new.motor_id) as v
+    where motor.motor_id = new.motor_id
+      and (motor.rank_class, motor.rank_remaining) is not (v.rank_class, v.rank_remaining);
 end;
 
 create trigger motor_risk_on_rank_update
@@ -103,13 +101,11 @@ create trigger motor_risk_on_rank_update
     on rul_rank
 begin
     update motor
-    set (rank_class, rank_remaining) = (select v.rank_class, v.rank_remaining
-                                        from motor_risk v
-                                        where v.motor_id = new.motor_id)
-    where motor_id = new.motor_id
-      and (rank_class, rank_remaining) is not (select v.rank_class, v.rank_remaining
-                                               from motor_risk v
-                                               where v.motor_id = new.motor_id);
+    set rank_class     = v.rank_class,
+        rank_remaining = v.rank_remaining
+    from (select rank_class, rank_remaining from motor_risk where motor_id = new.motor_id) as v
+    where motor.motor_id = new.motor_id
+      and (motor.rank_class, motor.rank_remaining) is not (v.rank_class, v.rank_remaining);
 end;
 
 create trigger motor_risk_on_rank_delete
@@ -117,11 +113,9 @@ create trigger motor_risk_on_rank_delete
     on rul_rank
 begin
     update motor
-    set (rank_class, rank_remaining) = (select v.rank_class, v.rank_remaining
-                                        from motor_risk v
-                                        where v.motor_id = old.motor_id)
-    where motor_id = old.motor_id
-      and (rank_class, rank_remaining) is not (select v.rank_class, v.rank_remaining
-                                               from motor_risk v
-                                               where v.motor_id = old.motor_id);
+    set rank_class     = v.rank_class,
+        rank_remaining = v.rank_remaining
+    from (select rank_class, rank_remaining from motor_risk where motor_id = old.motor_id) as v
+    where motor.motor_id = old.motor_id
+      and (motor.rank_class, motor.rank_remaining) is not (v.rank_class, v.rank_remaining);
 end;

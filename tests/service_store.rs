@@ -318,32 +318,19 @@ async fn the_database_ranks_the_fleet_list_as_the_apps_rule_does() {
     };
     check("ranking columns").await;
     // Prognoses written before the ranking table (no `rul_rank` row), and before the summary
-    // table too (neither row): the query reads their documents instead and ranks them the same.
-    let some = ids
-        .iter()
-        .step_by(2)
-        .map(i64::to_string)
-        .collect::<Vec<_>>()
-        .join(", ");
-    let n = db_execute(
-        &db,
-        &format!("delete from rul_rank where motor_id in ({some})"),
-        &[],
-    )
-    .await;
+    // table too (neither row): their keys come from their documents and rank the same.
+    let every = |step: usize| {
+        ids.iter()
+            .step_by(step)
+            .map(i64::to_string)
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let sql = format!("delete from rul_rank where motor_id in ({})", every(2));
+    let n = db_execute(&db, &sql, &[]).await;
     assert!(n > 20, "{n}");
-    let others = ids
-        .iter()
-        .step_by(4)
-        .map(i64::to_string)
-        .collect::<Vec<_>>()
-        .join(", ");
-    let n = db_execute(
-        &db,
-        &format!("delete from rul_summary where motor_id in ({others})"),
-        &[],
-    )
-    .await;
+    let sql = format!("delete from rul_summary where motor_id in ({})", every(4));
+    let n = db_execute(&db, &sql, &[]).await;
     assert!(n > 10, "{n}");
     // Their stored keys are what migration 0093 computed for them, from their documents: wipe
     // every motor's key, then run its backfill (the same rule, `motor_risk`) again.

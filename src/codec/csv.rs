@@ -320,7 +320,7 @@ impl Parser {
 
     /// The fast path of [`Parser::feed_all`]: one plainly written row at the start of `text`
     /// (every field unpadded, each number whole as `fast_float2` reads it, the cycle plain
-    /// digits), read in one pass without splitting it first. Returns the row's values and its
+    /// digits within u32), read in one pass without splitting it first. Returns the row's values and its
     /// length with its line end (`\n` or `\r\n`, or none at the end of the text), or `None`
     /// for anything else, which [`Parser::feed`] then reads (the same values, or the error).
     #[inline]
@@ -332,20 +332,9 @@ impl Parser {
             let rest = &text[pos..];
             let n = match role {
                 0 => {
-                    let n = rest
-                        .iter()
-                        .take(10)
-                        .take_while(|b| b.is_ascii_digit())
-                        .count();
-                    // At most 9 digits: no overflow check needed (10 go to the general path).
-                    if n == 0 || n > 9 {
-                        return None;
-                    }
-                    cycle = Some(
-                        rest[..n]
-                            .iter()
-                            .fold(0u32, |c, &b| c * 10 + u32::from(b - b'0')),
-                    );
+                    let n = rest.iter().take_while(|b| b.is_ascii_digit()).count();
+                    // Plain digits only (no sign); beyond u32 goes to the general path.
+                    cycle = Some(parse_u32(&rest[..n])?);
                     n
                 }
                 IGNORED => rest
@@ -477,14 +466,11 @@ pub fn parse_cycles_bytes(text: &[u8]) -> Result<Vec<(u32, CycleData)>, CsvError
     p.finish()
 }
 
-/// The cycle of a plainly written row: its cycle field as plain digits (at most 9), or `None`.
+/// The cycle of a row, if its cycle field is unpadded (where to cut, not a parse: the segment's
+/// reader reads the row again).
 fn row_cycle(roles: &[u8], line: &[u8]) -> Option<u32> {
     let column = roles.iter().position(|&r| r == 0)?;
-    let field = line.split(|&b| b == b',').nth(column)?;
-    if field.is_empty() || field.len() > 9 || !field.iter().all(u8::is_ascii_digit) {
-        return None;
-    }
-    Some(field.iter().fold(0, |c, &b| c * 10 + u32::from(b - b'0')))
+    parse_u32(line.split(|&b| b == b',').nth(column)?)
 }
 
 /// Where `text` (whole rows from a cycle's first) can be cut before a change of cycle: the

@@ -407,6 +407,21 @@ pub(crate) fn risk_class(status: i64) -> i64 {
     if status == 2 { 1 } else { status }
 }
 
+/// The label columns of a label filter's ranking query (both backends' `RISK_KEYS`): the
+/// motor's labels and its fleet's.
+macro_rules! risk_label_columns {
+    () => {
+        "m.labels, coalesce((select f.labels from fleet f where f.tenant = m.tenant and f.fleet_id = m.fleet_id), '{}') as fleet_labels"
+    };
+}
+pub(crate) use risk_label_columns;
+
+/// Which of a backend's four ranking query texts serves `filter`: without and with a fleet,
+/// then the same with the label columns.
+pub(crate) fn risk_variant(filter: &MotorFilter) -> usize {
+    usize::from(!filter.labels.is_empty()) * 2 + usize::from(filter.fleet_id.is_some())
+}
+
 /// The keys of the ranked rows whose labels match, until `want` of them (both backends'
 /// `rul_page` stream their ranking query through this).
 pub(crate) async fn matching_keys(

@@ -3,7 +3,8 @@
 use super::PgStore;
 use crate::store::overview::OverviewRow;
 use crate::store::rows::{
-    BEFORE_ALL, OverviewDbRow, RiskDbRow, matching_keys, overview_rows, risk_class, risk_page,
+    BEFORE_ALL, OverviewDbRow, RiskDbRow, matching_keys, overview_rows, risk_class,
+    risk_label_columns, risk_page, risk_variant,
 };
 use crate::store::{MotorFilter, RiskKey, RiskQuery, StoreError};
 
@@ -53,19 +54,13 @@ limit $8"
     };
 }
 
-/// The label columns of a label filter's ranking query.
-macro_rules! labels {
-    () => {
-        "m.labels, coalesce((select f.labels from fleet f where f.tenant = m.tenant and f.fleet_id = m.fleet_id), '{}') as fleet_labels"
-    };
-}
-
-/// The ranking query without and with a fleet, then the same with the label columns.
+/// The ranking query without and with a fleet, then the same with the label columns (the
+/// order of [`risk_variant`]).
 const RISK_KEYS: [&str; 4] = [
     risk_keys!("'{}' as labels, '{}' as fleet_labels", "$2::text is null"),
     risk_keys!("'{}' as labels, '{}' as fleet_labels", "m.fleet_id = $2"),
-    risk_keys!(labels!(), "$2::text is null"),
-    risk_keys!(labels!(), "m.fleet_id = $2"),
+    risk_keys!(risk_label_columns!(), "$2::text is null"),
+    risk_keys!(risk_label_columns!(), "m.fleet_id = $2"),
 ];
 
 impl PgStore {
@@ -78,8 +73,7 @@ impl PgStore {
         let want = page.limit as usize + 1;
         let after = page.after.unwrap_or(BEFORE_ALL);
         let keys = {
-            let sql = RISK_KEYS[usize::from(!filter.labels.is_empty()) * 2
-                + usize::from(filter.fleet_id.is_some())];
+            let sql = RISK_KEYS[risk_variant(filter)];
             let rows = sqlx::query_as::<_, RiskDbRow>(sql)
                 .bind(&filter.tenant)
                 .bind(&filter.fleet_id)
