@@ -476,5 +476,45 @@ async fn live_rul_advances_the_persisted_filter_on_every_upload() {
     let (_, rul_after) = h.get(&format!("/v1/motors/{m}/rul")).await;
     assert_eq!(rul_after["computed_at_cycle"].as_u64(), Some(200));
     assert_ne!(live_medians(&rul_after), live_medians(&rul));
+
+    // The server keeps the filter in memory between uploads and stores a checkpoint every
+    // few dozen cycles with a journal of the cycles since. Its document is exactly the
+    // one-call filter's over the same estimates in the same order; and a server started
+    // afresh on the database (nothing in memory) replays checkpoint and journal and steps on
+    // exactly as the one that never stopped.
+    use motor_phm::app::numerics::{CycleEstimate, estimate_cycle, live_step};
+    let spec = motor_phm::core::spec::MotorSpec::from_json(MOTOR_JSON).unwrap();
+    let auto: motor_phm::app::AutoPrognosis =
+        serde_json::from_value(json!({"method": "rpf", "samples": 1000, "seed": 3})).unwrap();
+    let estimate = |d| estimate_cycle(&spec, d).unwrap();
+    let mut folded: Vec<(u32, CycleEstimate)> = order
+        .iter()
+        .map(|&k| (cycles[k].0, estimate(&cycles[k].1)))
+        .collect();
+    folded.push((200, estimate(&cycles[0].1)));
+    let one_call = |folded: &[(u32, CycleEstimate)]| {
+        let (_, report) = live_step(&spec, &auto, None, &[], folded).unwrap().unwrap();
+        serde_json::to_value(report.unwrap()).unwrap()
+    };
+    assert!(
+        rul_after["result"] == one_call(&folded),
+        "the live document is not the one-call filter's over the same cycles"
+    );
+    h.server.shutdown().await.unwrap();
+    let h = Harness::start(args_for(&dir.path().join("phm.db"))).await;
+    let (s, b) = h
+        .post(
+            &format!("/v1/motors/{m}/cycles"),
+            &cycle_json(201, &cycles[1].1),
+        )
+        .await;
+    assert_eq!(s, 201, "{b}");
+    folded.push((201, estimate(&cycles[1].1)));
+    let (_, restarted) = h.get(&format!("/v1/motors/{m}/rul")).await;
+    assert_eq!(restarted["computed_at_cycle"].as_u64(), Some(201));
+    assert!(
+        restarted["result"] == one_call(&folded),
+        "after a restart the live filter is not the one that never stopped"
+    );
     h.server.shutdown().await.unwrap();
 }

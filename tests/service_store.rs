@@ -10,8 +10,8 @@
 mod service_common;
 
 use motor_phm::store::{
-    CycleSamples, JobStatus, NewCycle, NewMotor, ReceivedRange, RulDoc, Store, StoreError,
-    StoreOptions, encode_f64s,
+    CycleSamples, JobStatus, LiveRecord, LiveVersion, NewCycle, NewMotor, ReceivedRange, RulDoc,
+    Store, StoreError, StoreOptions, encode_f64s,
 };
 use serde_json::json;
 use service_common::{
@@ -178,6 +178,72 @@ async fn fleet_reads_the_summary_and_falls_back_to_the_document_of_an_older_row(
 
 /// A prognosis summary (a [`motor_phm::app::overview::PrognosisSummary`] document) for the
 /// ranking test, with its numbers.
+#[tokio::test]
+async fn the_live_journal_grows_forwards_after_a_checkpoint_and_a_checkpoint_takes_it_in() {
+    let (_d, s) = store().await;
+    let m = motor(&s).await;
+    let entry = |c: u32| (c, format!("entry {c}").into_bytes());
+    // Without a checkpoint there is no journal.
+    assert!(!s.put_live_folds(m, &[entry(3)], None).await.unwrap());
+    assert_eq!(s.live_version(m).await.unwrap(), None);
+    assert_eq!(s.get_live(m).await.unwrap(), None);
+    assert!(s.put_live(m, 5, b"at 5", None).await.unwrap());
+    let version = |checkpoint_cycle, last_cycle, journal| {
+        Some(LiveVersion {
+            checkpoint_cycle,
+            last_cycle,
+            journal,
+        })
+    };
+    assert_eq!(s.live_version(m).await.unwrap(), version(5, 5, 0));
+    // Appended after the checkpoint, with the RUL at the newest cycle.
+    let doc = json!({"current_cycle": 7});
+    assert!(
+        s.put_live_folds(m, &[entry(6), entry(7)], Some(rul_doc(&doc, 3.0)))
+            .await
+            .unwrap()
+    );
+    assert_eq!(s.get_rul(m).await.unwrap().unwrap().current_cycle, 7);
+    // Not after the newest folded cycle: nothing is written, the RUL neither.
+    let late = json!({"current_cycle": 8});
+    for folds in [vec![entry(7), entry(8)], vec![entry(4)], vec![]] {
+        assert!(
+            !s.put_live_folds(m, &folds, Some(rul_doc(&late, 1.0)))
+                .await
+                .unwrap()
+        );
+    }
+    assert_eq!(s.get_rul(m).await.unwrap().unwrap().current_cycle, 7);
+    let rec = s.get_live(m).await.unwrap().unwrap();
+    assert_eq!(
+        rec,
+        LiveRecord {
+            checkpoint_cycle: 5,
+            state: b"at 5".to_vec(),
+            journal: vec![entry(6), entry(7)],
+        }
+    );
+    assert_eq!(s.live_version(m).await.unwrap(), Some(rec.version()));
+    assert_eq!(rec.version(), version(5, 7, 2).unwrap());
+    // A checkpoint not newer than the stored one changes nothing; a newer one takes in the
+    // entries it covers and keeps the later ones.
+    assert!(!s.put_live(m, 5, b"again at 5", None).await.unwrap());
+    assert!(s.put_live_folds(m, &[entry(9)], None).await.unwrap());
+    assert!(s.put_live(m, 8, b"at 8", None).await.unwrap());
+    assert_eq!(
+        s.get_live(m).await.unwrap().unwrap(),
+        LiveRecord {
+            checkpoint_cycle: 8,
+            state: b"at 8".to_vec(),
+            journal: vec![entry(9)],
+        }
+    );
+    assert_eq!(s.live_version(m).await.unwrap(), version(8, 9, 1));
+    assert!(!s.put_live_folds(m, &[entry(9)], None).await.unwrap());
+    assert!(s.put_live_folds(m, &[entry(10)], None).await.unwrap());
+    assert_eq!(s.live_version(m).await.unwrap(), version(8, 10, 2));
+}
+
 fn ranked_summary(
     cc: u32,
     current: f64,
@@ -822,7 +888,10 @@ async fn live_state_and_rul_never_go_backwards_across_replicas() {
         t.await.unwrap();
     }
     assert_eq!(
-        b.get_live(m).await.unwrap(),
+        b.get_live(m)
+            .await
+            .unwrap()
+            .map(|r| (r.checkpoint_cycle, r.state)),
         Some((39, 39u32.to_le_bytes().to_vec()))
     );
     let rul = a.get_rul(m).await.unwrap().unwrap();
@@ -831,7 +900,7 @@ async fn live_state_and_rul_never_go_backwards_across_replicas() {
     a.put_live(m, 12, b"old", Some(rul_doc(&report(12), 12.0)))
         .await
         .unwrap();
-    assert_eq!(b.get_live(m).await.unwrap().unwrap().0, 39);
+    assert_eq!(b.get_live(m).await.unwrap().unwrap().checkpoint_cycle, 39);
     assert_eq!(b.get_rul(m).await.unwrap().unwrap().current_cycle, 39);
     // The summary the fleet views read is the newest one too, and the fleet query reads it
     // alone (no full document); the one-motor read has both.

@@ -5,7 +5,7 @@
 use super::overview::MotorOverview;
 use super::rul::RulSource;
 use super::time::TimeRange;
-use super::{App, AppError, Principal, numerics, records};
+use super::{App, AppError, Principal, records};
 use crate::core::characteristic::torque_speed_characteristic;
 use crate::core::degradation::HealthPosterior;
 use crate::core::estimate::estimate_cycle_trace;
@@ -104,15 +104,7 @@ impl App {
             }
             return Ok(Some(post));
         }
-        match self.store().get_live(overview.motor_id).await? {
-            Some((_, state)) => {
-                tokio::task::spawn_blocking(move || {
-                    numerics::live_posterior(&state, CHART_SAMPLES).map(Some)
-                })
-                .await?
-            }
-            None => Ok(None),
-        }
+        self.live_posterior(overview.motor_id, CHART_SAMPLES).await
     }
 
     /// One chart of a motor as an SVG document.

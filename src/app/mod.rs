@@ -148,6 +148,8 @@ struct Inner {
     /// One async lock per motor: uploads of one motor are serialised (the duplicate check,
     /// the insert and the live-filter step must see each other), motors run in parallel.
     upload_locks: Mutex<HashMap<i64, Arc<tokio::sync::Mutex<()>>>>,
+    /// Decoded live particle filters between uploads.
+    live: rul::LiveCache,
     jobs: JobRunner,
     /// Prometheus metrics of this app (`GET /metrics`).
     metrics: telemetry::Metrics,
@@ -163,6 +165,7 @@ impl App {
                 config,
                 motors: RwLock::new(HashMap::new()),
                 upload_locks: Mutex::new(HashMap::new()),
+                live: rul::LiveCache::default(),
                 jobs,
                 metrics: telemetry::Metrics::new(),
             }),
@@ -206,6 +209,10 @@ impl App {
     /// The metrics.
     pub fn metrics(&self) -> &telemetry::Metrics {
         &self.inner.metrics
+    }
+
+    pub(crate) fn live_cache(&self) -> &rul::LiveCache {
+        &self.inner.live
     }
 
     pub(crate) fn jobs(&self) -> &JobRunner {

@@ -8,8 +8,8 @@
 //! [`HealthPosterior`], what-if answers [`WhatIfResult`]s.
 
 use super::error::AppError;
-use crate::core::degradation::HealthPosterior;
 use crate::core::degradation::particle::{ParticleFilter, ParticleOptions, PfKind};
+use crate::core::degradation::{HealthPosterior, Observation};
 use crate::core::physics::HealthParameter;
 use crate::core::prognosis::{
     self, FitSummary, Method, PrognosisError, PrognosisOptions, PrognosisReport, ReplacementMode,
@@ -163,7 +163,7 @@ const LIVE_MAGIC: &[u8; 4] = b"MPF\x01";
 /// Version 1 of the binary live state, encoded with postcard after [`LIVE_MAGIC`]: the
 /// particle cloud and its log-weights as raw little-endian f64 (8 bytes each, no text), the
 /// small rest of the filter (components, priors, options, decision history) as JSON.
-#[derive(Serialize, Deserialize)]
+#[derive(Deserialize)]
 struct LiveBinaryV1 {
     filter_without_cloud: String,
     observations: u64,
@@ -171,20 +171,30 @@ struct LiveBinaryV1 {
     log_weights: Vec<f64>,
 }
 
+/// [`LiveBinaryV1`] as written: the cloud borrowed (postcard encodes a slice and a `Vec`
+/// alike).
+#[derive(Serialize)]
+struct LiveBinaryV1Ref<'a> {
+    filter_without_cloud: String,
+    observations: u64,
+    particles: &'a [f64],
+    log_weights: &'a [f64],
+}
+
 impl LiveState {
-    /// The binary state (version 1).
-    fn encode(self) -> Result<Vec<u8>, AppError> {
-        let LiveState {
-            mut filter,
-            observations,
-        } = self;
-        let particles = std::mem::take(&mut filter.particles);
-        let log_weights = std::mem::take(&mut filter.log_weights);
-        let v1 = LiveBinaryV1 {
-            filter_without_cloud: serde_json::to_string(&filter).map_err(AppError::internal)?,
-            observations: observations as u64,
-            particles,
-            log_weights,
+    /// The binary state (version 1). The cloud is moved out for the JSON of the rest and
+    /// put back.
+    fn encode(&mut self) -> Result<Vec<u8>, AppError> {
+        let particles = std::mem::take(&mut self.filter.particles);
+        let log_weights = std::mem::take(&mut self.filter.log_weights);
+        let rest = serde_json::to_string(&self.filter);
+        self.filter.particles = particles;
+        self.filter.log_weights = log_weights;
+        let v1 = LiveBinaryV1Ref {
+            filter_without_cloud: rest.map_err(AppError::internal)?,
+            observations: self.observations as u64,
+            particles: &self.filter.particles,
+            log_weights: &self.filter.log_weights,
         };
         let mut out = Vec::with_capacity(
             LIVE_MAGIC.len()
@@ -232,56 +242,140 @@ pub type LiveOutcome = (Vec<u8>, Option<PrognosisReport>);
 /// Observations a particle filter needs before it predicts (the core's minimum for a fit).
 const LIVE_MIN_OBSERVATIONS: usize = 4;
 
-/// Advances a motor's incremental particle filter over `new` cycle estimates (ascending,
-/// all newer than the state's last cycle) from its persisted `state` (`None`: start a filter
-/// and fold in `history`, the estimates stored so far). Returns the new state and, once the
-/// filter has seen enough cycles, the prognosis document computed from its current cloud
-/// (`report_from_posterior`: no refit).
+/// Magic and format version of a live-filter journal entry (one folded cycle).
+const FOLD_MAGIC: &[u8; 4] = b"MPJ\x01";
+
+/// Version 1 of a journal entry, encoded with postcard after [`FOLD_MAGIC`]: the observation
+/// the filter stepped on (its values and covariance as raw f64), so a replay steps on exactly
+/// the same numbers.
+#[derive(Serialize, Deserialize)]
+struct FoldV1 {
+    values: Vec<f64>,
+    covariance: Option<Vec<Vec<f64>>>,
+}
+
+/// One cycle folded into a live filter: the cycle and the journal entry that replays it.
+pub type LiveFold = (u32, Vec<u8>);
+
+/// A motor's live particle filter, decoded: what the app keeps between uploads.
 ///
-/// # Errors
-/// [`AppError::Infeasible`] when the filter degenerates; [`AppError::Internal`] for a
-/// corrupt state.
-pub fn live_step(
-    spec: &MotorSpec,
-    options: &super::AutoPrognosis,
-    state: Option<Vec<u8>>,
-    history: &[(u32, CycleEstimate)],
-    new: &[(u32, CycleEstimate)],
-) -> Result<Option<LiveOutcome>, AppError> {
-    let method = options.method;
-    let kind = match method {
-        Method::Pf => PfKind::Sir,
-        Method::Rpf => PfKind::Regularized,
-        Method::Skpf => PfKind::ShiftingKernel,
-        // Refused when the motor is created; a stored row saying otherwise is corrupt.
-        Method::Mcmc => {
-            return Err(AppError::internal(
-                "live RUL with method mcmc: only particle filters run incrementally",
-            ));
-        }
-    };
-    let mut live = match state {
-        // Binary (the cloud as raw f64) or a legacy JSON state.
-        Some(bytes) => LiveState::decode(&bytes)?,
-        None => {
-            let po = ParticleOptions {
-                particles: options.samples as usize,
-                seed: options.seed,
-                ..ParticleOptions::default()
-            };
-            LiveState {
+/// Its durable form is a checkpoint (the binary state at some cycle) plus a journal of the
+/// cycles folded in since, each with the observation it stepped on. The filter's steps are
+/// deterministic (each cycle's random numbers come from the seed and the cycle alone), so
+/// [`restore`](Self::restore) of a checkpoint and its journal gives, bit for bit, the filter
+/// that folded them one by one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LiveFilter {
+    live: LiveState,
+}
+
+impl LiveFilter {
+    /// A filter that has seen nothing yet.
+    ///
+    /// # Errors
+    /// [`AppError::Internal`] for `method: mcmc` (refused when the motor is created);
+    /// [`AppError::InvalidInput`] for options the core refuses.
+    pub fn start(spec: &MotorSpec, options: &super::AutoPrognosis) -> Result<Self, AppError> {
+        let kind = match options.method {
+            Method::Pf => PfKind::Sir,
+            Method::Rpf => PfKind::Regularized,
+            Method::Skpf => PfKind::ShiftingKernel,
+            // Refused when the motor is created; a stored row saying otherwise is corrupt.
+            Method::Mcmc => {
+                return Err(AppError::internal(
+                    "live RUL with method mcmc: only particle filters run incrementally",
+                ));
+            }
+        };
+        let po = ParticleOptions {
+            particles: options.samples as usize,
+            seed: options.seed,
+            ..ParticleOptions::default()
+        };
+        Ok(Self {
+            live: LiveState {
                 filter: prognosis::particle_filter_for(spec, kind, &BTreeMap::new(), po)
                     .map_err(PrognosisError::from)?,
                 observations: 0,
-            }
-        }
-    };
-    for (cycle, e) in history.iter().chain(new) {
-        let o = prognosis::observation_from_estimate(spec, *cycle, e)?;
-        live.filter.step(&o).map_err(PrognosisError::from)?;
-        live.observations += 1;
+            },
+        })
     }
-    let report = if live.observations >= LIVE_MIN_OBSERVATIONS {
+
+    /// The filter of a checkpoint (binary, or a JSON state written by an older version) with
+    /// the journal entries after it folded in, in order.
+    ///
+    /// # Errors
+    /// [`AppError::Internal`] for a corrupt checkpoint or entry; [`AppError::Infeasible`]
+    /// when a replayed step degenerates.
+    pub fn restore(checkpoint: &[u8], journal: &[LiveFold]) -> Result<Self, AppError> {
+        let mut f = Self {
+            live: LiveState::decode(checkpoint)?,
+        };
+        for (cycle, entry) in journal {
+            let corrupt =
+                |e: String| AppError::internal(format!("live filter journal, cycle {cycle}: {e}"));
+            let rest = entry
+                .strip_prefix(FOLD_MAGIC)
+                .ok_or_else(|| corrupt("unknown format".into()))?;
+            let v1: FoldV1 = postcard::from_bytes(rest).map_err(|e| corrupt(e.to_string()))?;
+            f.step(&Observation {
+                cycle: *cycle,
+                values: v1.values,
+                covariance: v1.covariance,
+            })?;
+        }
+        Ok(f)
+    }
+
+    fn step(&mut self, o: &Observation) -> Result<(), AppError> {
+        self.live.filter.step(o).map_err(PrognosisError::from)?;
+        self.live.observations += 1;
+        Ok(())
+    }
+
+    /// Folds in one cycle's estimate; returns its journal entry.
+    ///
+    /// # Errors
+    /// [`AppError::InvalidInput`] for an estimate that does not fit the motor or a cycle not
+    /// after the last one; [`AppError::Infeasible`] when the filter degenerates.
+    pub fn fold(
+        &mut self,
+        spec: &MotorSpec,
+        cycle: u32,
+        estimate: &CycleEstimate,
+    ) -> Result<LiveFold, AppError> {
+        let o = prognosis::observation_from_estimate(spec, cycle, estimate)?;
+        self.step(&o)?;
+        let v1 = FoldV1 {
+            values: o.values,
+            covariance: o.covariance,
+        };
+        let mut entry = FOLD_MAGIC.to_vec();
+        postcard::to_io(&v1, &mut entry)
+            .map_err(|e| AppError::internal(format!("live filter journal: {e}")))?;
+        Ok((cycle, entry))
+    }
+
+    /// The last cycle folded in (`None` before the first).
+    pub fn last_cycle(&self) -> Option<u32> {
+        self.live.filter.current_cycle
+    }
+
+    /// The prognosis document of the current cloud (`report_from_posterior`: no refit), once
+    /// the filter has seen enough cycles.
+    ///
+    /// # Errors
+    /// [`AppError::Infeasible`] when the report cannot be computed.
+    pub fn report(
+        &self,
+        spec: &MotorSpec,
+        options: &super::AutoPrognosis,
+    ) -> Result<Option<PrognosisReport>, AppError> {
+        let live = &self.live;
+        if live.observations < LIVE_MIN_OBSERVATIONS {
+            return Ok(None);
+        }
+        let method = options.method;
         let samples = (options.report_samples as usize).min(options.samples as usize);
         let posterior = live
             .filter
@@ -300,17 +394,61 @@ pub fn live_step(
             what_if_samples: samples.min(100),
             ..PrognosisOptions::default()
         };
-        Some(prognosis::report_from_posterior(
+        Ok(Some(prognosis::report_from_posterior(
             spec,
             &posterior,
             &opts,
             fit,
             &|_| true,
-        )?)
-    } else {
-        None
+        )?))
+    }
+
+    /// The binary state (version 1): the checkpoint the journal starts from.
+    ///
+    /// # Errors
+    /// [`AppError::Internal`] if it cannot be encoded.
+    pub fn checkpoint(&mut self) -> Result<Vec<u8>, AppError> {
+        self.live.encode()
+    }
+
+    /// Posterior samples (at most `samples`) of the cloud.
+    ///
+    /// # Errors
+    /// [`AppError::Infeasible`] for a filter that has not stepped yet.
+    pub fn posterior(&self, samples: usize) -> Result<HealthPosterior, AppError> {
+        Ok(self
+            .live
+            .filter
+            .posterior(samples.max(1))
+            .map_err(PrognosisError::from)?)
+    }
+}
+
+/// Advances a motor's incremental particle filter over `new` cycle estimates (ascending,
+/// all newer than the state's last cycle) from its persisted `state` (`None`: start a filter
+/// and fold in `history`, the estimates stored so far). Returns the new state and, once the
+/// filter has seen enough cycles, the prognosis document computed from its current cloud
+/// (`report_from_posterior`: no refit). The one-call form of [`LiveFilter`].
+///
+/// # Errors
+/// [`AppError::Infeasible`] when the filter degenerates; [`AppError::Internal`] for a
+/// corrupt state.
+pub fn live_step(
+    spec: &MotorSpec,
+    options: &super::AutoPrognosis,
+    state: Option<Vec<u8>>,
+    history: &[(u32, CycleEstimate)],
+    new: &[(u32, CycleEstimate)],
+) -> Result<Option<LiveOutcome>, AppError> {
+    let mut live = match state {
+        Some(bytes) => LiveFilter::restore(&bytes, &[])?,
+        None => LiveFilter::start(spec, options)?,
     };
-    Ok(Some((live.encode()?, report)))
+    for (cycle, e) in history.iter().chain(new) {
+        live.fold(spec, *cycle, e)?;
+    }
+    let report = live.report(spec, options)?;
+    Ok(Some((live.checkpoint()?, report)))
 }
 
 /// A what-if replacement request, validated.
@@ -346,20 +484,6 @@ pub fn what_if(
         ..WhatIfOptions::default()
     };
     Ok(prognosis::what_if(spec, posterior, &req, &opts)?)
-}
-
-/// Posterior samples (at most `samples`) of a motor's persisted live particle filter, e.g.
-/// for the fitted health bands of its charts.
-///
-/// # Errors
-/// [`AppError::Internal`] for a corrupt state; [`AppError::Infeasible`] for a filter that has
-/// not stepped yet.
-pub fn live_posterior(state: &[u8], samples: usize) -> Result<HealthPosterior, AppError> {
-    let live = LiveState::decode(state)?;
-    Ok(live
-        .filter
-        .posterior(samples.max(1))
-        .map_err(PrognosisError::from)?)
 }
 
 #[cfg(test)]
@@ -417,5 +541,72 @@ mod tests {
         // Garbage and a truncated binary state are errors, not panics.
         assert!(LiveState::decode(b"\x00\x01").is_err());
         assert!(LiveState::decode(&binary[..binary.len() / 2]).is_err());
+    }
+
+    #[test]
+    fn a_checkpoint_and_its_journal_restore_the_filter_that_folded_them_bit_for_bit() {
+        use crate::core::physics::simulate::{NoiseStd, paper_case, simulate_cycles};
+        use crate::core::physics::{CycleConfig, Integrator, MotorParams};
+        let spec = MotorSpec::from_json(include_str!("../../tests/data/case3_motor.json")).unwrap();
+        let estimates: Vec<CycleEstimate> = simulate_cycles(
+            &MotorParams::PAPER_SIMULATION,
+            &paper_case(3),
+            &CycleConfig::paper_simulation(),
+            Integrator::Euler,
+            NoiseStd::default(),
+            2,
+            24,
+        )
+        .iter()
+        .map(|c| estimate_cycle(&spec, &CycleData::from_trajectory(&c.data)).unwrap())
+        .collect();
+        let bits = |f: &LiveFilter| {
+            let pf = &f.live.filter;
+            (
+                pf.particles.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                pf.log_weights
+                    .iter()
+                    .map(|x| x.to_bits())
+                    .collect::<Vec<_>>(),
+            )
+        };
+        for method in ["pf", "rpf", "skpf"] {
+            let auto: crate::app::AutoPrognosis = serde_json::from_value(serde_json::json!(
+                {"method": method, "samples": 300, "report_samples": 100}
+            ))
+            .unwrap();
+            let mut one_by_one = LiveFilter::start(&spec, &auto).unwrap();
+            let mut journal = Vec::new();
+            let mut checkpoint = None;
+            for (k, e) in estimates.iter().enumerate() {
+                // Skipped cycles (backfill is never folded) leave gaps in the journal.
+                let cycle = 2 * k as u32;
+                journal.push(one_by_one.fold(&spec, cycle, e).unwrap());
+                if k == 9 {
+                    checkpoint = Some((one_by_one.checkpoint().unwrap(), journal.len()));
+                }
+            }
+            let (state, from) = checkpoint.unwrap();
+            let restored = LiveFilter::restore(&state, &journal[from..]).unwrap();
+            assert_eq!(restored, one_by_one, "{method}");
+            assert_eq!(bits(&restored), bits(&one_by_one), "{method}");
+            assert_eq!(restored.last_cycle(), Some(46));
+            let report = one_by_one.report(&spec, &auto).unwrap().unwrap();
+            assert_eq!(restored.report(&spec, &auto).unwrap().unwrap(), report);
+            // The one-call form gives the same filter from the same checkpoint.
+            let (stepped, again) = live_step(&spec, &auto, Some(state.clone()), &[], &[])
+                .unwrap()
+                .unwrap();
+            let mid = LiveFilter::restore(&state, &[]).unwrap();
+            assert_eq!(LiveFilter::restore(&stepped, &[]).unwrap(), mid);
+            assert!(again.is_some());
+            // A corrupt or foreign entry is an error, not a panic or a silent skip.
+            let mut bad = journal[from].1.clone();
+            bad.truncate(bad.len() - 3);
+            assert!(LiveFilter::restore(&state, &[(journal[from].0, bad)]).is_err());
+            assert!(LiveFilter::restore(&state, &[(99, b"{}".to_vec())]).is_err());
+            // A journal entry for a cycle not after the filter's is refused.
+            assert!(LiveFilter::restore(&state, &[journal[0].clone()]).is_err());
+        }
     }
 }

@@ -3,10 +3,13 @@
 use super::motors::{MotorQuery, check_limit};
 use super::numerics::{self, CycleEstimate, WhatIf};
 use super::{App, AppError, AutoPrognosis, MotorEntry, Principal, records};
+use crate::core::degradation::HealthPosterior;
 use crate::core::physics::HealthParameter;
 use crate::core::prognosis::{CycleInterval, PrognosisReport, ReplacementMode, WhatIfResult};
+use crate::store::{LiveRecord, LiveVersion};
 use serde::{Deserialize, Serialize};
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 
 /// Where a motor's latest prognosis came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -66,6 +69,69 @@ pub struct RulView {
     pub result: Arc<PrognosisReport>,
 }
 
+/// Journal entries after which an upload writes a new checkpoint of its motor's live filter
+/// instead (the whole state, ~130 KB for 2,000 particles): the write per upload is one small
+/// row, and a filter read back from the store replays at most this many steps.
+pub const LIVE_CHECKPOINT_EVERY: u64 = 32;
+
+/// Motors whose decoded live filter the app keeps between uploads (~130 KB each for 2,000
+/// particles); beyond this the least recently stored one is dropped (its next upload reads
+/// the store).
+const LIVE_CACHE_MOTORS: usize = 256;
+
+/// Where an upload's live filter comes from.
+enum Stored {
+    /// The live cache (the stored version is the cached one).
+    Cached(Box<numerics::LiveFilter>),
+    /// The store: checkpoint and journal.
+    Record(LiveRecord),
+    /// No filter yet.
+    Nothing,
+}
+
+/// Decoded live filters by motor, each with the stored version it is ([`App::advance_live_filter`]).
+#[derive(Default)]
+pub(crate) struct LiveCache {
+    entries: Mutex<LiveEntries>,
+}
+
+#[derive(Default)]
+struct LiveEntries {
+    /// Motor → (last use, stored version, filter).
+    map: HashMap<i64, (u64, LiveVersion, numerics::LiveFilter)>,
+    clock: u64,
+}
+
+impl LiveCache {
+    /// The cached filter of a motor if it is the stored `version`; the entry is removed
+    /// either way (the caller puts back what it then stores).
+    fn take(&self, motor_id: i64, version: LiveVersion) -> Option<numerics::LiveFilter> {
+        let mut e = self.entries.lock().unwrap_or_else(|p| p.into_inner());
+        e.map
+            .remove(&motor_id)
+            .filter(|(_, v, _)| *v == version)
+            .map(|(_, _, f)| f)
+    }
+
+    /// Keeps a motor's filter as the stored `version`, dropping the least recently kept one
+    /// beyond [`LIVE_CACHE_MOTORS`].
+    fn put(&self, motor_id: i64, version: LiveVersion, filter: numerics::LiveFilter) {
+        let mut e = self.entries.lock().unwrap_or_else(|p| p.into_inner());
+        e.clock += 1;
+        let now = e.clock;
+        e.map.insert(motor_id, (now, version, filter));
+        if e.map.len() > LIVE_CACHE_MOTORS
+            && let Some(oldest) = e
+                .map
+                .iter()
+                .min_by_key(|(_, (t, _, _))| *t)
+                .map(|(m, _)| *m)
+        {
+            e.map.remove(&oldest);
+        }
+    }
+}
+
 /// The live RUL an upload refreshed: the system part of the live filter's new report.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct LiveRul {
@@ -110,6 +176,10 @@ impl App {
     /// Advances the live filter of a motor over freshly stored cycles (called by the upload
     /// under the motor's upload lock). Cycles not newer than the filter's last cycle
     /// (backfill) are not fed to it: the filter moves forward only.
+    ///
+    /// The filter comes from the live cache when the stored version is the cached one, else
+    /// from its checkpoint and journal; the new cycles are appended to the journal, or, every
+    /// [`LIVE_CHECKPOINT_EVERY`] entries, a new checkpoint is written.
     pub(crate) async fn advance_live_filter(
         &self,
         entry: &MotorEntry,
@@ -117,14 +187,25 @@ impl App {
         mut new: Vec<(u32, CycleEstimate)>,
     ) -> Result<Option<LiveRul>, AppError> {
         let motor_id = entry.motor_id;
-        let state = self.store().get_live(motor_id).await?;
-        let last = state.as_ref().map(|(c, _)| *c);
+        let version = self.store().live_version(motor_id).await?;
+        let cached = version.and_then(|v| self.live_cache().take(motor_id, v).map(|f| (v, f)));
+        let (base, stored) = match cached {
+            Some((v, f)) => (Some(v), Stored::Cached(Box::new(f))),
+            None => match self.store().get_live(motor_id).await? {
+                Some(rec) => (Some(rec.version()), Stored::Record(rec)),
+                None => (None, Stored::Nothing),
+            },
+        };
+        let last = base.map(|v| v.last_cycle);
         new.retain(|(c, _)| last.is_none_or(|l| *c > l));
         new.sort_by_key(|(c, _)| *c);
         let Some(&(newest, _)) = new.last() else {
+            if let (Some(v), Stored::Cached(f)) = (base, stored) {
+                self.live_cache().put(motor_id, v, *f);
+            }
             return Ok(None);
         };
-        let history = if state.is_none() {
+        let history = if base.is_none() {
             let first_new = new[0].0;
             let mut h = self.all_estimates(motor_id, None).await?;
             h.retain(|(c, _)| *c < first_new);
@@ -134,17 +215,83 @@ impl App {
         };
         let spec = entry.spec.clone();
         let auto = auto.clone();
+        let journal = base.map(|v| v.journal);
         let stepped = tokio::task::spawn_blocking(move || {
-            numerics::live_step(&spec, &auto, state.map(|(_, s)| s), &history, &new)
+            let mut filter = match stored {
+                Stored::Cached(f) => *f,
+                Stored::Record(rec) => numerics::LiveFilter::restore(&rec.state, &rec.journal)?,
+                Stored::Nothing => numerics::LiveFilter::start(&spec, &auto)?,
+            };
+            for (cycle, e) in &history {
+                filter.fold(&spec, *cycle, e)?;
+            }
+            let folds = new
+                .iter()
+                .map(|(cycle, e)| filter.fold(&spec, *cycle, e))
+                .collect::<Result<Vec<_>, AppError>>()?;
+            let report = filter.report(&spec, &auto)?;
+            // A new filter starts with a checkpoint; a long journal is folded into one.
+            let checkpoint = match journal {
+                None => Some(filter.checkpoint()?),
+                Some(n) if n + folds.len() as u64 >= LIVE_CHECKPOINT_EVERY => {
+                    Some(filter.checkpoint()?)
+                }
+                Some(_) => None,
+            };
+            Ok::<_, AppError>((filter, folds, checkpoint, report))
         })
         .await??;
-        let Some((state, report)) = stepped else {
-            return Ok(None);
-        };
+        let (filter, folds, checkpoint, report) = stepped;
         let docs = report.as_ref().map(records::rul_docs).transpose()?;
         let rul = docs.as_ref().map(records::RulDocs::as_doc);
-        self.store().put_live(motor_id, newest, &state, rul).await?;
+        // What is stored now, if this upload's write went in (it does not when another
+        // replica got ahead: then the next upload reads the stored filter).
+        let written = match (checkpoint, base) {
+            (Some(state), _) => self
+                .store()
+                .put_live(motor_id, newest, &state, rul)
+                .await?
+                .then_some(LiveVersion {
+                    checkpoint_cycle: newest,
+                    last_cycle: newest,
+                    journal: 0,
+                }),
+            (None, Some(base)) => self
+                .store()
+                .put_live_folds(motor_id, &folds, rul)
+                .await?
+                .then_some(LiveVersion {
+                    checkpoint_cycle: base.checkpoint_cycle,
+                    last_cycle: newest,
+                    journal: base.journal + folds.len() as u64,
+                }),
+            (None, None) => unreachable!("a filter without a stored version writes a checkpoint"),
+        };
+        if let Some(v) = written {
+            self.live_cache().put(motor_id, v, filter);
+        }
         Ok(report.as_ref().map(LiveRul::of))
+    }
+
+    /// Posterior samples (at most `samples`) of a motor's stored live filter, if it has one.
+    ///
+    /// # Errors
+    /// [`AppError::Internal`] for a corrupt state; [`AppError::Infeasible`] for a filter that
+    /// has not stepped yet.
+    pub(crate) async fn live_posterior(
+        &self,
+        motor_id: i64,
+        samples: usize,
+    ) -> Result<Option<HealthPosterior>, AppError> {
+        let Some(rec) = self.store().get_live(motor_id).await? else {
+            return Ok(None);
+        };
+        tokio::task::spawn_blocking(move || {
+            numerics::LiveFilter::restore(&rec.state, &rec.journal)?
+                .posterior(samples)
+                .map(Some)
+        })
+        .await?
     }
 
     /// The latest prognosis of a motor with its age in cycles.

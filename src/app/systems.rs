@@ -323,11 +323,7 @@ impl App {
                 .map_err(|e| AppError::internal(format!("stored posterior: {e}")))?;
             return Ok((thin(post, samples), PosteriorSource::Job, Some(job.job_id)));
         }
-        if let Some((_, state)) = self.store().get_live(motor_id).await? {
-            let post = tokio::task::spawn_blocking(move || {
-                super::numerics::live_posterior(&state, samples)
-            })
-            .await??;
+        if let Some(post) = self.live_posterior(motor_id, samples).await? {
             return Ok((post, PosteriorSource::Live, None));
         }
         Err(AppError::infeasible(format!(

@@ -359,6 +359,40 @@ pub struct RulDoc<'a> {
     pub eol_median: Option<u32>,
 }
 
+/// A motor's stored live filter ([`Store::get_live`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LiveRecord {
+    /// The last cycle folded into the checkpoint.
+    pub checkpoint_cycle: u32,
+    /// The checkpoint: the filter's state at `checkpoint_cycle`.
+    pub state: Vec<u8>,
+    /// The cycles folded in after it, ascending, each with its journal entry.
+    pub journal: Vec<(u32, Vec<u8>)>,
+}
+
+impl LiveRecord {
+    /// Its version.
+    pub fn version(&self) -> LiveVersion {
+        LiveVersion {
+            checkpoint_cycle: self.checkpoint_cycle,
+            last_cycle: self.journal.last().map_or(self.checkpoint_cycle, |j| j.0),
+            journal: self.journal.len() as u64,
+        }
+    }
+}
+
+/// Which live filter is stored: equal versions are the same filter (a checkpoint is
+/// rewritten only at a newer cycle, and journal entries are only appended after the newest).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LiveVersion {
+    /// The last cycle folded into the checkpoint.
+    pub checkpoint_cycle: u32,
+    /// The last cycle folded in at all.
+    pub last_cycle: u32,
+    /// Journal entries after the checkpoint.
+    pub journal: u64,
+}
+
 /// `remaining` of a [`RiskKey`] beyond the search horizon (or without a prognosis): after every
 /// cycle count.
 pub const REMAINING_NONE: i64 = 1 << 62;
@@ -813,20 +847,40 @@ delegate! {
 
     // ------------------------------------------------------------ RUL and live filter
 
-    /// Writes a live-filter state and the RUL it produced, in one transaction. The state
-    /// never goes backwards: a write for a cycle not newer than the stored state's (a slower
-    /// concurrent upload, possibly through another replica) changes nothing.
+    /// Writes a live-filter checkpoint (the whole state) and the RUL it produced, in one
+    /// transaction, and deletes the journal entries it covers; answers whether it wrote. The
+    /// state never goes backwards: a write for a cycle not newer than the stored
+    /// checkpoint's (a slower concurrent upload, possibly through another replica) changes
+    /// nothing.
     ///
     /// # Errors
     /// Database errors.
-    pub async fn put_live(&self, motor_id: i64, last_cycle: u32, state: &[u8], rul: Option<RulDoc<'_>>) -> Result<(), StoreError>;
+    pub async fn put_live(&self, motor_id: i64, last_cycle: u32, state: &[u8], rul: Option<RulDoc<'_>>) -> Result<bool, StoreError>;
 
-    /// The live-filter state of a motor: (last cycle, state bytes: the binary state, or the
-    /// JSON text an older version wrote, which the column still holds for such motors).
+    /// Appends cycles folded into a motor's live filter to its journal (ascending cycles, each
+    /// with its entry) and writes the RUL the filter then produced, in one transaction. Only
+    /// after a checkpoint and only forwards: if the motor has no checkpoint, or the first cycle
+    /// is not after the newest cycle of its checkpoint and journal, nothing is written and the
+    /// answer is `false`.
     ///
     /// # Errors
     /// Database errors.
-    pub async fn get_live(&self, motor_id: i64) -> Result<Option<(u32, Vec<u8>)>, StoreError>;
+    pub async fn put_live_folds(&self, motor_id: i64, folds: &[(u32, Vec<u8>)], rul: Option<RulDoc<'_>>) -> Result<bool, StoreError>;
+
+    /// A motor's live filter as stored: its checkpoint and the journal entries after it,
+    /// read at one point in time. The checkpoint is the binary state, or the JSON text an
+    /// older version wrote, which the column still holds for such motors.
+    ///
+    /// # Errors
+    /// Database errors.
+    pub async fn get_live(&self, motor_id: i64) -> Result<Option<LiveRecord>, StoreError>;
+
+    /// Which live filter a motor has stored (cheap: no state is read), to tell whether a
+    /// cached copy is still the stored one.
+    ///
+    /// # Errors
+    /// Database errors.
+    pub async fn live_version(&self, motor_id: i64) -> Result<Option<LiveVersion>, StoreError>;
 
     /// A motor's latest prognosis.
     ///

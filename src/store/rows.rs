@@ -6,8 +6,8 @@
 
 use super::overview::{OverviewRow, OverviewRul};
 use super::{
-    CycleSamples, Fleet, Job, JobStatus, Motor, MotorFilter, RiskKey, RulRecord, StoreError,
-    StoredEstimate, cycle_u32, labels_match, parse_json, parse_labels,
+    CycleSamples, Fleet, Job, JobStatus, LiveRecord, LiveVersion, Motor, MotorFilter, RiskKey,
+    RulRecord, StoreError, StoredEstimate, cycle_u32, labels_match, parse_json, parse_labels,
 };
 use crate::core::estimate::CycleData;
 use serde_json::Value;
@@ -232,10 +232,44 @@ pub(crate) struct LiveRow {
     state: Vec<u8>,
 }
 
-impl TryFrom<LiveRow> for (u32, Vec<u8>) {
+#[derive(sqlx::FromRow)]
+pub(crate) struct LiveFoldRow {
+    cycle: i64,
+    entry: Vec<u8>,
+}
+
+impl LiveRow {
+    /// The record, with its journal rows.
+    pub(crate) fn record(self, journal: Vec<LiveFoldRow>) -> Result<LiveRecord, StoreError> {
+        Ok(LiveRecord {
+            checkpoint_cycle: cycle_u32(self.last_cycle)?,
+            state: self.state,
+            journal: journal
+                .into_iter()
+                .map(|j| Ok((cycle_u32(j.cycle)?, j.entry)))
+                .collect::<Result<_, StoreError>>()?,
+        })
+    }
+}
+
+#[derive(sqlx::FromRow)]
+pub(crate) struct LiveVersionRow {
+    checkpoint_cycle: i64,
+    last_cycle: i64,
+    journal: i64,
+}
+
+impl TryFrom<LiveVersionRow> for LiveVersion {
     type Error = StoreError;
-    fn try_from(r: LiveRow) -> Result<Self, StoreError> {
-        Ok((cycle_u32(r.last_cycle)?, r.state))
+    fn try_from(r: LiveVersionRow) -> Result<Self, StoreError> {
+        Ok(LiveVersion {
+            checkpoint_cycle: cycle_u32(r.checkpoint_cycle)?,
+            last_cycle: cycle_u32(r.last_cycle)?,
+            journal: u64::try_from(r.journal).map_err(|_| StoreError::Corrupt {
+                what: "live_fold count",
+                reason: r.journal.to_string(),
+            })?,
+        })
     }
 }
 

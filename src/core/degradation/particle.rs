@@ -745,15 +745,18 @@ impl ParticleFilter {
     /// collapses to a few.
     pub fn distinct_particles(&self) -> usize {
         let d = self.width();
-        let mut rows: Vec<Vec<u64>> = self
-            .particles
-            .chunks_exact(d)
-            .zip(&self.log_weights)
-            .filter(|(_, lw)| lw.is_finite())
-            .map(|(r, _)| r.iter().map(|x| x.to_bits()).collect())
+        // Indices of the live rows sorted by their bit patterns (no per-row allocation);
+        // equal rows are then adjacent.
+        let bits = |i: u32| {
+            self.particles[i as usize * d..(i as usize + 1) * d]
+                .iter()
+                .map(|x| x.to_bits())
+        };
+        let mut rows: Vec<u32> = (0..self.len() as u32)
+            .filter(|&i| self.log_weights[i as usize].is_finite())
             .collect();
-        rows.sort_unstable();
-        rows.dedup();
+        rows.sort_unstable_by(|&a, &b| bits(a).cmp(bits(b)));
+        rows.dedup_by(|a, b| bits(*a).eq(bits(*b)));
         rows.len()
     }
 
@@ -761,19 +764,23 @@ impl ParticleFilter {
     pub fn noise_std(&self) -> Vec<f64> {
         let d = self.width();
         let md: usize = self.dims().iter().sum();
+        let weights: Vec<f64> = self.log_weights.iter().map(|l| l.exp()).collect();
+        let mut v: Vec<(f64, u32)> = Vec::with_capacity(weights.len());
         (0..self.m())
             .map(|j| {
-                let mut v: Vec<(f64, f64)> = self
-                    .particles
-                    .chunks_exact(d)
-                    .zip(&self.log_weights)
-                    .map(|(r, l)| (r[md + j].exp(), l.exp()))
-                    .collect();
-                v.sort_by(|a, b| a.0.total_cmp(&b.0));
+                v.clear();
+                v.extend(
+                    self.particles
+                        .chunks_exact(d)
+                        .enumerate()
+                        .map(|(i, r)| (r[md + j].exp(), i as u32)),
+                );
+                // Ties in σ keep the particles' order, as a stable sort would.
+                v.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
                 let mut acc = 0.0;
                 v.iter()
-                    .find(|(_, w)| {
-                        acc += w;
+                    .find(|(_, i)| {
+                        acc += weights[*i as usize];
                         acc >= 0.5
                     })
                     .map_or(f64::NAN, |x| x.0)

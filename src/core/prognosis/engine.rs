@@ -119,7 +119,7 @@ impl<'a> Engine<'a> {
     }
 
     /// First cycle in [start, end] at which sample s's S is below the threshold (see
-    /// [`first_failure`] for `guess` and `start_failed`).
+    /// [`first_crossing`] for `guess`); `s_start` is S at `start` if the caller knows it.
     pub fn system_eol(
         &self,
         s: usize,
@@ -127,21 +127,42 @@ impl<'a> Engine<'a> {
         start: u32,
         end: u32,
         guess: Guess,
-        start_failed: Option<bool>,
+        s_start: Option<f64>,
     ) -> Option<u32> {
-        first_failure(start, end, guess, start_failed, |t| {
-            self.performance(s, scenario, t) < self.threshold
-        })
+        self.system_eol_guided(s, scenario, start, end, guess, s_start)
+            .0
+    }
+
+    /// [`system_eol`](Self::system_eol) and the guess for the next, similar sample.
+    pub fn system_eol_guided(
+        &self,
+        s: usize,
+        scenario: &Scenario,
+        start: u32,
+        end: u32,
+        guess: Guess,
+        s_start: Option<f64>,
+    ) -> (Option<u32>, Guess) {
+        // S − threshold < 0 exactly when S < threshold (IEEE subtraction keeps the sign).
+        first_crossing_guided(
+            start,
+            end,
+            guess,
+            s_start.map(|v| v - self.threshold),
+            |t| self.performance(s, scenario, t) - self.threshold,
+        )
     }
 }
 
-/// Where the crossing search of a sample starts: near the previous sample's crossing, or, if
-/// the previous sample never failed, by probing the end of the horizon first (one evaluation
-/// for a sample that does not fail either).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Where the crossing search of a sample starts: near the previous sample's crossing (with
+/// the margin's fall per cycle there, if known), or, if the previous sample never failed, by
+/// probing the end of the horizon first (one evaluation for a sample that does not fail either).
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) enum Guess {
     /// Start at this cycle.
     Near(u32),
+    /// Start at this cycle, where the margin changes by about this much per cycle (< 0).
+    Sloped(u32, f64),
     /// Probe the horizon end first.
     Never,
 }
@@ -153,75 +174,108 @@ impl Guess {
     }
 }
 
-/// Smallest t in [start, end] with `failed(t)`, assuming `failed` switches once from false to
-/// true (see the module docs). `start_failed` is `failed(start)` if the caller knows it.
-pub(crate) fn first_failure(
+/// Smallest t in [start, end] with `margin(t) < 0` (a NaN margin is not a failure), assuming
+/// the margin is non-increasing over the range (see the module docs); `at_start` is
+/// `margin(start)` if the caller knows it.
+///
+/// A safeguarded secant search on the integer cycles: each probe is the first cycle past the
+/// crossing of the line through the last two evaluated points (S is smooth in the cycle, so
+/// this lands within a cycle or two of the crossing), kept strictly inside the bracket known so
+/// far; a probe that did not halve the bracket is followed by a bisection, and the search
+/// before the crossing is bracketed grows its step geometrically when the secant stalls. It
+/// ends only with two adjacent cycles evaluated, good then failed, so for a monotone margin it
+/// returns exactly the first failing cycle, whatever the guess: typically 3-4 evaluations per
+/// sample near a good guess, never more than about twice a bisection's.
+pub(crate) fn first_crossing(
     start: u32,
     end: u32,
     guess: Guess,
-    start_failed: Option<bool>,
-    mut failed: impl FnMut(u32) -> bool,
+    at_start: Option<f64>,
+    margin: impl FnMut(u32) -> f64,
 ) -> Option<u32> {
-    if start_failed.unwrap_or_else(|| failed(start)) {
-        return Some(start);
+    first_crossing_guided(start, end, guess, at_start, margin).0
+}
+
+/// [`first_crossing`], and the guess for the next, similar sample: its crossing with the
+/// margin's fall per cycle there.
+pub(crate) fn first_crossing_guided(
+    start: u32,
+    end: u32,
+    guess: Guess,
+    at_start: Option<f64>,
+    mut margin: impl FnMut(u32) -> f64,
+) -> (Option<u32>, Guess) {
+    let m0 = at_start.unwrap_or_else(|| margin(start));
+    if m0 < 0.0 {
+        return (Some(start), Guess::Near(start));
     }
     if start >= end {
-        return None;
+        return (None, Guess::Never);
     }
-    let mut good = start;
-    let mut bad;
-    match guess {
-        Guess::Never => {
-            if !failed(end) {
-                return None;
-            }
-            bad = end;
-        }
-        Guess::Near(guess) => {
-            let g = guess.clamp(start + 1, end);
-            if failed(g) {
-                bad = g;
-                let mut step = 4u32;
-                while bad - good > 1 {
-                    let q = bad.saturating_sub(step);
-                    if q <= good {
-                        break;
-                    }
-                    if failed(q) {
-                        bad = q;
-                        step = step.saturating_mul(2);
-                    } else {
-                        good = q;
-                        break;
-                    }
-                }
-            } else {
-                good = g;
-                let mut step = 4u32;
-                loop {
-                    if good >= end {
-                        return None;
-                    }
-                    let q = good.saturating_add(step).min(end);
-                    if failed(q) {
-                        bad = q;
-                        break;
-                    }
-                    good = q;
-                    step = step.saturating_mul(2);
-                }
-            }
-        }
-    }
-    while bad - good > 1 {
-        let mid = good + (bad - good) / 2;
-        if failed(mid) {
-            bad = mid;
+    // `good`: the last cycle known not to fail (and its margin); `bad`: the first known to
+    // fail, if any.
+    let (mut good, mut m_good) = (start, m0);
+    let mut bad: Option<(u32, f64)> = None;
+    // The last two evaluated points, for the secant.
+    let mut last = (start, m0);
+    let (mut probe, mut hint) = match guess {
+        Guess::Never => (end, None),
+        Guess::Near(g) => (g.clamp(start + 1, end), None),
+        Guess::Sloped(g, slope) => (g.clamp(start + 1, end), Some(slope)),
+    };
+    // Before the bracket: the least advance of the next probe, doubled at every probe.
+    let mut min_advance = 1u32;
+    let mut last_was_secant = false;
+    loop {
+        let width_before = bad.map_or(u32::MAX, |(b, _)| b - good);
+        let m = margin(probe);
+        let prev = std::mem::replace(&mut last, (probe, m));
+        if m < 0.0 {
+            bad = Some((probe, m));
+        } else if probe >= end {
+            return (None, Guess::Never);
         } else {
-            good = mid;
+            (good, m_good) = (probe, m);
         }
+        // The first failing cycle of the line through the last two points (after the first
+        // probe: of the line with the hinted slope, if any).
+        let slope = hint
+            .take()
+            .unwrap_or_else(|| (last.1 - prev.1) / (f64::from(last.0) - f64::from(prev.0)));
+        let x = f64::from(last.0) - last.1 / slope;
+        let secant = (slope < 0.0 && x.is_finite())
+            .then(|| (x.floor() + 1.0).clamp(0.0, f64::from(u32::MAX)) as u32);
+        probe = match bad {
+            Some((b, m_bad)) if b - good == 1 => {
+                let fall = m_bad - m_good;
+                let next = if fall < 0.0 && fall.is_finite() {
+                    Guess::Sloped(b, fall)
+                } else {
+                    Guess::Near(b)
+                };
+                return (Some(b), next);
+            }
+            Some((b, _)) => {
+                // Strictly inside the bracket; after a secant probe that did not halve it,
+                // a bisection.
+                let width = b - good;
+                let stalled = last_was_secant && 2 * width > width_before;
+                last_was_secant = secant.is_some() && !stalled;
+                match secant {
+                    Some(p) if !stalled => p.clamp(good + 1, b - 1),
+                    _ => good + width / 2,
+                }
+            }
+            None => {
+                // Not bracketed yet: the secant's crossing (a fixed step if S does not fall
+                // between the points), at least `min_advance` further.
+                let p = secant.unwrap_or_else(|| good.saturating_add(4 * min_advance));
+                let p = p.max(good.saturating_add(min_advance));
+                min_advance = min_advance.saturating_mul(2);
+                p.clamp(good + 1, end)
+            }
+        };
     }
-    Some(bad)
 }
 
 /// Samples per unit of parallel work. Fixed, so the work split (and each chunk's search
@@ -267,44 +321,147 @@ pub(crate) fn par_chunks<T: Send>(
 mod tests {
     use super::*;
 
+    /// The first failing cycle by brute force.
+    fn scan(start: u32, end: u32, margin: impl Fn(u32) -> f64) -> Option<u32> {
+        (start..=end).find(|&t| margin(t) < 0.0)
+    }
+
     #[test]
-    fn first_failure_finds_the_switch_from_any_guess_with_few_evaluations() {
+    fn first_crossing_finds_a_switch_from_any_guess_with_few_evaluations() {
+        let switch = |truth: u32| move |t: u32| if t >= truth { -1.0 } else { 1.0 };
         for truth in [0u32, 1, 5, 37, 364, 999, 1000] {
             for guess in [0u32, 3, 360, 370, 2000] {
                 let mut evals = 0;
-                let r = first_failure(0, 1000, Guess::Near(guess), None, |t| {
+                let r = first_crossing(0, 1000, Guess::Near(guess), None, |t| {
                     evals += 1;
-                    t >= truth
+                    switch(truth)(t)
                 });
                 assert_eq!(r, Some(truth), "truth {truth} guess {guess}");
                 assert!(evals <= 25, "{evals} evaluations");
             }
         }
         assert_eq!(
-            first_failure(0, 1000, Guess::Near(10), None, |t| t >= 5000),
+            first_crossing(0, 1000, Guess::Near(10), None, switch(5000)),
             None
         );
         // After a sample that never failed: one probe at the end decides a non-failing sample,
         // and a failing one is still found exactly.
         let mut evals = 0;
-        let never = first_failure(0, 1000, Guess::Never, Some(false), |t| {
+        let never = first_crossing(0, 1000, Guess::Never, Some(1.0), |t| {
             evals += 1;
-            t >= 5000
+            switch(5000)(t)
         });
         assert_eq!((never, evals), (None, 1));
         assert_eq!(
-            first_failure(0, 1000, Guess::Never, Some(false), |t| t >= 377),
+            first_crossing(0, 1000, Guess::Never, Some(1.0), switch(377)),
             Some(377)
         );
         assert_eq!(
-            first_failure(0, 1000, Guess::Near(3), Some(true), |_| false),
+            first_crossing(0, 1000, Guess::Near(3), Some(-1.0), |_| 1.0),
             Some(0)
         );
-        let mut evals = 0;
-        first_failure(109, 5000, Guess::Near(366), Some(false), |t| {
-            evals += 1;
-            t >= 364
-        });
-        assert!(evals <= 5, "near guess: {evals}");
+        // A margin of exactly 0 is not a failure; NaN is not either.
+        assert_eq!(
+            first_crossing(0, 100, Guess::Near(50), None, |t| 40.0 - f64::from(t)),
+            Some(41)
+        );
+        assert_eq!(
+            first_crossing(0, 100, Guess::Near(50), None, |_| f64::NAN),
+            None
+        );
+    }
+
+    #[test]
+    fn first_crossing_is_exact_for_monotone_margins_and_fast_for_smooth_ones() {
+        use rand::{RngExt as _, SeedableRng as _};
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(7);
+        // Evaluations (the start's included) of searches for a smooth margin's crossing:
+        // started near it, and started from the guess a similar sample's search returned.
+        let (mut near, mut guided) = ((0usize, 0usize), (0usize, 0usize));
+        for case in 0..4000 {
+            let start = rng.random_range(0..200u32);
+            let end = start + rng.random_range(0..3000u32);
+            let a: f64 = rng.random_range(0.5..2.0);
+            let b: f64 = rng.random_range(1e-4..2e-2);
+            let c: f64 = rng.random_range(-0.5..1.5);
+            let t0 = f64::from(start);
+            // Smooth decays (convex, concave, straight) and non-smooth monotone shapes.
+            let kind = case % 6;
+            let smooth = !matches!(kind, 3 | 4);
+            let margin = move |scale: f64, t: u32| {
+                let x = f64::from(t) - t0;
+                let (a, b) = (a * scale, b / scale);
+                match kind {
+                    0 => a * (-b * x).exp() - c,
+                    1 => c + 0.3 - a * ((b * x).exp() - 1.0),
+                    2 => c - b * x,
+                    3 => c - (b * x).floor() * 0.1,
+                    4 => {
+                        if x < c * 1000.0 {
+                            a
+                        } else {
+                            -a
+                        }
+                    }
+                    _ => c + 0.5 - (b * x).powi(3),
+                }
+            };
+            let bound = 3 * (32 - (end - start + 1).leading_zeros()) + 4;
+            // A sample, then a similar one (its parameters 1 % off), as the engine meets them.
+            let mut returned = None;
+            for scale in [1.0, 1.01] {
+                let m = |t| margin(scale, t);
+                let truth = scan(start, end, m);
+                let mut guesses = vec![
+                    Guess::Never,
+                    Guess::Near(rng.random_range(0..=end.saturating_mul(2).max(1))),
+                    Guess::Near(
+                        truth
+                            .unwrap_or(end)
+                            .saturating_add(rng.random_range(0..7))
+                            .saturating_sub(3),
+                    ),
+                ];
+                guesses.extend(returned);
+                for (g, guess) in guesses.into_iter().enumerate() {
+                    let known = (case % 2 == 0).then(|| m(start));
+                    let mut evals = 0u32;
+                    let (r, next) = first_crossing_guided(start, end, guess, known, |t| {
+                        evals += 1;
+                        m(t)
+                    });
+                    assert_eq!(r, truth, "case {case} kind {kind} guess {guess:?}");
+                    assert!(evals <= bound, "case {case}: {evals} evaluations > {bound}");
+                    let n = evals as usize + usize::from(known.is_none());
+                    if smooth && truth.is_some_and(|t| t > start + 8) {
+                        let tally = match g {
+                            2 => Some(&mut near),
+                            3 => Some(&mut guided),
+                            _ => None,
+                        };
+                        if let Some(t) = tally {
+                            t.0 += n;
+                            t.1 += 1;
+                        }
+                    }
+                    if g == 2 {
+                        returned = Some(next);
+                    }
+                }
+            }
+        }
+        // The bracket-and-bisect search this replaced took 6-10 evaluations per sample.
+        let mean = |(n, k): (usize, usize)| n as f64 / k as f64;
+        eprintln!("near guess {:.2}, guided {:.2}", mean(near), mean(guided));
+        assert!(
+            mean(near) <= 5.0,
+            "near a guess: {:.2} evaluations",
+            mean(near)
+        );
+        assert!(
+            mean(guided) <= 4.0,
+            "guided: {:.2} evaluations",
+            mean(guided)
+        );
     }
 }

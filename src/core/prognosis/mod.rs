@@ -977,8 +977,9 @@ fn system_prognosis(
             range
                 .map(|s| {
                     let now = engine.performance(s, none, current);
-                    let e = engine.system_eol(s, none, current, end, guess, Some(now < threshold));
-                    guess = Guess::after(e);
+                    let (e, next) =
+                        engine.system_eol_guided(s, none, current, end, guess, Some(now));
+                    guess = next;
                     (now, e)
                 })
                 .collect()
@@ -1055,8 +1056,9 @@ fn component_prognoses(
                         let mut g = Guess::Near(current.saturating_add(1));
                         range
                             .map(|s| {
-                                let r = engine::first_failure(current, end, g, None, |t| {
-                                    sign * (engine.component(s, j, none, f64::from(t)) - thr) > 0.0
+                                // sign·(thr − h) < 0 exactly when sign·(h − thr) > 0.
+                                let r = engine::first_crossing(current, end, g, None, |t| {
+                                    sign * (thr - engine.component(s, j, none, f64::from(t)))
                                 });
                                 g = Guess::after(r);
                                 r
@@ -1107,20 +1109,29 @@ fn all_what_ifs(
         sets.push(posterior.components.iter().map(|c| c.parameter).collect());
     }
     let subset = pick(at.engine.posterior.len(), opts.what_if_samples);
-    let mut what_if = Vec::new();
-    let total = sets.len() * 2;
-    for mode in [ReplacementMode::Frozen, ReplacementMode::Restart] {
-        for set in &sets {
-            if !progress(0.55 + 0.35 * what_if.len() as f64 / total as f64) {
-                return Err(PrognosisError::Cancelled);
-            }
-            what_if.push(run_what_if(
-                at.engine, eol, &subset, set, mode, at.current, at.end, at.level,
-            ));
+    let runs: Vec<(ReplacementMode, &[HealthParameter])> =
+        [ReplacementMode::Frozen, ReplacementMode::Restart]
+            .into_iter()
+            .flat_map(|mode| sets.iter().map(move |set| (mode, set.as_slice())))
+            .collect();
+    // The what-ifs are independent: run them side by side (each one's samples are fewer than
+    // a parallel chunk), in batches between progress checks; the results keep their order.
+    let mut what_if = Vec::with_capacity(runs.len());
+    for batch in runs.chunks(WHAT_IFS_PER_PROGRESS) {
+        if !progress(0.55 + 0.35 * what_if.len() as f64 / runs.len() as f64) {
+            return Err(PrognosisError::Cancelled);
         }
+        what_if.par_extend(batch.par_iter().map(|&(mode, set)| {
+            run_what_if(
+                at.engine, eol, &subset, set, mode, at.current, at.end, at.level,
+            )
+        }));
     }
     Ok(what_if)
 }
+
+/// What-ifs run in parallel between two progress (cancellation) checks.
+const WHAT_IFS_PER_PROGRESS: usize = 4;
 
 /// Single replacements ranked by median added life, per mode.
 fn rank_replacements(what_if: &[WhatIfResult]) -> Vec<ReplacementRanking> {
@@ -1230,15 +1241,33 @@ fn run_what_if(
         |_| true,
         |range| {
             let mut guess = Guess::Near(at.saturating_add(1));
+            // The previous sample's EOL gained by the replacement: this sample's base EOL
+            // plus that is where its search starts.
+            let mut gained: Option<i64> = None;
             range
                 .map(|i| {
                     let s = subset[i];
                     // Failing before the replacement: the replacement comes too late.
                     match base_eol[s] {
                         Some(b) if b < at => Some(b),
-                        _ => {
-                            let e = engine.system_eol(s, &scenario, at, end, guess, None);
-                            guess = Guess::after(e);
+                        base => {
+                            let shifted = |d: i64| {
+                                (i64::from(base.unwrap_or(0)) + d).clamp(0, i64::from(u32::MAX))
+                                    as u32
+                            };
+                            let g = match (guess, base.and(gained)) {
+                                (Guess::Sloped(_, slope), Some(d)) => {
+                                    Guess::Sloped(shifted(d), slope)
+                                }
+                                (Guess::Near(_), Some(d)) => Guess::Near(shifted(d)),
+                                _ => guess,
+                            };
+                            let (e, next) =
+                                engine.system_eol_guided(s, &scenario, at, end, g, None);
+                            guess = next;
+                            if let (Some(e), Some(b)) = (e, base) {
+                                gained = Some(i64::from(e) - i64::from(b));
+                            }
                             e
                         }
                     }
@@ -1321,8 +1350,8 @@ pub fn component_crossings(
     (0..posterior.len())
         .map(|s| {
             let theta = posterior.theta(s, j);
-            let r = engine::first_failure(from, end, guess, None, |t| {
-                sign * (model.value(theta, f64::from(t)) - threshold) > 0.0
+            let r = engine::first_crossing(from, end, guess, None, |t| {
+                sign * (threshold - model.value(theta, f64::from(t)))
             });
             guess = Guess::after(r);
             r
@@ -1397,7 +1426,7 @@ pub fn rul_summary(
         .map(|s| {
             let now = engine.performance(s, &none, current);
             s_now.push(now);
-            let e = engine.system_eol(s, &none, current, end, guess, Some(now < threshold));
+            let e = engine.system_eol(s, &none, current, end, guess, Some(now));
             guess = Guess::after(e);
             e
         })

@@ -6,8 +6,10 @@
 //! RUL ever moves back to an older cycle.
 
 use super::PgStore;
-use crate::store::rows::{LiveRow, RulListRow, RulRow, filter_rul};
-use crate::store::{MotorFilter, RulDoc, RulRecord, RulSource, StoreError, json_text};
+use crate::store::rows::{LiveFoldRow, LiveRow, LiveVersionRow, RulListRow, RulRow, filter_rul};
+use crate::store::{
+    LiveRecord, LiveVersion, MotorFilter, RulDoc, RulRecord, RulSource, StoreError, json_text,
+};
 
 macro_rules! rul_select {
     () => {
@@ -24,34 +26,111 @@ impl PgStore {
         last_cycle: u32,
         state: &[u8],
         rul: Option<RulDoc<'_>>,
-    ) -> Result<(), StoreError> {
+    ) -> Result<bool, StoreError> {
         let mut tx = self.pool.begin().await?;
         let written = sqlx::query(concat!("insert into live_filter (motor_id, last_cycle, state) values ($1, $2, $3) on conflict (motor_id) do update \
              set last_cycle = excluded.last_cycle, state = excluded.state, updated_at = ", now!(), " \
-             where excluded.last_cycle >= live_filter.last_cycle"))
+             where excluded.last_cycle > live_filter.last_cycle"))
         .bind(motor_id)
         .bind(i64::from(last_cycle))
         .bind(state)
         .execute(&mut *tx)
         .await?;
-        if written.rows_affected() == 1
-            && let Some(rul) = rul
-        {
-            upsert_rul(&mut tx, motor_id, RulSource::Live, None, last_cycle, rul).await?;
+        let written = written.rows_affected() == 1;
+        if written {
+            sqlx::query("delete from live_fold where motor_id = $1 and cycle <= $2")
+                .bind(motor_id)
+                .bind(i64::from(last_cycle))
+                .execute(&mut *tx)
+                .await?;
+            if let Some(rul) = rul {
+                upsert_rul(&mut tx, motor_id, RulSource::Live, None, last_cycle, rul).await?;
+            }
         }
         tx.commit().await?;
-        Ok(())
+        Ok(written)
     }
 
-    pub(crate) async fn get_live(
+    pub(crate) async fn put_live_folds(
         &self,
         motor_id: i64,
-    ) -> Result<Option<(u32, Vec<u8>)>, StoreError> {
+        folds: &[(u32, Vec<u8>)],
+        rul: Option<RulDoc<'_>>,
+    ) -> Result<bool, StoreError> {
+        let (Some(first), Some(newest)) = (folds.first(), folds.last()) else {
+            return Ok(false);
+        };
+        let mut tx = self.pool.begin().await?;
+        // The checkpoint's row (locked: ordered with checkpoints and other appends), then the newest cycle folded so far.
+        let checkpoint: Option<i64> =
+            sqlx::query_scalar("select last_cycle from live_filter where motor_id = $1 for update")
+                .bind(motor_id)
+                .fetch_optional(&mut *tx)
+                .await?;
+        let Some(checkpoint) = checkpoint else {
+            return Ok(false);
+        };
+        let journal: Option<i64> =
+            sqlx::query_scalar("select max(cycle) from live_fold where motor_id = $1")
+                .bind(motor_id)
+                .fetch_one(&mut *tx)
+                .await?;
+        if i64::from(first.0) <= checkpoint.max(journal.unwrap_or(checkpoint)) {
+            return Ok(false);
+        }
+        for (cycle, entry) in folds {
+            sqlx::query("insert into live_fold (motor_id, cycle, entry) values ($1, $2, $3)")
+                .bind(motor_id)
+                .bind(i64::from(*cycle))
+                .bind(entry)
+                .execute(&mut *tx)
+                .await?;
+        }
+        if let Some(rul) = rul {
+            upsert_rul(&mut tx, motor_id, RulSource::Live, None, newest.0, rul).await?;
+        }
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    pub(crate) async fn get_live(&self, motor_id: i64) -> Result<Option<LiveRecord>, StoreError> {
+        let mut tx = self.pool.begin().await?;
+        // One snapshot for both reads (a checkpoint written in between deletes entries).
+        sqlx::query("set transaction isolation level repeatable read, read only")
+            .execute(&mut *tx)
+            .await?;
         let row: Option<LiveRow> =
             sqlx::query_as("select last_cycle, state from live_filter where motor_id = $1")
                 .bind(motor_id)
-                .fetch_optional(&self.pool)
+                .fetch_optional(&mut *tx)
                 .await?;
+        let Some(row) = row else {
+            return Ok(None);
+        };
+        let journal: Vec<LiveFoldRow> = sqlx::query_as(
+            "select j.cycle, j.entry from live_fold j join live_filter f using (motor_id) \
+             where j.motor_id = $1 and j.cycle > f.last_cycle order by j.cycle",
+        )
+        .bind(motor_id)
+        .fetch_all(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        row.record(journal).map(Some)
+    }
+
+    pub(crate) async fn live_version(
+        &self,
+        motor_id: i64,
+    ) -> Result<Option<LiveVersion>, StoreError> {
+        let row: Option<LiveVersionRow> = sqlx::query_as(
+            "select f.last_cycle as checkpoint_cycle, coalesce(max(j.cycle), f.last_cycle) as last_cycle, \
+             count(j.cycle) as journal from live_filter f \
+             left join live_fold j on j.motor_id = f.motor_id and j.cycle > f.last_cycle \
+             where f.motor_id = $1 group by f.motor_id, f.last_cycle",
+        )
+        .bind(motor_id)
+        .fetch_optional(&self.pool)
+        .await?;
         row.map(TryInto::try_into).transpose()
     }
 
