@@ -75,8 +75,9 @@ pub struct RulView {
 pub const LIVE_CHECKPOINT_EVERY: u64 = 32;
 
 /// Motors whose decoded live filter the app keeps between uploads (~130 KB each for 2,000
-/// particles); beyond this the least recently stored one is dropped (its next upload reads
-/// the store).
+/// particles, so ~33 MB); beyond this the least recently stored one is dropped. Its next
+/// upload reads the store, replays at most one journal entry, and writes a checkpoint when it
+/// replayed one: the per-upload cost before the cache, not more.
 const LIVE_CACHE_MOTORS: usize = 256;
 
 /// Where an upload's live filter comes from.
@@ -216,6 +217,7 @@ impl App {
         let spec = entry.spec.clone();
         let auto = auto.clone();
         let journal = base.map(|v| v.journal);
+        let replayed = matches!(&stored, Stored::Record(r) if !r.journal.is_empty());
         let stepped = tokio::task::spawn_blocking(move || {
             let mut filter = match stored {
                 Stored::Cached(f) => *f,
@@ -230,10 +232,13 @@ impl App {
                 .map(|(cycle, e)| filter.fold(&spec, *cycle, e))
                 .collect::<Result<Vec<_>, AppError>>()?;
             let report = filter.report(&spec, &auto)?;
-            // A new filter starts with a checkpoint; a long journal is folded into one.
+            // A new filter starts with a checkpoint; a long journal is folded into one, and
+            // so is one this upload had to replay (the filter was not cached: after a
+            // restart, or for more motors than the cache holds, each such upload would
+            // otherwise replay a longer journal than the last).
             let checkpoint = match journal {
                 None => Some(filter.checkpoint()?),
-                Some(n) if n + folds.len() as u64 >= LIVE_CHECKPOINT_EVERY => {
+                Some(n) if replayed || n + folds.len() as u64 >= LIVE_CHECKPOINT_EVERY => {
                     Some(filter.checkpoint()?)
                 }
                 Some(_) => None,
