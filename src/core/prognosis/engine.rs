@@ -119,22 +119,9 @@ impl<'a> Engine<'a> {
     }
 
     /// First cycle in [start, end] at which sample s's S is below the threshold (see
-    /// [`first_crossing`] for `guess`); `s_start` is S at `start` if the caller knows it.
+    /// [`first_crossing`] for `guess`), and the guess for the next, similar sample; `s_start`
+    /// is S at `start` if the caller knows it.
     pub fn system_eol(
-        &self,
-        s: usize,
-        scenario: &Scenario,
-        start: u32,
-        end: u32,
-        guess: Guess,
-        s_start: Option<f64>,
-    ) -> Option<u32> {
-        self.system_eol_guided(s, scenario, start, end, guess, s_start)
-            .0
-    }
-
-    /// [`system_eol`](Self::system_eol) and the guess for the next, similar sample.
-    pub fn system_eol_guided(
         &self,
         s: usize,
         scenario: &Scenario,
@@ -144,7 +131,7 @@ impl<'a> Engine<'a> {
         s_start: Option<f64>,
     ) -> (Option<u32>, Guess) {
         // S − threshold < 0 exactly when S < threshold (IEEE subtraction keeps the sign).
-        first_crossing_guided(
+        first_crossing(
             start,
             end,
             guess,
@@ -167,13 +154,6 @@ pub(crate) enum Guess {
     Never,
 }
 
-impl Guess {
-    /// The guess for the next sample after a search returned `r`.
-    pub fn after(r: Option<u32>) -> Self {
-        r.map_or(Self::Never, Self::Near)
-    }
-}
-
 /// Smallest t in [start, end] with `margin(t) < 0` (a NaN margin is not a failure), assuming
 /// the margin is non-increasing over the range (see the module docs); `at_start` is
 /// `margin(start)` if the caller knows it.
@@ -184,21 +164,10 @@ impl Guess {
 /// far; a probe that did not halve the bracket is followed by a bisection, and the search
 /// before the crossing is bracketed grows its step geometrically when the secant stalls. It
 /// ends only with two adjacent cycles evaluated, good then failed, so for a monotone margin it
-/// returns exactly the first failing cycle, whatever the guess: typically 3-4 evaluations per
-/// sample near a good guess, never more than about twice a bisection's.
+/// returns exactly the first failing cycle, whatever the guess: typically 3-5 evaluations per
+/// sample near a good guess, never more than about three times a bisection's. It also returns
+/// the guess for the next, similar sample: the crossing with the margin's fall per cycle there.
 pub(crate) fn first_crossing(
-    start: u32,
-    end: u32,
-    guess: Guess,
-    at_start: Option<f64>,
-    margin: impl FnMut(u32) -> f64,
-) -> Option<u32> {
-    first_crossing_guided(start, end, guess, at_start, margin).0
-}
-
-/// [`first_crossing`], and the guess for the next, similar sample: its crossing with the
-/// margin's fall per cycle there.
-pub(crate) fn first_crossing_guided(
     start: u32,
     end: u32,
     guess: Guess,
@@ -332,7 +301,7 @@ mod tests {
         for truth in [0u32, 1, 5, 37, 364, 999, 1000] {
             for guess in [0u32, 3, 360, 370, 2000] {
                 let mut evals = 0;
-                let r = first_crossing(0, 1000, Guess::Near(guess), None, |t| {
+                let (r, _) = first_crossing(0, 1000, Guess::Near(guess), None, |t| {
                     evals += 1;
                     switch(truth)(t)
                 });
@@ -341,32 +310,32 @@ mod tests {
             }
         }
         assert_eq!(
-            first_crossing(0, 1000, Guess::Near(10), None, switch(5000)),
+            first_crossing(0, 1000, Guess::Near(10), None, switch(5000)).0,
             None
         );
         // After a sample that never failed: one probe at the end decides a non-failing sample,
         // and a failing one is still found exactly.
         let mut evals = 0;
-        let never = first_crossing(0, 1000, Guess::Never, Some(1.0), |t| {
+        let (never, _) = first_crossing(0, 1000, Guess::Never, Some(1.0), |t| {
             evals += 1;
             switch(5000)(t)
         });
         assert_eq!((never, evals), (None, 1));
         assert_eq!(
-            first_crossing(0, 1000, Guess::Never, Some(1.0), switch(377)),
+            first_crossing(0, 1000, Guess::Never, Some(1.0), switch(377)).0,
             Some(377)
         );
         assert_eq!(
-            first_crossing(0, 1000, Guess::Near(3), Some(-1.0), |_| 1.0),
+            first_crossing(0, 1000, Guess::Near(3), Some(-1.0), |_| 1.0).0,
             Some(0)
         );
         // A margin of exactly 0 is not a failure; NaN is not either.
         assert_eq!(
-            first_crossing(0, 100, Guess::Near(50), None, |t| 40.0 - f64::from(t)),
+            first_crossing(0, 100, Guess::Near(50), None, |t| 40.0 - f64::from(t)).0,
             Some(41)
         );
         assert_eq!(
-            first_crossing(0, 100, Guess::Near(50), None, |_| f64::NAN),
+            first_crossing(0, 100, Guess::Near(50), None, |_| f64::NAN).0,
             None
         );
     }
@@ -426,7 +395,7 @@ mod tests {
                 for (g, guess) in guesses.into_iter().enumerate() {
                     let known = (case % 2 == 0).then(|| m(start));
                     let mut evals = 0u32;
-                    let (r, next) = first_crossing_guided(start, end, guess, known, |t| {
+                    let (r, next) = first_crossing(start, end, guess, known, |t| {
                         evals += 1;
                         m(t)
                     });

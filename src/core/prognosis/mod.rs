@@ -977,8 +977,7 @@ fn system_prognosis(
             range
                 .map(|s| {
                     let now = engine.performance(s, none, current);
-                    let (e, next) =
-                        engine.system_eol_guided(s, none, current, end, guess, Some(now));
+                    let (e, next) = engine.system_eol(s, none, current, end, guess, Some(now));
                     guess = next;
                     (now, e)
                 })
@@ -1057,10 +1056,11 @@ fn component_prognoses(
                         range
                             .map(|s| {
                                 // sign·(thr − h) < 0 exactly when sign·(h − thr) > 0.
-                                let r = engine::first_crossing(current, end, g, None, |t| {
-                                    sign * (thr - engine.component(s, j, none, f64::from(t)))
-                                });
-                                g = Guess::after(r);
+                                let (r, next) =
+                                    engine::first_crossing(current, end, g, None, |t| {
+                                        sign * (thr - engine.component(s, j, none, f64::from(t)))
+                                    });
+                                g = next;
                                 r
                             })
                             .collect()
@@ -1262,8 +1262,7 @@ fn run_what_if(
                                 (Guess::Near(_), Some(d)) => Guess::Near(shifted(d)),
                                 _ => guess,
                             };
-                            let (e, next) =
-                                engine.system_eol_guided(s, &scenario, at, end, g, None);
+                            let (e, next) = engine.system_eol(s, &scenario, at, end, g, None);
                             guess = next;
                             if let (Some(e), Some(b)) = (e, base) {
                                 gained = Some(i64::from(e) - i64::from(b));
@@ -1350,10 +1349,10 @@ pub fn component_crossings(
     (0..posterior.len())
         .map(|s| {
             let theta = posterior.theta(s, j);
-            let r = engine::first_crossing(from, end, guess, None, |t| {
+            let (r, next) = engine::first_crossing(from, end, guess, None, |t| {
                 sign * (threshold - model.value(theta, f64::from(t)))
             });
-            guess = Guess::after(r);
+            guess = next;
             r
         })
         .collect()
@@ -1426,8 +1425,8 @@ pub fn rul_summary(
         .map(|s| {
             let now = engine.performance(s, &none, current);
             s_now.push(now);
-            let e = engine.system_eol(s, &none, current, end, guess, Some(now));
-            guess = Guess::after(e);
+            let (e, next) = engine.system_eol(s, &none, current, end, guess, Some(now));
+            guess = next;
             e
         })
         .collect();
@@ -1497,8 +1496,8 @@ pub fn system_eol_samples(
             let mut guess = Guess::Near(current.saturating_add(1));
             range
                 .map(|s| {
-                    let e = engine.system_eol(s, &none, current, end, guess, None);
-                    guess = Guess::after(e);
+                    let (e, next) = engine.system_eol(s, &none, current, end, guess, None);
+                    guess = next;
                     e
                 })
                 .collect()
@@ -1584,8 +1583,8 @@ pub fn what_if(
             let mut g = Guess::Near(current.saturating_add(1));
             range
                 .map(|i| {
-                    let e = engine.system_eol(subset[i], &none, current, end, g, None);
-                    g = Guess::after(e);
+                    let (e, next) = engine.system_eol(subset[i], &none, current, end, g, None);
+                    g = next;
                     e
                 })
                 .collect()
