@@ -3,16 +3,17 @@
 //! For a sample, S(t) = sys(x(h(t))) is one simulated cycle of the motor's declared performance
 //! model and integrator ([`Performance::evaluate`], ≈ 600 affine steps). Evaluating S at every
 //! future cycle of every sample would cost 10⁴ × 10³ simulations, so the first failing cycle is
-//! found by a bracket-and-bisect search instead: start at a guess (the previous sample's EOL;
-//! samples are similar), step by 4, 8, 16, … cycles toward the crossing until it is bracketed,
-//! then bisect to one cycle — typically 6-10 evaluations per sample.
+//! found by a search instead ([`first_crossing`]): a safeguarded secant on the margin
+//! S − threshold over integer cycles, started from the previous sample's crossing and the
+//! margin's slope there (samples are similar), ending on two adjacent cycles, good then failed
+//! — typically 3-5 evaluations per sample (the bracket-and-bisect search it replaced took 6-10).
 //!
 //! The search is exact (it returns the first integer cycle with S < threshold) when S(t) is
-//! non-increasing over the bracket, which holds when every component model is monotone in its
+//! non-increasing over the range, which holds when every component model is monotone in its
 //! degrading direction (linear and exponential models always are; a double exponential fitted
 //! to a decaying series is over the range that matters). A sample whose S recovers and falls
-//! again inside one bracket step could have its first crossing missed; the search never reports
-//! a cycle where S ≥ threshold.
+//! again between two probes could have its first crossing missed; the search never reports a
+//! cycle where S ≥ threshold.
 
 use crate::core::degradation::HealthPosterior;
 use crate::core::physics::MotorParams;
