@@ -71,7 +71,7 @@ pub struct RulView {
 
 /// Journal entries after which an upload writes a new checkpoint of its motor's live filter
 /// instead (the whole state, ~130 KB for 2,000 particles): the write per upload is one small
-/// row, and a filter read back from the store replays at most this many steps.
+/// row, and a filter read back from the store replays fewer steps than this.
 pub const LIVE_CHECKPOINT_EVERY: u64 = 32;
 
 /// Motors whose decoded live filter the app keeps between uploads (~130 KB each for 2,000
