@@ -8,16 +8,27 @@
 # exports MOTOR_PHM_TEST_POSTGRES (an admin URL: the test harness creates one
 # database per test from it), and stops and deletes the cluster when the shell exits.
 
+# A port below the kernel's ephemeral range (so that no outgoing connection takes it as its
+# local port later) that nothing holds now: binding it succeeds. (Probing by connecting raced:
+# a port that was some connection's local port looked free and the bind failed, CI 2026-12-22.)
 pg_free_port() {
-  local p
-  for _ in $(seq 1 50); do
-    p=$(( 20000 + RANDOM % 40000 ))
-    if ! (exec 3<>"/dev/tcp/127.0.0.1/$p") 2>/dev/null; then
-      echo "$p"
-      return 0
-    fi
-  done
-  return 1
+  python3 - <<'PY'
+import random, socket
+lo = int(open("/proc/sys/net/ipv4/ip_local_port_range").read().split()[0])
+for _ in range(200):
+    p = random.randrange(10000, max(lo, 10001))
+    s = socket.socket()
+    try:
+        s.bind(("127.0.0.1", p))
+    except OSError:
+        continue
+    finally:
+        s.close()
+    print(p)
+    break
+else:
+    raise SystemExit("no free port")
+PY
 }
 
 start_postgres() {

@@ -40,18 +40,6 @@ if [ ! -x "$venv/bin/schemathesis" ] || ! "$venv/bin/schemathesis" --version | g
 fi
 "$venv/bin/schemathesis" --version
 
-free_port() {
-  local p
-  for _ in $(seq 1 50); do
-    p=$(( 20000 + RANDOM % 40000 ))
-    if ! (exec 3<>"/dev/tcp/127.0.0.1/$p") 2>/dev/null; then
-      echo "$p"
-      return 0
-    fi
-  done
-  return 1
-}
-
 work="$(mktemp -d)"
 server_pid=""
 cleanup() {
@@ -68,19 +56,23 @@ db="sqlite://$work/phm.db"
 token="$("$bin" token create --database-url "$db" --tenant default --role admin --label schemathesis | grep -o 'mphm_[0-9]*_[0-9a-f]*' | head -n 1)"
 [ -n "$token" ] || { echo "token create printed no token" >&2; exit 1; }
 
-http_port="$(free_port)"
-grpc_port="$(free_port)"
-base="http://127.0.0.1:$http_port"
-# Rate limit off: schemathesis sends faster than a client should, and 429 is not what is tested.
-"$bin" serve --http-addr "127.0.0.1:$http_port" --grpc-addr "127.0.0.1:$grpc_port" \
+# Port 0 for both listeners: the kernel picks free ports and the server logs them. (Probing a
+# random port by connecting to it raced: on 2026-12-22 CI's probe found nothing listening on a
+# port that was some other connection's local port, and the gRPC bind failed.)
+NO_COLOR=1 "$bin" serve --http-addr "127.0.0.1:0" --grpc-addr "127.0.0.1:0" \
   --database-url "$db" --rate-limit-per-second 0 --job-timeout-secs 60 \
   >"$work/server.log" 2>&1 &
 server_pid=$!
-for _ in $(seq 1 100); do
-  if "$bin" healthcheck --http-addr "127.0.0.1:$http_port" --timeout-ms 500 >/dev/null 2>&1; then break; fi
+http_addr=""
+for _ in $(seq 1 150); do
+  http_addr="$(grep -m 1 'motor-phm serving' "$work/server.log" | sed 's/\x1b\[[0-9;]*m//g' | grep -o 'http_addr=[0-9.]*:[0-9]*' | cut -d= -f2 || true)"
+  [ -n "$http_addr" ] && break
+  kill -0 "$server_pid" 2>/dev/null || break
   sleep 0.2
 done
-"$bin" healthcheck --http-addr "127.0.0.1:$http_port" >/dev/null || { cat "$work/server.log" >&2; exit 1; }
+[ -n "$http_addr" ] || { echo "the server did not log its address:" >&2; cat "$work/server.log" >&2; exit 1; }
+base="http://$http_addr"
+"$bin" healthcheck --http-addr "$http_addr" >/dev/null || { cat "$work/server.log" >&2; exit 1; }
 
 # Something to find: a motor (id 1), so that generated ids sometimes exist.
 "$venv/bin/python" - "$base" "$token" <<'PY'

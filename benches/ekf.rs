@@ -4,8 +4,10 @@
 //! Run: `cargo bench --bench ekf`.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use motor_phm::core::estimate::motor::{FilterState, MotorFilter, run_cycle};
-use motor_phm::core::estimate::{CycleData, estimate_cycle, run_settings};
+use motor_phm::core::estimate::motor::{
+    CycleSamples, FilterState, MotorFilter, run_cycle, run_cycles,
+};
+use motor_phm::core::estimate::{CycleData, estimate_cycle, estimate_cycles, run_settings};
 use motor_phm::core::physics::simulate::{NoiseStd, health_at, paper_case, simulate_noisy_cycle};
 use motor_phm::core::physics::{CycleConfig, HealthParameter, Integrator, MotorParams};
 use motor_phm::core::spec::MotorSpec;
@@ -43,6 +45,20 @@ fn bench(c: &mut Criterion) {
                 .unwrap()
             })
         });
+        // Several cycles of one motor side by side (`run_cycles`): 2 run as a pair, 4 and 8
+        // in groups of four lanes.
+        let one = CycleSamples {
+            voltage: &data.voltage,
+            speed: &data.speed,
+            current: &data.current,
+        };
+        for n in [2usize, 4, 8] {
+            let cycles = vec![one; n];
+            group.throughput(Throughput::Elements(600 * n as u64));
+            group.bench_function(format!("{n}_cycles_600_samples_side_by_side"), |b| {
+                b.iter(|| run_cycles(&filter, black_box(&settings), black_box(&cycles)))
+            });
+        }
         group.throughput(Throughput::Elements(1));
         group.bench_function("single_step", |b| {
             // One persistent filter: each iteration is one predict + update, as in a cycle.
@@ -75,6 +91,12 @@ fn bench(c: &mut Criterion) {
     });
     group.bench_function("adaptive_ekf", |b| {
         b.iter(|| estimate_cycle(&adaptive, black_box(&data)).unwrap())
+    });
+    // A segment's worth of cycles (the CLI's `estimate`, a gRPC stream's batch): per cycle.
+    let eight = vec![&data; 8];
+    group.throughput(Throughput::Elements(8));
+    group.bench_function("ekf_default_8_cycles_together", |b| {
+        b.iter(|| estimate_cycles(&spec, black_box(&eight)))
     });
     group.finish();
 }

@@ -145,7 +145,10 @@ pub fn cycles_csv(bytes: &[u8]) -> Outcome {
         "the streaming reader and the general reader disagree"
     );
     // The segmented parse on all cores answers only with the one reader's cycles.
-    let copied = csv::map_cycles_csv_parallel(bytes, |_, d| d.clone()).expect("reads a slice");
+    let copied = csv::map_cycles_csv_parallel(bytes, |cycles| {
+        cycles.iter().map(|(_, d)| d.clone()).collect()
+    })
+    .expect("reads a slice");
     match (&copied, &general) {
         (None, _) => {}
         (Some(p), Ok(g)) => assert_eq!(

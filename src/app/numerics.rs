@@ -57,6 +57,19 @@ pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimat
     Ok(crate::core::estimate::estimate_cycle(spec, data)?)
 }
 
+/// [`estimate_cycle`] of each cycle of one motor, answer j exactly `estimate_cycle` of cycle j;
+/// the cycles run side by side in the filter where they can
+/// ([`crate::core::estimate::estimate_cycles`]).
+pub fn estimate_cycles(
+    spec: &MotorSpec,
+    cycles: &[&CycleData],
+) -> Vec<Result<CycleEstimate, AppError>> {
+    crate::core::estimate::estimate_cycles(spec, cycles)
+        .into_iter()
+        .map(|e| e.map_err(AppError::from))
+        .collect()
+}
+
 /// Parses the CLI's cycles CSV (`cycle,time,voltage,current,speed`), the same parser the
 /// `motor-phm estimate` command uses.
 ///

@@ -238,16 +238,19 @@ impl App {
         let spec = entry.clone();
         let timer = self.metrics().estimate_timer(&entry.tenant);
         let (inputs, estimates) = tokio::task::spawn_blocking(move || {
-            let estimates: Result<Vec<CycleEstimate>, AppError> = inputs
-                .iter()
+            // One call for the lot: cycles of one length run side by side in the filter. The
+            // timer gets each cycle's share of the batch.
+            let t = std::time::Instant::now();
+            let data: Vec<&CycleData> = inputs.iter().map(|c| &c.data).collect();
+            let results = numerics::estimate_cycles(&spec.spec, &data);
+            let each = t.elapsed().as_secs_f64() / results.len().max(1) as f64;
+            for _ in &results {
+                timer.observe(each);
+            }
+            let estimates: Result<Vec<CycleEstimate>, AppError> = results
+                .into_iter()
                 .enumerate()
-                .map(|(i, c)| {
-                    let t = std::time::Instant::now();
-                    let e = numerics::estimate_cycle(&spec.spec, &c.data)
-                        .map_err(|e| prefixed(prefix, i, e));
-                    timer.observe(t.elapsed().as_secs_f64());
-                    e
-                })
+                .map(|(i, e)| e.map_err(|e| prefixed(prefix, i, e)))
                 .collect();
             (inputs, estimates)
         })

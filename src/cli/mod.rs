@@ -18,7 +18,7 @@ pub mod prognose;
 pub mod token;
 
 use crate::codec::csv;
-use crate::core::estimate::{CycleData, estimate_cycle};
+use crate::core::estimate::{CycleData, estimate_cycle, estimate_cycles};
 use crate::core::physics::simulate::simulate_cycles;
 use crate::core::spec::{MotorSpec, ScenarioSpec};
 use anyhow::{Context, Result};
@@ -232,8 +232,12 @@ fn estimate(motor: &std::path::Path, cycles: &std::path::Path) -> Result<()> {
     // file is read again by one, for its error.
     let file =
         std::fs::File::open(cycles).with_context(|| format!("reading {}", cycles.display()))?;
-    let parallel = csv::map_cycles_csv_parallel(file, |_, data| estimate_cycle(&spec, data))
-        .with_context(|| format!("reading {}", cycles.display()))?;
+    // A segment's cycles are estimated together (side by side in the filter).
+    let parallel = csv::map_cycles_csv_parallel(file, |cycles| {
+        let data: Vec<&CycleData> = cycles.iter().map(|(_, d)| d).collect();
+        estimate_cycles(&spec, &data)
+    })
+    .with_context(|| format!("reading {}", cycles.display()))?;
     let estimates = match parallel {
         Some(e) => e,
         None => read_cycles(cycles)?

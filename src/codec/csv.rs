@@ -508,7 +508,9 @@ fn fill(reader: &mut impl Read, buf: &mut Vec<u8>, upto: usize) -> std::io::Resu
 }
 
 /// Reads a cycles CSV and maps every cycle through `f` on all cores, in file order: the CLI's
-/// `estimate`, which needs each cycle's samples only until its estimate is computed.
+/// `estimate`, which needs each cycle's samples only until its estimate is computed. `f` maps a
+/// run of consecutive cycles (one segment's) and answers one value per cycle, in order, so that
+/// it can estimate them together ([`crate::core::estimate::estimate_cycles`]).
 ///
 /// The text is read in segments of about [`SEGMENT`] bytes, each cut where the cycle changes;
 /// each segment is parsed by a worker thread (one per core) with its own reader, its cycles
@@ -522,7 +524,7 @@ fn fill(reader: &mut impl Read, buf: &mut Vec<u8>, upto: usize) -> std::io::Resu
 /// Read errors.
 pub fn map_cycles_csv_parallel<T: Send>(
     reader: impl Read,
-    f: impl Fn(u32, &CycleData) -> T + Sync,
+    f: impl Fn(&[(u32, CycleData)]) -> Vec<T> + Sync,
 ) -> std::io::Result<Option<Vec<(u32, T)>>> {
     map_segments(reader, f, SEGMENT)
 }
@@ -530,7 +532,7 @@ pub fn map_cycles_csv_parallel<T: Send>(
 /// [`map_cycles_csv_parallel`] with segments of about `segment` bytes.
 fn map_segments<T: Send>(
     mut reader: impl Read,
-    f: impl Fn(u32, &CycleData) -> T + Sync,
+    f: impl Fn(&[(u32, CycleData)]) -> Vec<T> + Sync,
     segment: usize,
 ) -> std::io::Result<Option<Vec<(u32, T)>>> {
     use std::sync::{Mutex, mpsc};
@@ -590,11 +592,10 @@ fn map_segments<T: Send>(
                             .and_then(|()| p.finish())
                             .ok()
                             .map(|cycles| {
-                                let mut out = Vec::with_capacity(cycles.len());
-                                for (c, d) in cycles {
-                                    out.push((c, f(c, &d)));
-                                    spare.push(d);
-                                }
+                                let answers = f(&cycles);
+                                assert_eq!(answers.len(), cycles.len(), "one answer per cycle");
+                                let out = cycles.iter().map(|(c, _)| *c).zip(answers).collect();
+                                spare.extend(cycles.into_iter().map(|(_, d)| d));
                                 out
                             });
                     let _ = free_tx.send(text);
@@ -994,7 +995,9 @@ mod tests {
             })
             .collect();
         let text = write_cycles_csv(cycles.iter().map(|(c, d)| (*c, d)));
-        let copy = |_: u32, d: &CycleData| d.clone();
+        let copy = |cycles: &[(u32, CycleData)]| -> Vec<CycleData> {
+            cycles.iter().map(|(_, d)| d.clone()).collect()
+        };
         for segment in [64, 1000, 4096, 1 << 19] {
             for step in [7, 4096, usize::MAX] {
                 let r = Trickle {

@@ -9,6 +9,7 @@
 
 pub mod ekf;
 pub mod hover;
+pub mod lanes;
 pub mod motor;
 
 use crate::core::physics::HealthParameter;
@@ -243,23 +244,105 @@ pub fn check_cycle_fits(spec: &MotorSpec, data: &CycleData) -> Result<(), Estima
 /// ([`check_cycle_fits`]), [`EstimateError::Filter`] if the filter diverges,
 /// [`EstimateError::NonFinite`] if the estimate or its S is not finite.
 pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimate, EstimateError> {
+    check_estimable(spec, data)?;
+    let (mean, cov) = match spec.health_parameters.len() {
+        1 => run::<3>(spec, data)?,
+        2 => run::<4>(spec, data)?,
+        _ => run::<5>(spec, data)?,
+    };
+    finish(spec, &mean, &cov)
+}
+
+/// [`estimate_cycle`] of each cycle of one motor: answer j is exactly (bit for bit, errors
+/// included) `estimate_cycle(spec, cycles[j])`. Consecutive cycles of the same dt and length
+/// run side by side in the filter ([`motor::run_cycles`]), which is what makes a batch (a CSV
+/// file, a gRPC stream) cheaper per cycle than one cycle at a time.
+pub fn estimate_cycles(
+    spec: &MotorSpec,
+    cycles: &[&CycleData],
+) -> Vec<Result<CycleEstimate, EstimateError>> {
+    match spec.health_parameters.len() {
+        1 => estimate_many::<3>(spec, cycles),
+        2 => estimate_many::<4>(spec, cycles),
+        3 => estimate_many::<5>(spec, cycles),
+        _ => cycles.iter().map(|d| estimate_cycle(spec, d)).collect(),
+    }
+}
+
+fn estimate_many<const N: usize>(
+    spec: &MotorSpec,
+    cycles: &[&CycleData],
+) -> Vec<Result<CycleEstimate, EstimateError>> {
+    let mut out: Vec<Option<Result<CycleEstimate, EstimateError>>> = cycles
+        .iter()
+        .map(|d| check_estimable(spec, d).err().map(Err))
+        .collect();
+    // Runs of consecutive estimable cycles that share the filter (dt) and the stop sample.
+    let key = |d: &CycleData| (d.dt.to_bits(), spec.estimate_index(d.speed.len(), d.dt));
+    let mut j = 0;
+    while j < cycles.len() {
+        if out[j].is_some() {
+            j += 1;
+            continue;
+        }
+        let end = (j..cycles.len())
+            .find(|&e| out[e].is_some() || key(cycles[e]) != key(cycles[j]))
+            .unwrap_or(cycles.len());
+        let first = cycles[j];
+        let filter = MotorFilter::<N>::new(
+            spec.model,
+            &spec.health_parameters,
+            first.dt,
+            spec.integrator,
+        );
+        let settings = run_settings::<N>(spec, first.speed.len(), first.dt);
+        let samples: Vec<motor::CycleSamples<'_>> = cycles[j..end]
+            .iter()
+            .map(|d| motor::CycleSamples {
+                voltage: &d.voltage,
+                speed: &d.speed,
+                current: &d.current,
+            })
+            .collect();
+        for (slot, state) in out[j..end]
+            .iter_mut()
+            .zip(motor::run_cycles(&filter, &settings, &samples))
+        {
+            *slot = Some(state.map_err(EstimateError::from).and_then(|s| {
+                let (mean, cov) = posterior(&s);
+                finish(spec, &mean, &cov)
+            }));
+        }
+        j = end;
+    }
+    out.into_iter()
+        .map(|r| r.expect("every cycle answered"))
+        .collect()
+}
+
+/// What [`estimate_cycle`] checks before it runs the filter.
+fn check_estimable(spec: &MotorSpec, data: &CycleData) -> Result<(), EstimateError> {
     data.validate()?;
     check_cycle_fits(spec, data)?;
     // The EKF needs a positive R and valid estimator settings (a scenario document may be
     // noise-free; it is checked here, where the filter runs).
     spec.validate_estimator()
         .map_err(|e| EstimateError::invalid(&e.field, e.reason))?;
-    let (mean, cov) = match spec.health_parameters.len() {
-        1 => run::<3>(spec, data)?,
-        2 => run::<4>(spec, data)?,
-        3 => run::<5>(spec, data)?,
-        n => {
-            return Err(EstimateError::invalid(
-                "health_parameters",
-                format!("expected 1 to 3 parameters, got {n}"),
-            ));
-        }
-    };
+    match spec.health_parameters.len() {
+        1..=3 => Ok(()),
+        n => Err(EstimateError::invalid(
+            "health_parameters",
+            format!("expected 1 to 3 parameters, got {n}"),
+        )),
+    }
+}
+
+/// The cycle's estimate from the health block of the filter's posterior.
+fn finish(
+    spec: &MotorSpec,
+    mean: &[f64],
+    cov: &[Vec<f64>],
+) -> Result<CycleEstimate, EstimateError> {
     let mut health = BTreeMap::new();
     let mut params = spec.model;
     for (j, p) in spec.health_parameters.iter().enumerate() {
@@ -276,12 +359,22 @@ pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimat
     let estimate = CycleEstimate {
         health,
         performance,
-        covariance: cov,
+        covariance: cov.to_vec(),
     };
     match estimate.non_finite() {
         Some(what) => Err(EstimateError::NonFinite(what)),
         None => Ok(estimate),
     }
+}
+
+/// Mean and covariance of the health parameters in a filter state.
+fn posterior<const N: usize>(s: &motor::FilterState<N>) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let m = N - 2;
+    let mean = (0..m).map(|j| s.x[2 + j]).collect();
+    let cov = (0..m)
+        .map(|a| (0..m).map(|b| s.p[2 + a][2 + b]).collect())
+        .collect();
+    (mean, cov)
 }
 
 /// Builds the filter settings for state size N from the motor document.
@@ -334,12 +427,7 @@ fn run<const N: usize>(
         &data.speed,
         &data.current,
     )?;
-    let m = N - 2;
-    let mean = (0..m).map(|j| s.x[2 + j]).collect();
-    let cov = (0..m)
-        .map(|a| (0..m).map(|b| s.p[2 + a][2 + b]).collect())
-        .collect();
-    Ok((mean, cov))
+    Ok(posterior(&s))
 }
 
 /// The EKF's posterior after every sample of one cycle (Fig. 6): what the filter believed at
@@ -425,4 +513,56 @@ fn trace<const N: usize>(spec: &MotorSpec, data: &CycleData) -> Result<CycleTrac
             .map(|j| states.iter().map(|s| ms(s, 2 + j)).collect())
             .collect(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::physics::simulate::{NoiseStd, health_at, paper_case, simulate_noisy_cycle};
+    use crate::core::physics::{CycleConfig, Integrator, MotorParams};
+
+    #[test]
+    fn cycles_estimated_together_answer_each_exactly_as_alone() {
+        let plain =
+            MotorSpec::from_json(include_str!("../../../tests/data/case3_motor.json")).unwrap();
+        let mut adaptive = plain.clone();
+        adaptive.estimator.kind = EstimatorKind::AdaptiveEkf;
+        let mut cycles: Vec<CycleData> = (0..11u32)
+            .map(|t| {
+                let truth = health_at(
+                    &MotorParams::PAPER_SIMULATION,
+                    &paper_case(3),
+                    f64::from(t) * 40.0,
+                );
+                let mut config = CycleConfig::paper_simulation();
+                if t == 4 {
+                    config.duration = 2.0; // same estimate sample, fewer samples
+                }
+                CycleData::from_trajectory(&simulate_noisy_cycle(
+                    &truth,
+                    &config,
+                    Integrator::Euler,
+                    NoiseStd::default(),
+                    3,
+                    t,
+                ))
+            })
+            .collect();
+        cycles[2].dt = 0.01; // refused: not the motor's rate
+        cycles[7].speed[20] = f64::NAN; // refused: not a finite sample
+        cycles[9].current.pop(); // refused: channels of different lengths
+        let refs: Vec<&CycleData> = cycles.iter().collect();
+        for spec in [&plain, &adaptive] {
+            let together = estimate_cycles(spec, &refs);
+            assert_eq!(together.len(), refs.len());
+            let mut refused = 0;
+            for (j, (got, d)) in together.iter().zip(&refs).enumerate() {
+                let alone = estimate_cycle(spec, d);
+                // Debug prints each f64 in its shortest round-trip form: equal text, equal bits.
+                assert_eq!(format!("{got:?}"), format!("{alone:?}"), "cycle {j}");
+                refused += usize::from(got.is_err());
+            }
+            assert_eq!(refused, 3);
+        }
+    }
 }

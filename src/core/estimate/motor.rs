@@ -20,6 +20,7 @@
 //! against the generic nalgebra filter for every state layout to 1e-12.
 
 use super::ekf::FilterError;
+use super::lanes::Lanes;
 use crate::core::physics::{
     Discretization, Dual, HealthParameter, Integrator, MotorParams, Real, zoh_maps,
 };
@@ -112,20 +113,106 @@ impl<const N: usize> MotorFilter<N> {
 
     /// Transition x⁻ = f(x, V) and its Jacobian F.
     pub fn transition(&self, x: &[f64; N], v: f64) -> ([f64; N], Mat<N>) {
-        let (next, f0, f1) = self.transition_rows(x, v);
+        let (next, f0, f1) = self.transition_rows(&x.map(|e| Lanes([e])), Lanes([v]));
         let mut f = [[0.0; N]; N];
-        f[0] = f0;
-        f[1] = f1;
+        f[0] = f0.map(|e| e.0[0]);
+        f[1] = f1.map(|e| e.0[0]);
         for (j, row) in f.iter_mut().enumerate().skip(2) {
             row[j] = 1.0;
         }
-        (next, f)
+        (next.map(|e| e.0[0]), f)
     }
 
     /// Transition x⁻ = f(x, V) and rows 0 and 1 of its Jacobian F (the rows of the health
-    /// parameters are identity rows).
+    /// parameters are identity rows), for `L` lanes at once (each lane its own state and input).
     #[inline(always)]
-    fn transition_rows(&self, x: &[f64; N], v: f64) -> ([f64; N], [f64; N], [f64; N]) {
+    fn transition_rows<const L: usize>(
+        &self,
+        x: &[Lanes<L>; N],
+        v: Lanes<L>,
+    ) -> ([Lanes<L>; N], [Lanes<L>; N], [Lanes<L>; N]) {
+        if self.integrator == Integrator::Exact && self.fixed_zoh.is_none() {
+            // The matrix exponential in dual numbers has no lane form: lane by lane.
+            let mut next = *x;
+            let mut f0 = [Lanes::splat(0.0); N];
+            let mut f1 = [Lanes::splat(0.0); N];
+            for l in 0..L {
+                let xl: [f64; N] = std::array::from_fn(|c| x[c].0[l]);
+                let (nl, al, bl) = self.exact_rows(&xl, v.0[l]);
+                for c in 0..N {
+                    next[c].0[l] = nl[c];
+                    f0[c].0[l] = al[c];
+                    f1[c].0[l] = bl[c];
+                }
+            }
+            return (next, f0, f1);
+        }
+        let mp = &self.params;
+        let (mut k, mut tl, mut b) = (
+            Lanes::splat(mp.torque_constant),
+            Lanes::splat(mp.load_torque),
+            Lanes::splat(mp.friction),
+        );
+        for j in 0..N - 2 {
+            match self.kind[j] {
+                0 => k = x[2 + j],
+                1 => tl = x[2 + j],
+                _ => b = x[2 + j],
+            }
+        }
+        let (w, i) = (x[0], x[1]);
+        let mut f0 = [Lanes::splat(0.0); N];
+        let mut f1 = [Lanes::splat(0.0); N];
+        let mut next = *x;
+        if let Some(d) = self
+            .fixed_zoh
+            .as_ref()
+            .filter(|_| self.integrator == Integrator::Exact)
+        {
+            // Φ and γ do not depend on the state: only T_L (linear) can be estimated.
+            let c = |x: f64| Lanes::<L>::splat(x);
+            next[0] = c(d.phi[0][0]) * w
+                + c(d.phi[0][1]) * i
+                + c(d.gamma_voltage[0]) * v
+                + c(d.gamma_load[0]) * tl;
+            next[1] = c(d.phi[1][0]) * w
+                + c(d.phi[1][1]) * i
+                + c(d.gamma_voltage[1]) * v
+                + c(d.gamma_load[1]) * tl;
+            f0[0] = c(d.phi[0][0]);
+            f0[1] = c(d.phi[0][1]);
+            f1[0] = c(d.phi[1][0]);
+            f1[1] = c(d.phi[1][1]);
+            if let Some(s) = self.slot[1] {
+                f0[s] = c(d.gamma_load[0]);
+                f1[s] = c(d.gamma_load[1]);
+            }
+        } else {
+            let (dtj, dtl) = (Lanes::splat(self.dtj), Lanes::splat(self.dtl));
+            let (one, a11) = (Lanes::splat(1.0), Lanes::splat(self.a11));
+            next[0] = (one - b * dtj) * w + dtj * (k * i - tl);
+            next[1] = -dtl * k * w + a11 * i + v * dtl;
+            f0[0] = one - b * dtj;
+            f0[1] = dtj * k;
+            f1[0] = -dtl * k;
+            f1[1] = a11;
+            for j in 0..N - 2 {
+                match self.kind[j] {
+                    0 => {
+                        f0[2 + j] = dtj * i;
+                        f1[2 + j] = -dtl * w;
+                    }
+                    1 => f0[2 + j] = -dtj,
+                    _ => f0[2 + j] = -dtj * w,
+                }
+            }
+        }
+        (next, f0, f1)
+    }
+
+    /// The exact transition with k_T or b estimated: derivatives with respect to (k_T, b)
+    /// through the matrix exponential, in dual numbers.
+    fn exact_rows(&self, x: &[f64; N], v: f64) -> ([f64; N], [f64; N], [f64; N]) {
         let mp = &self.params;
         let (mut k, mut tl, mut b) = (mp.torque_constant, mp.load_torque, mp.friction);
         for j in 0..N - 2 {
@@ -139,84 +226,34 @@ impl<const N: usize> MotorFilter<N> {
         let mut f0 = [0.0; N];
         let mut f1 = [0.0; N];
         let mut next = *x;
-        match self.integrator {
-            Integrator::Euler => {
-                let (dtj, dtl) = (self.dtj, self.dtl);
-                next[0] = (1.0 - b * dtj) * w + dtj * (k * i - tl);
-                next[1] = -dtl * k * w + self.a11 * i + v * dtl;
-                f0[0] = 1.0 - b * dtj;
-                f0[1] = dtj * k;
-                f1[0] = -dtl * k;
-                f1[1] = self.a11;
-                for j in 0..N - 2 {
-                    match self.kind[j] {
-                        0 => {
-                            f0[2 + j] = dtj * i;
-                            f1[2 + j] = -dtl * w;
-                        }
-                        1 => f0[2 + j] = -dtj,
-                        _ => f0[2 + j] = -dtj * w,
-                    }
-                }
+        let z = zoh_maps(
+            Dual::<2>::constant(mp.resistance),
+            Dual::constant(mp.inductance),
+            Dual::constant(mp.inertia),
+            Dual::variable(b, 1),
+            Dual::variable(k, 0),
+            self.dt,
+        );
+        let tl_d = Dual::<2>::constant(tl);
+        let wd = Dual::<2>::constant(w);
+        let id = Dual::<2>::constant(i);
+        let vd = Dual::<2>::constant(v);
+        let out = [
+            z.phi[0][0] * wd + z.phi[0][1] * id + z.gamma_voltage[0] * vd + z.gamma_load[0] * tl_d,
+            z.phi[1][0] * wd + z.phi[1][1] * id + z.gamma_voltage[1] * vd + z.gamma_load[1] * tl_d,
+        ];
+        for (r, f) in [&mut f0, &mut f1].into_iter().enumerate() {
+            next[r] = out[r].v;
+            f[0] = z.phi[r][0].v;
+            f[1] = z.phi[r][1].v;
+            if let Some(s) = self.slot[0] {
+                f[s] = out[r].d[0];
             }
-            Integrator::Exact => {
-                if let Some(d) = &self.fixed_zoh {
-                    // Φ and γ do not depend on the state: only T_L (linear) can be estimated.
-                    next[0] = d.phi[0][0] * w
-                        + d.phi[0][1] * i
-                        + d.gamma_voltage[0] * v
-                        + d.gamma_load[0] * tl;
-                    next[1] = d.phi[1][0] * w
-                        + d.phi[1][1] * i
-                        + d.gamma_voltage[1] * v
-                        + d.gamma_load[1] * tl;
-                    f0[0] = d.phi[0][0];
-                    f0[1] = d.phi[0][1];
-                    f1[0] = d.phi[1][0];
-                    f1[1] = d.phi[1][1];
-                    if let Some(s) = self.slot[1] {
-                        f0[s] = d.gamma_load[0];
-                        f1[s] = d.gamma_load[1];
-                    }
-                } else {
-                    // Derivatives with respect to (k_T, b) through the matrix exponential.
-                    let z = zoh_maps(
-                        Dual::<2>::constant(mp.resistance),
-                        Dual::constant(mp.inductance),
-                        Dual::constant(mp.inertia),
-                        Dual::variable(b, 1),
-                        Dual::variable(k, 0),
-                        self.dt,
-                    );
-                    let tl_d = Dual::<2>::constant(tl);
-                    let wd = Dual::<2>::constant(w);
-                    let id = Dual::<2>::constant(i);
-                    let vd = Dual::<2>::constant(v);
-                    let out = [
-                        z.phi[0][0] * wd
-                            + z.phi[0][1] * id
-                            + z.gamma_voltage[0] * vd
-                            + z.gamma_load[0] * tl_d,
-                        z.phi[1][0] * wd
-                            + z.phi[1][1] * id
-                            + z.gamma_voltage[1] * vd
-                            + z.gamma_load[1] * tl_d,
-                    ];
-                    for (r, f) in [&mut f0, &mut f1].into_iter().enumerate() {
-                        next[r] = out[r].v;
-                        f[0] = z.phi[r][0].v;
-                        f[1] = z.phi[r][1].v;
-                        if let Some(s) = self.slot[0] {
-                            f[s] = out[r].d[0];
-                        }
-                        if let Some(s) = self.slot[1] {
-                            f[s] = z.gamma_load[r].v;
-                        }
-                        if let Some(s) = self.slot[2] {
-                            f[s] = out[r].d[1];
-                        }
-                    }
-                }
+            if let Some(s) = self.slot[1] {
+                f[s] = z.gamma_load[r].v;
+            }
+            if let Some(s) = self.slot[2] {
+                f[s] = out[r].d[1];
             }
         }
         (next, f0, f1)
@@ -237,26 +274,36 @@ impl<const N: usize> MotorFilter<N> {
         r: &[[f64; 2]; 2],
         step: usize,
     ) -> Result<StepInfo<N>, FilterError> {
-        let mut packed = Packed::from_state(s);
-        let info = self.step_packed(&mut packed, v_prev, z, &pack(q), r, step)?;
-        *s = packed.state();
-        Ok(info)
+        let mut packed = Packed::from_states([s]);
+        let info = self.step_packed(
+            &mut packed,
+            v_prev.map(|v| Lanes([v])),
+            [Lanes([z[0]]), Lanes([z[1]])],
+            &pack(q),
+            r,
+            step,
+        )?;
+        *s = packed.state(0);
+        Ok(info.lane(0))
     }
 
-    /// [`step`](Self::step) on the packed upper triangle of P (and of Q): the hot loop of
-    /// [`run_cycle`]. Bit-for-bit the same arithmetic as a full-matrix step that computes the
-    /// upper triangle and mirrors it.
+    /// [`step`](Self::step) on the packed upper triangle of P (and of Q), for `L` lanes: the
+    /// hot loop of [`run_cycle`] (`L = 1`) and [`run_cycles`]. Bit-for-bit the same arithmetic
+    /// as a full-matrix step that computes the upper triangle and mirrors it, in every lane.
+    /// Q and R are shared by the lanes. An error in any lane is the step's error.
     #[inline(always)]
     #[allow(clippy::eq_op)] // v − v below is the finiteness test, not a mistake
-    fn step_packed(
+    fn step_packed<const L: usize>(
         &self,
-        s: &mut Packed<N>,
-        v_prev: Option<f64>,
-        z: [f64; 2],
+        s: &mut Packed<N, L>,
+        v_prev: Option<Lanes<L>>,
+        z: [Lanes<L>; 2],
         q: &[f64; PACKED],
         r: &[[f64; 2]; 2],
         step: usize,
-    ) -> Result<StepInfo<N>, FilterError> {
+    ) -> Result<LaneInfo<N, L>, FilterError> {
+        let zero = Lanes::<L>::splat(0.0);
+        let c = |x: f64| Lanes::<L>::splat(x);
         // Rows 0 and 1 of P⁻; the rows r ≥ 2 (from the diagonal on) stay in s.p, and their
         // entries in columns 0 and 1 are p0[r] and p1[r] by symmetry.
         let (p0, p1) = if let Some(v) = v_prev {
@@ -264,8 +311,8 @@ impl<const N: usize> MotorFilter<N> {
             s.x = x;
             // M = F P: rows ≥ 2 of F are identity rows, so only rows 0 and 1 of M differ from P.
             let p = &s.p;
-            let mut m0 = [0.0; N];
-            let mut m1 = [0.0; N];
+            let mut m0 = [zero; N];
+            let mut m1 = [zero; N];
             for c in 0..N {
                 m0[c] = f0[0] * p[up::<N>(0, c)];
                 m1[c] = f1[0] * p[up::<N>(0, c)];
@@ -290,83 +337,109 @@ impl<const N: usize> MotorFilter<N> {
             m0[1] = b01;
             m1[0] = b01;
             m1[1] = b11;
-            for c in 0..N {
-                m0[c] += q[up::<N>(0, c)];
-                m1[c] += q[up::<N>(c.min(1), c.max(1))];
+            for col in 0..N {
+                m0[col] += c(q[up::<N>(0, col)]);
+                m1[col] += c(q[up::<N>(col.min(1), col.max(1))]);
             }
             for row in 2..N {
-                for c in row..N {
-                    s.p[up::<N>(row, c)] += q[up::<N>(row, c)];
+                for col in row..N {
+                    s.p[up::<N>(row, col)] += c(q[up::<N>(row, col)]);
                 }
             }
             (m0, m1)
         } else {
-            let row0: [f64; N] = std::array::from_fn(|c| s.p[up::<N>(0, c)]);
-            let row1: [f64; N] = std::array::from_fn(|c| s.p[up::<N>(c.min(1), c.max(1))]);
+            let row0: [Lanes<L>; N] = std::array::from_fn(|col| s.p[up::<N>(0, col)]);
+            let row1: [Lanes<L>; N] =
+                std::array::from_fn(|col| s.p[up::<N>(col.min(1), col.max(1))]);
             (row0, row1)
         };
         // S = H P⁻ Hᵀ + R, K = P⁻ Hᵀ S⁻¹; the columns P⁻ Hᵀ are the rows p0, p1.
-        let s00 = p0[0] + r[0][0];
-        let s01 = p0[1] + 0.5 * (r[0][1] + r[1][0]);
-        let s11 = p1[1] + r[1][1];
+        let s00 = p0[0] + c(r[0][0]);
+        let s01 = p0[1] + c(0.5 * (r[0][1] + r[1][0]));
+        let s11 = p1[1] + c(r[1][1]);
         let det = s00 * s11 - s01 * s01;
-        if !(s00 > 0.0 && det > 0.0) {
+        let mut not_pd = false;
+        for l in 0..L {
+            not_pd |= !(s00.0[l] > 0.0 && det.0[l] > 0.0);
+        }
+        if not_pd {
             return Err(FilterError::CovarianceNotPositiveDefinite { step });
         }
-        let inv_det = 1.0 / det;
+        let inv_det = c(1.0) / det;
         let (i00, i01, i11) = (s11 * inv_det, -s01 * inv_det, s00 * inv_det);
-        let mut k0 = [0.0; N];
-        let mut k1 = [0.0; N];
-        for c in 0..N {
-            k0[c] = p0[c] * i00 + p1[c] * i01;
-            k1[c] = p0[c] * i01 + p1[c] * i11;
+        let mut k0 = [zero; N];
+        let mut k1 = [zero; N];
+        for col in 0..N {
+            k0[col] = p0[col] * i00 + p1[col] * i01;
+            k1[col] = p0[col] * i01 + p1[col] * i11;
         }
         let d = [z[0] - s.x[0], z[1] - s.x[1]];
-        for c in 0..N {
-            s.x[c] += k0[c] * d[0] + k1[c] * d[1];
+        for col in 0..N {
+            s.x[col] += k0[col] * d[0] + k1[col] * d[1];
         }
         // Joseph form (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ, expanded with C = P⁻ Hᵀ (rows p0, p1):
         // P = P⁻ − C Kᵀ − K Cᵀ + K S Kᵀ = P⁻ − C Kᵀ + K Tᵀ with T = K S − C, row by row
         // P[r][c] = P⁻[r][c] − (C[r]·K[c]) + K[r]·T[c]. T vanishes for the exact gain, so a
         // rounding error in K enters P only at second order, the Joseph form's guarantee.
-        let mut t0 = [0.0; N];
-        let mut t1 = [0.0; N];
-        for c in 0..N {
-            t0[c] = s00 * k0[c] + s01 * k1[c] - p0[c];
-            t1[c] = s01 * k0[c] + s11 * k1[c] - p1[c];
+        let mut t0 = [zero; N];
+        let mut t1 = [zero; N];
+        for col in 0..N {
+            t0[col] = s00 * k0[col] + s01 * k1[col] - p0[col];
+            t1[col] = s01 * k0[col] + s11 * k1[col] - p1[col];
         }
         // The upper triangle only, in place: row r needs p0, p1 and its own old row from the
         // diagonal on (P is stored once per pair, so it is exactly symmetric).
         for row in 0..N {
             let (c0, c1, g0, g1) = (p0[row], p1[row], k0[row], k1[row]);
-            for c in row..N {
+            for col in row..N {
                 let prev = match row {
-                    0 => p0[c],
-                    1 => p1[c],
-                    _ => s.p[up::<N>(row, c)],
+                    0 => p0[col],
+                    1 => p1[col],
+                    _ => s.p[up::<N>(row, col)],
                 };
-                s.p[up::<N>(row, c)] = prev - (c0 * k0[c] + c1 * k1[c]) + (g0 * t0[c] + g1 * t1[c]);
+                s.p[up::<N>(row, col)] =
+                    prev - (c0 * k0[col] + c1 * k1[col]) + (g0 * t0[col] + g1 * t1[col]);
             }
         }
-        // v − v is 0 for a finite v and NaN otherwise: one comparison for the lot.
-        let mut acc = 0.0;
-        for c in 0..N {
-            acc += s.x[c] - s.x[c];
+        // v − v is 0 for a finite v and NaN otherwise: one comparison per lane for the lot.
+        // Two partial sums instead of one chain: NaN reaches the total in any order.
+        let (mut acc0, mut acc1) = (zero, zero);
+        for col in 0..N {
+            acc0 += s.x[col] - s.x[col];
         }
-        for e in &s.p[..N * (N + 1) / 2] {
-            acc += e - e;
+        for (e, pe) in s.p[..N * (N + 1) / 2].iter().enumerate() {
+            if e % 2 == 0 {
+                acc1 += *pe - *pe;
+            } else {
+                acc0 += *pe - *pe;
+            }
         }
-        if acc != 0.0 {
+        if (acc0 + acc1).any(|a| a != 0.0) {
             return Err(FilterError::NonFinite { step });
         }
-        let mut gain = [[0.0; 2]; N];
-        for c in 0..N {
-            gain[c] = [k0[c], k1[c]];
+        let mut gain = [[zero; 2]; N];
+        for col in 0..N {
+            gain[col] = [k0[col], k1[col]];
         }
-        Ok(StepInfo {
+        Ok(LaneInfo {
             innovation: d,
             gain,
         })
+    }
+}
+
+/// What [`MotorFilter::step_packed`] saw, per lane.
+struct LaneInfo<const N: usize, const L: usize> {
+    innovation: [Lanes<L>; 2],
+    gain: [[Lanes<L>; 2]; N],
+}
+
+impl<const N: usize, const L: usize> LaneInfo<N, L> {
+    fn lane(&self, l: usize) -> StepInfo<N> {
+        StepInfo {
+            innovation: [self.innovation[0].0[l], self.innovation[1].0[l]],
+            gain: std::array::from_fn(|row| [self.gain[row][0].0[l], self.gain[row][1].0[l]]),
+        }
     }
 }
 
@@ -390,34 +463,38 @@ fn pack<const N: usize>(m: &Mat<N>) -> [f64; PACKED] {
     out
 }
 
-/// Filter state with P as its packed upper triangle (what the hot loop carries).
+/// `L` filter states (one per lane) with P as its packed upper triangle (what the hot loop
+/// carries).
 #[derive(Clone, Copy)]
-struct Packed<const N: usize> {
-    x: [f64; N],
-    p: [f64; PACKED],
+struct Packed<const N: usize, const L: usize> {
+    x: [Lanes<L>; N],
+    p: [Lanes<L>; PACKED],
 }
 
-impl<const N: usize> Packed<N> {
-    fn from_state(s: &FilterState<N>) -> Self {
+impl<const N: usize, const L: usize> Packed<N, L> {
+    fn from_states(s: [&FilterState<N>; L]) -> Self {
+        let packed = s.map(|s| pack(&s.p));
         Self {
-            x: s.x,
-            p: pack(&s.p),
+            x: std::array::from_fn(|c| Lanes(std::array::from_fn(|l| s[l].x[c]))),
+            p: std::array::from_fn(|e| Lanes(std::array::from_fn(|l| packed[l][e]))),
         }
     }
 
-    /// The full state; P mirrored from the upper triangle.
-    fn state(&self) -> FilterState<N> {
+    /// Lane `l`'s full state; P mirrored from the upper triangle.
+    fn state(&self, l: usize) -> FilterState<N> {
         FilterState {
-            x: self.x,
+            x: std::array::from_fn(|c| self.x[c].0[l]),
             p: std::array::from_fn(|r| {
-                std::array::from_fn(|c| self.p[up::<N>(r.min(c), r.max(c))])
+                std::array::from_fn(|c| self.p[up::<N>(r.min(c), r.max(c))].0[l])
             }),
         }
     }
+}
 
+impl<const N: usize> Packed<N, 1> {
     /// P[a][b], a, b ∈ {0, 1}.
     fn p_state_block(&self, a: usize, b: usize) -> f64 {
-        self.p[up::<N>(a.min(b), a.max(b))]
+        self.p[up::<N>(a.min(b), a.max(b))].0[0]
     }
 }
 
@@ -451,22 +528,123 @@ pub fn run_cycle<const N: usize>(
     speed: &[f64],
     current: &[f64],
 ) -> Result<FilterState<N>, FilterError> {
-    let mut s = Packed::from_state(&FilterState {
+    let mut s = Packed::from_states([&FilterState {
         x: settings.x0,
         p: settings.p0,
-    });
+    }]);
     let mut q = pack(&settings.q);
     let mut r = settings.r;
     let last = settings.stop_at.min(speed.len().saturating_sub(1));
     for k in 0..=last {
         let z = [speed[k], current[k]];
-        let v_prev = if k == 0 { None } else { Some(voltage[k - 1]) };
-        let info = filter.step_packed(&mut s, v_prev, z, &q, &r, k)?;
+        let v_prev = if k == 0 {
+            None
+        } else {
+            Some(Lanes([voltage[k - 1]]))
+        };
+        let info = filter.step_packed(&mut s, v_prev, [Lanes([z[0]]), Lanes([z[1]])], &q, &r, k)?;
         if let Some(alpha) = settings.adaptive {
-            adapt(&mut q, &mut r, &s, &info, alpha, z);
+            adapt(&mut q, &mut r, &s, &info.lane(0), alpha, z);
         }
     }
-    Ok(s.state())
+    Ok(s.state(0))
+}
+
+/// The samples of one cycle, as [`run_cycle`] takes them.
+#[derive(Clone, Copy, Debug)]
+pub struct CycleSamples<'a> {
+    /// Input voltage per sample (V).
+    pub voltage: &'a [f64],
+    /// Measured speed per sample (rad/s).
+    pub speed: &'a [f64],
+    /// Measured current per sample (A).
+    pub current: &'a [f64],
+}
+
+impl CycleSamples<'_> {
+    /// The last sample [`run_cycle`] steps on.
+    fn last(&self, stop_at: usize) -> usize {
+        stop_at.min(self.speed.len().saturating_sub(1))
+    }
+}
+
+/// Cycles that [`run_cycles`] runs side by side (one per lane): four chains of dependent
+/// operations keep the core busier than two (`cargo bench --bench ekf`, README).
+pub const RUN_LANES: usize = 4;
+
+/// [`run_cycle`] over several cycles of one motor with the same settings: element j of the
+/// answer is exactly (bit for bit, errors included) `run_cycle` of cycle j.
+///
+/// The plain filter runs [`RUN_LANES`] cycles that stop at the same sample side by side, then
+/// pairs, then one at a time; a group in which any cycle fails is run again one cycle at a
+/// time, which gives each its own answer or error. The adaptive filter adapts Q and R per
+/// cycle, so it runs one cycle at a time.
+pub fn run_cycles<const N: usize>(
+    filter: &MotorFilter<N>,
+    settings: &RunSettings<N>,
+    cycles: &[CycleSamples<'_>],
+) -> Vec<Result<FilterState<N>, FilterError>> {
+    let one = |c: &CycleSamples<'_>| run_cycle(filter, settings, c.voltage, c.speed, c.current);
+    let mut out = Vec::with_capacity(cycles.len());
+    let mut rest = cycles;
+    while !rest.is_empty() {
+        let same = rest
+            .iter()
+            .take_while(|c| c.last(settings.stop_at) == rest[0].last(settings.stop_at))
+            .count();
+        let lanes = if settings.adaptive.is_some() {
+            1
+        } else if same >= 4 {
+            4
+        } else if same >= 2 {
+            2
+        } else {
+            1
+        };
+        let (group, tail) = rest.split_at(lanes);
+        let together = match lanes {
+            4 => run_lanes::<N, 4>(filter, settings, group.try_into().expect("4 cycles"))
+                .map(|s| s.to_vec()),
+            2 => run_lanes::<N, 2>(filter, settings, group.try_into().expect("2 cycles"))
+                .map(|s| s.to_vec()),
+            _ => None,
+        };
+        match together {
+            Some(states) => out.extend(states.into_iter().map(Ok)),
+            None => out.extend(group.iter().map(one)),
+        }
+        rest = tail;
+    }
+    out
+}
+
+/// The plain filter over `L` cycles that stop at the same sample, one per lane; `None` if any
+/// lane's step fails (the caller then runs each cycle alone for its own error).
+#[inline(never)] // its own frame: inlined into `run_cycles` beside the others it spilled more
+fn run_lanes<const N: usize, const L: usize>(
+    filter: &MotorFilter<N>,
+    settings: &RunSettings<N>,
+    cycles: [CycleSamples<'_>; L],
+) -> Option<[FilterState<N>; L]> {
+    let start = FilterState {
+        x: settings.x0,
+        p: settings.p0,
+    };
+    let mut s = Packed::from_states([&start; L]);
+    let q = pack(&settings.q);
+    let last = cycles[0].last(settings.stop_at);
+    debug_assert!(cycles.iter().all(|c| c.last(settings.stop_at) == last));
+    for k in 0..=last {
+        let z = [
+            Lanes(cycles.map(|c| c.speed[k])),
+            Lanes(cycles.map(|c| c.current[k])),
+        ];
+        let v_prev = (k > 0).then(|| Lanes(cycles.map(|c| c.voltage[k - 1])));
+        filter
+            .step_packed(&mut s, v_prev, z, &q, &settings.r, k)
+            .ok()?;
+    }
+    Some(std::array::from_fn(|l| s.state(l)))
 }
 
 /// Runs the filter over samples `0..=last` (clamped to the data) and returns the posterior after
@@ -483,22 +661,26 @@ pub fn run_cycle_trace<const N: usize>(
     current: &[f64],
     last: usize,
 ) -> Result<Vec<FilterState<N>>, FilterError> {
-    let mut s = Packed::from_state(&FilterState {
+    let mut s = Packed::from_states([&FilterState {
         x: settings.x0,
         p: settings.p0,
-    });
+    }]);
     let mut q = pack(&settings.q);
     let mut r = settings.r;
     let last = last.min(speed.len().saturating_sub(1));
     let mut trace = Vec::with_capacity(last + 1);
     for k in 0..=last {
         let z = [speed[k], current[k]];
-        let v_prev = if k == 0 { None } else { Some(voltage[k - 1]) };
-        let info = filter.step_packed(&mut s, v_prev, z, &q, &r, k)?;
+        let v_prev = if k == 0 {
+            None
+        } else {
+            Some(Lanes([voltage[k - 1]]))
+        };
+        let info = filter.step_packed(&mut s, v_prev, [Lanes([z[0]]), Lanes([z[1]])], &q, &r, k)?;
         if let Some(alpha) = settings.adaptive {
-            adapt(&mut q, &mut r, &s, &info, alpha, z);
+            adapt(&mut q, &mut r, &s, &info.lane(0), alpha, z);
         }
-        trace.push(s.state());
+        trace.push(s.state(0));
     }
     Ok(trace)
 }
@@ -518,12 +700,12 @@ pub fn run_cycle_trace<const N: usize>(
 fn adapt<const N: usize>(
     q: &mut [f64; PACKED],
     r: &mut [[f64; 2]; 2],
-    s: &Packed<N>,
+    s: &Packed<N, 1>,
     info: &StepInfo<N>,
     alpha: f64,
     z: [f64; 2],
 ) {
-    let e = [z[0] - s.x[0], z[1] - s.x[1]];
+    let e = [z[0] - s.x[0].0[0], z[1] - s.x[1].0[0]];
     for a in 0..2 {
         for b in 0..2 {
             r[a][b] = alpha * r[a][b] + (1.0 - alpha) * (e[a] * e[b] + s.p_state_block(a, b));
@@ -1011,5 +1193,119 @@ mod tests {
             .unwrap_err(),
             FilterError::CovarianceNotPositiveDefinite { step: 7 }
         );
+    }
+
+    /// Simulated cycles of the paper's motor at several ages, of two lengths, and three that
+    /// make the filter fail mid-cycle (an infinite speed, a huge current, a NaN voltage).
+    fn batch_data() -> Vec<crate::core::estimate::CycleData> {
+        use crate::core::estimate::CycleData;
+        use crate::core::physics::CycleConfig;
+        use crate::core::physics::simulate::{
+            NoiseStd, health_at, paper_case, simulate_noisy_cycle,
+        };
+        let mut out = Vec::new();
+        for t in 0..13u32 {
+            let truth = health_at(
+                &MotorParams::PAPER_SIMULATION,
+                &paper_case(3),
+                f64::from(t) * 30.0,
+            );
+            let mut cycle = CycleConfig::paper_simulation();
+            if t % 5 == 3 {
+                cycle.duration = 2.0;
+            }
+            out.push(CycleData::from_trajectory(&simulate_noisy_cycle(
+                &truth,
+                &cycle,
+                Integrator::Euler,
+                NoiseStd::default(),
+                7,
+                t,
+            )));
+        }
+        out[2].speed[150] = f64::INFINITY;
+        out[6].current[40] = 1e300;
+        out[9].voltage[77] = f64::NAN;
+        out
+    }
+
+    fn same_bits<const N: usize>(a: &FilterState<N>, b: &FilterState<N>) -> bool {
+        a.x.iter()
+            .zip(&b.x)
+            .all(|(u, v)| u.to_bits() == v.to_bits())
+            && a.p
+                .iter()
+                .flatten()
+                .zip(b.p.iter().flatten())
+                .all(|(u, v)| u.to_bits() == v.to_bits())
+    }
+
+    fn batch_equals_alone<const N: usize>(health: &[HealthParameter], integrator: Integrator) {
+        let p = MotorParams::PAPER_SIMULATION;
+        let f = MotorFilter::<N>::new(p, health, 0.005, integrator);
+        let data = batch_data();
+        let samples: Vec<CycleSamples<'_>> = data
+            .iter()
+            .map(|d| CycleSamples {
+                voltage: &d.voltage,
+                speed: &d.speed,
+                current: &d.current,
+            })
+            .collect();
+        let mut x0 = [0.0; N];
+        let mut p0 = [[0.0; N]; N];
+        let mut q = [[0.0; N]; N];
+        (p0[0][0], p0[1][1], q[0][0], q[1][1]) = (0.01, 1e-4, 1e-9, 1e-9);
+        for (j, h) in health.iter().enumerate() {
+            x0[2 + j] = p.get(*h);
+            p0[2 + j][2 + j] = (0.1 * p.get(*h)).powi(2);
+            q[2 + j][2 + j] = (1e-4 * p.get(*h)).powi(2);
+        }
+        for adaptive in [None, Some(0.9)] {
+            for stop_at in [299, 399, usize::MAX] {
+                let settings = RunSettings {
+                    x0,
+                    p0,
+                    q,
+                    r: [[0.01, 0.0], [0.0, 1e-4]],
+                    adaptive,
+                    stop_at,
+                };
+                let batch = run_cycles(&f, &settings, &samples);
+                assert_eq!(batch.len(), samples.len());
+                let mut failed = 0;
+                for (j, (got, c)) in batch.iter().zip(&samples).enumerate() {
+                    let alone = run_cycle(&f, &settings, c.voltage, c.speed, c.current);
+                    let what =
+                        format!("{health:?} {integrator:?} {adaptive:?} stop {stop_at} cycle {j}");
+                    match (got, &alone) {
+                        (Ok(a), Ok(b)) => assert!(same_bits(a, b), "{what}: {a:?} vs {b:?}"),
+                        (Err(a), Err(b)) => {
+                            assert_eq!(a, b, "{what}");
+                            failed += 1;
+                        }
+                        _ => panic!("{what}: {got:?} vs {alone:?}"),
+                    }
+                }
+                // The poisoned cycles fail (when the run reaches their bad sample), the rest not.
+                assert!(
+                    (2..=3).contains(&failed),
+                    "{health:?} {integrator:?}: {failed} failed"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn cycles_run_side_by_side_are_bit_for_bit_each_cycle_run_alone() {
+        use HealthParameter::{Friction, LoadTorque, TorqueConstant};
+        for integrator in [Integrator::Euler, Integrator::Exact] {
+            batch_equals_alone::<3>(&[TorqueConstant], integrator);
+            // T_L alone: the exact map is the precomputed one.
+            batch_equals_alone::<3>(&[LoadTorque], integrator);
+            batch_equals_alone::<4>(&[TorqueConstant, LoadTorque], integrator);
+            batch_equals_alone::<4>(&[LoadTorque, Friction], integrator);
+            batch_equals_alone::<5>(&[Friction, TorqueConstant, LoadTorque], integrator);
+        }
     }
 }
