@@ -22,6 +22,10 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 use std::str::FromStr;
 use std::time::Duration;
 
+/// WAL pages after which a commit checkpoints the WAL into the database (`wal_autocheckpoint`):
+/// 4 MiB of our 1 KiB pages.
+pub const WAL_AUTOCHECKPOINT_PAGES: u32 = 4096;
+
 /// The SQLite store: a pool of reader connections and one writer connection.
 ///
 /// SQLite has one writer at a time. Several pooled connections writing concurrently make
@@ -54,6 +58,11 @@ impl SqliteStore {
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(sync)
             .busy_timeout(Duration::from_secs(5))
+            // A checkpoint (and its fsync of the database file) once per 4 MiB of WAL, as
+            // SQLite's default of 1,000 pages gives with its default 4 KiB pages; with our 1 KiB
+            // pages that default checkpointed 4× as often, inside every ~50th upload's commit,
+            // and was the live RUL's p99 (README, Performance II round 7).
+            .pragma("wal_autocheckpoint", WAL_AUTOCHECKPOINT_PAGES.to_string())
             .foreign_keys(true);
         let writer = SqlitePoolOptions::new()
             .max_connections(1)
@@ -86,5 +95,33 @@ impl SqliteStore {
     pub(super) async fn ping(&self) -> Result<(), StoreError> {
         sqlx::query("select 1").execute(&self.writer).await?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{SqliteStore, WAL_AUTOCHECKPOINT_PAGES};
+    use crate::store::StoreOptions;
+
+    /// The writer (which commits, so checkpoints) and the readers all carry the setting.
+    #[tokio::test]
+    async fn every_connection_checkpoints_after_4_mib_of_wal() {
+        let dir = tempfile::tempdir().unwrap();
+        let url = format!("sqlite://{}", dir.path().join("wal.db").display());
+        let s = SqliteStore::open(&url, &StoreOptions::default())
+            .await
+            .unwrap();
+        for pool in [&s.writer, &s.pool] {
+            let (pages,): (i64,) = sqlx::query_as("pragma wal_autocheckpoint")
+                .fetch_one(pool)
+                .await
+                .unwrap();
+            assert_eq!(pages, i64::from(WAL_AUTOCHECKPOINT_PAGES));
+            let (size,): (i64,) = sqlx::query_as("pragma page_size")
+                .fetch_one(pool)
+                .await
+                .unwrap();
+            assert_eq!(pages * size, 4 << 20);
+        }
     }
 }
