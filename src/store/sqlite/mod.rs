@@ -23,7 +23,8 @@ use std::str::FromStr;
 use std::time::Duration;
 
 /// WAL pages after which a commit checkpoints the WAL into the database (`wal_autocheckpoint`):
-/// 4 MiB of our 1 KiB pages.
+/// 4 MiB of our 1 KiB pages (16 MiB in a database created with 4 KiB pages before
+/// migrations/0091_cycle_layout.sql, which keeps its pages until a `VACUUM`).
 pub const WAL_AUTOCHECKPOINT_PAGES: u32 = 4096;
 
 /// The SQLite store: a pool of reader connections and one writer connection.
