@@ -14,7 +14,7 @@ pub mod motor;
 
 use crate::core::physics::HealthParameter;
 use crate::core::spec::{EstimatorKind, MotorSpec};
-use motor::{Mat, MotorFilter, RunSettings, run_cycle, run_cycle_trace};
+use motor::{Mat, MotorFilter, RunSettings, run_cycle_trace};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -244,13 +244,9 @@ pub fn check_cycle_fits(spec: &MotorSpec, data: &CycleData) -> Result<(), Estima
 /// ([`check_cycle_fits`]), [`EstimateError::Filter`] if the filter diverges,
 /// [`EstimateError::NonFinite`] if the estimate or its S is not finite.
 pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimate, EstimateError> {
-    check_estimable(spec, data)?;
-    let (mean, cov) = match spec.health_parameters.len() {
-        1 => run::<3>(spec, data)?,
-        2 => run::<4>(spec, data)?,
-        _ => run::<5>(spec, data)?,
-    };
-    finish(spec, &mean, &cov)
+    estimate_cycles(spec, &[data])
+        .pop()
+        .expect("one answer per cycle")
 }
 
 /// [`estimate_cycle`] of each cycle of one motor: answer j is exactly (bit for bit, errors
@@ -264,8 +260,8 @@ pub fn estimate_cycles(
     match spec.health_parameters.len() {
         1 => estimate_many::<3>(spec, cycles),
         2 => estimate_many::<4>(spec, cycles),
-        3 => estimate_many::<5>(spec, cycles),
-        _ => cycles.iter().map(|d| estimate_cycle(spec, d)).collect(),
+        // 3, or a count that `check_estimable` refuses for every cycle before any filter.
+        _ => estimate_many::<5>(spec, cycles),
     }
 }
 
@@ -288,14 +284,7 @@ fn estimate_many<const N: usize>(
         let end = (j..cycles.len())
             .find(|&e| out[e].is_some() || key(cycles[e]) != key(cycles[j]))
             .unwrap_or(cycles.len());
-        let first = cycles[j];
-        let filter = MotorFilter::<N>::new(
-            spec.model,
-            &spec.health_parameters,
-            first.dt,
-            spec.integrator,
-        );
-        let settings = run_settings::<N>(spec, first.speed.len(), first.dt);
+        let (filter, settings) = filter_for::<N>(spec, cycles[j]);
         let samples: Vec<motor::CycleSamples<'_>> = cycles[j..end]
             .iter()
             .map(|d| motor::CycleSamples {
@@ -409,25 +398,18 @@ pub fn run_settings<const N: usize>(spec: &MotorSpec, samples: usize, dt: f64) -
     }
 }
 
-fn run<const N: usize>(
+/// The motor's filter and its settings for a cycle of `data`'s dt and length.
+fn filter_for<const N: usize>(
     spec: &MotorSpec,
     data: &CycleData,
-) -> Result<(Vec<f64>, Vec<Vec<f64>>), EstimateError> {
+) -> (MotorFilter<N>, RunSettings<N>) {
     let filter = MotorFilter::<N>::new(
         spec.model,
         &spec.health_parameters,
         data.dt,
         spec.integrator,
     );
-    let settings = run_settings::<N>(spec, data.speed.len(), data.dt);
-    let s = run_cycle(
-        &filter,
-        &settings,
-        &data.voltage,
-        &data.speed,
-        &data.current,
-    )?;
-    Ok(posterior(&s))
+    (filter, run_settings::<N>(spec, data.speed.len(), data.dt))
 }
 
 /// The EKF's posterior after every sample of one cycle (Fig. 6): what the filter believed at
@@ -482,13 +464,7 @@ pub fn estimate_cycle_trace(
 }
 
 fn trace<const N: usize>(spec: &MotorSpec, data: &CycleData) -> Result<CycleTrace, EstimateError> {
-    let filter = MotorFilter::<N>::new(
-        spec.model,
-        &spec.health_parameters,
-        data.dt,
-        spec.integrator,
-    );
-    let settings = run_settings::<N>(spec, data.speed.len(), data.dt);
+    let (filter, settings) = filter_for::<N>(spec, data);
     let states = run_cycle_trace(
         &filter,
         &settings,
