@@ -53,7 +53,7 @@ pub fn validate_cycle(data: &CycleData) -> Result<(), AppError> {
 /// dt, its length against the estimate time), [`AppError::Infeasible`] when the filter
 /// diverges or its estimate is not finite.
 pub fn estimate_cycle(spec: &MotorSpec, data: &CycleData) -> Result<CycleEstimate, AppError> {
-    validate_cycle(data)?;
+    // The core validates the samples first, with the error `validate_cycle` gives.
     Ok(crate::core::estimate::estimate_cycle(spec, data)?)
 }
 

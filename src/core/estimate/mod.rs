@@ -297,10 +297,11 @@ fn estimate_many<const N: usize>(
             .iter_mut()
             .zip(motor::run_cycles(&filter, &settings, &samples))
         {
-            *slot = Some(state.map_err(EstimateError::from).and_then(|s| {
-                let (mean, cov) = posterior(&s);
-                finish(spec, &mean, &cov)
-            }));
+            *slot = Some(
+                state
+                    .map_err(EstimateError::from)
+                    .and_then(|s| finish(spec, &s)),
+            );
         }
         j = end;
     }
@@ -327,43 +328,37 @@ fn check_estimable(spec: &MotorSpec, data: &CycleData) -> Result<(), EstimateErr
 }
 
 /// The cycle's estimate from the health block of the filter's posterior.
-fn finish(
+fn finish<const N: usize>(
     spec: &MotorSpec,
-    mean: &[f64],
-    cov: &[Vec<f64>],
+    s: &motor::FilterState<N>,
 ) -> Result<CycleEstimate, EstimateError> {
     let mut health = BTreeMap::new();
     let mut params = spec.model;
     for (j, p) in spec.health_parameters.iter().enumerate() {
+        let mean = s.x[2 + j];
         health.insert(
             *p,
             MeanStd {
-                mean: mean[j],
-                std: cov[j][j].max(0.0).sqrt(),
+                mean,
+                std: s.p[2 + j][2 + j].max(0.0).sqrt(),
             },
         );
-        params.set(*p, mean[j]);
+        params.set(*p, mean);
     }
+    let m = N - 2;
+    let cov = (0..m)
+        .map(|a| (0..m).map(|b| s.p[2 + a][2 + b]).collect())
+        .collect();
     let performance = spec.performance_model().evaluate(&params);
     let estimate = CycleEstimate {
         health,
         performance,
-        covariance: cov.to_vec(),
+        covariance: cov,
     };
     match estimate.non_finite() {
         Some(what) => Err(EstimateError::NonFinite(what)),
         None => Ok(estimate),
     }
-}
-
-/// Mean and covariance of the health parameters in a filter state.
-fn posterior<const N: usize>(s: &motor::FilterState<N>) -> (Vec<f64>, Vec<Vec<f64>>) {
-    let m = N - 2;
-    let mean = (0..m).map(|j| s.x[2 + j]).collect();
-    let cov = (0..m)
-        .map(|a| (0..m).map(|b| s.p[2 + a][2 + b]).collect())
-        .collect();
-    (mean, cov)
 }
 
 /// Builds the filter settings for state size N from the motor document.

@@ -164,11 +164,8 @@ impl<const N: usize> MotorFilter<N> {
         let mut f0 = [Lanes::splat(0.0); N];
         let mut f1 = [Lanes::splat(0.0); N];
         let mut next = *x;
-        if let Some(d) = self
-            .fixed_zoh
-            .as_ref()
-            .filter(|_| self.integrator == Integrator::Exact)
-        {
+        // `fixed_zoh` is set for the exact integrator only (`new`).
+        if let Some(d) = &self.fixed_zoh {
             // Φ and γ do not depend on the state: only T_L (linear) can be estimated.
             let c = |x: f64| Lanes::<L>::splat(x);
             next[0] = c(d.phi[0][0]) * w
@@ -594,8 +591,8 @@ pub fn run_cycles<const N: usize>(
             .count();
         let lanes = if settings.adaptive.is_some() {
             1
-        } else if same >= 4 {
-            4
+        } else if same >= RUN_LANES {
+            RUN_LANES
         } else if same >= 2 {
             2
         } else {
@@ -603,8 +600,10 @@ pub fn run_cycles<const N: usize>(
         };
         let (group, tail) = rest.split_at(lanes);
         let together = match lanes {
-            4 => run_lanes::<N, 4>(filter, settings, group.try_into().expect("4 cycles"))
-                .map(|s| s.to_vec()),
+            RUN_LANES => {
+                run_lanes::<N, RUN_LANES>(filter, settings, group.try_into().expect("a group"))
+                    .map(|s| s.to_vec())
+            }
             2 => run_lanes::<N, 2>(filter, settings, group.try_into().expect("2 cycles"))
                 .map(|s| s.to_vec()),
             _ => None,

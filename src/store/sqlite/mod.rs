@@ -61,8 +61,8 @@ impl SqliteStore {
             .busy_timeout(Duration::from_secs(5))
             // A checkpoint (and its fsync of the database file) once per 4 MiB of WAL, as
             // SQLite's default of 1,000 pages gives with its default 4 KiB pages; with our 1 KiB
-            // pages that default checkpointed 4× as often, inside every ~50th upload's commit,
-            // and was the live RUL's p99 (README, Performance II round 7).
+            // pages that default checkpointed 4× as often, inside the commit of one upload in a
+            // few dozen, and was the live RUL's p99 (README, Performance II round 7).
             .pragma("wal_autocheckpoint", WAL_AUTOCHECKPOINT_PAGES.to_string())
             .foreign_keys(true);
         let writer = SqlitePoolOptions::new()
