@@ -516,5 +516,54 @@ async fn live_rul_advances_the_persisted_filter_on_every_upload() {
         restarted["result"] == one_call(&folded),
         "after a restart the live filter is not the one that never stopped"
     );
+
+    // The server steps the filter while it stores the cycles, guessing they are all new. A
+    // batch with a stored cycle (201) beside a new one (202) proves the guess wrong: the filter
+    // must fold 202 alone. An identical re-upload (every cycle stored) folds nothing, and the
+    // next new cycle steps on from there.
+    let (s, b) = h
+        .post(
+            &format!("/v1/motors/{m}/cycles"),
+            &json!([cycle_json(201, &cycles[1].1), cycle_json(202, &cycles[2].1)]),
+        )
+        .await;
+    assert_eq!(s, 201, "{b}");
+    assert_eq!(
+        (b["created"].as_u64(), b["unchanged"].as_u64()),
+        (Some(1), Some(1)),
+        "{b}"
+    );
+    assert_eq!(b["rul"]["computed_at_cycle"].as_u64(), Some(202), "{b}");
+    folded.push((202, estimate(&cycles[2].1)));
+    let (_, guessed_wrong) = h.get(&format!("/v1/motors/{m}/rul")).await;
+    assert!(
+        guessed_wrong["result"] == one_call(&folded),
+        "a batch with a stored cycle folded it into the live filter again"
+    );
+    let (s, b) = h
+        .post(
+            &format!("/v1/motors/{m}/cycles"),
+            &cycle_json(202, &cycles[2].1),
+        )
+        .await;
+    assert_eq!(s, 200, "{b}");
+    assert!(
+        b.get("rul").is_none(),
+        "an identical re-upload gives no fresh RUL: {b}"
+    );
+    let (s, b) = h
+        .post(
+            &format!("/v1/motors/{m}/cycles"),
+            &cycle_json(203, &cycles[3].1),
+        )
+        .await;
+    assert_eq!(s, 201, "{b}");
+    folded.push((203, estimate(&cycles[3].1)));
+    let (_, next) = h.get(&format!("/v1/motors/{m}/rul")).await;
+    assert_eq!(next["computed_at_cycle"].as_u64(), Some(203));
+    assert!(
+        next["result"] == one_call(&folded),
+        "after an identical re-upload the live filter is not the one over the new cycles"
+    );
     h.server.shutdown().await.unwrap();
 }

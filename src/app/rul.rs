@@ -173,20 +173,50 @@ pub struct WhatIfRequest {
     pub at_cycle: Option<u32>,
 }
 
+/// A live filter stepped over an upload's new cycles and not yet written
+/// ([`App::step_live_filter`], [`App::store_live_step`]).
+pub(crate) struct LiveStep {
+    motor_id: i64,
+    /// The cycles it folded, ascending: the upload's cycles newer than the filter's last one.
+    cycles: Vec<u32>,
+    /// The stored version it started from (`None`: no filter was stored).
+    base: Option<LiveVersion>,
+    filter: numerics::LiveFilter,
+    folds: Vec<(u32, Vec<u8>)>,
+    checkpoint: Option<Vec<u8>>,
+    report: Option<PrognosisReport>,
+}
+
 impl App {
     /// Advances the live filter of a motor over freshly stored cycles (called by the upload
-    /// under the motor's upload lock). Cycles not newer than the filter's last cycle
-    /// (backfill) are not fed to it: the filter moves forward only.
-    ///
-    /// The filter comes from the live cache when the stored version is the cached one, else
-    /// from its checkpoint and journal; the new cycles are appended to the journal, or, every
-    /// [`LIVE_CHECKPOINT_EVERY`] entries, a new checkpoint is written.
+    /// under the motor's upload lock): [`Self::step_live_filter`] then
+    /// [`Self::store_live_step`].
     pub(crate) async fn advance_live_filter(
         &self,
         entry: &MotorEntry,
         auto: &AutoPrognosis,
-        mut new: Vec<(u32, CycleEstimate)>,
+        new: Vec<(u32, CycleEstimate)>,
     ) -> Result<Option<LiveRul>, AppError> {
+        match self.step_live_filter(entry, auto, new).await? {
+            Some(step) => self.store_live_step(step).await,
+            None => Ok(None),
+        }
+    }
+
+    /// Steps the live filter of a motor over new cycles, in memory: nothing is written until
+    /// [`Self::store_live_step`]. Cycles not newer than the filter's last cycle (backfill) are
+    /// not fed to it: the filter moves forward only; `None` when no cycle is newer.
+    ///
+    /// The filter comes from the live cache when the stored version is the cached one, else
+    /// from its checkpoint and journal. The cached entry is taken out: a step that is then
+    /// not stored (the upload failed, or its cycles were not all new) leaves the motor's next
+    /// upload to read the stored filter.
+    pub(crate) async fn step_live_filter(
+        &self,
+        entry: &MotorEntry,
+        auto: &AutoPrognosis,
+        mut new: Vec<(u32, CycleEstimate)>,
+    ) -> Result<Option<LiveStep>, AppError> {
         let motor_id = entry.motor_id;
         let version = self.store().live_version(motor_id).await?;
         let cached = version.and_then(|v| self.live_cache().take(motor_id, v).map(|f| (v, f)));
@@ -200,12 +230,12 @@ impl App {
         let last = base.map(|v| v.last_cycle);
         new.retain(|(c, _)| last.is_none_or(|l| *c > l));
         new.sort_by_key(|(c, _)| *c);
-        let Some(&(newest, _)) = new.last() else {
+        if new.is_empty() {
             if let (Some(v), Stored::Cached(f)) = (base, stored) {
                 self.live_cache().put(motor_id, v, *f);
             }
             return Ok(None);
-        };
+        }
         let history = if base.is_none() {
             let first_new = new[0].0;
             let mut h = self.all_estimates(motor_id, None).await?;
@@ -218,7 +248,11 @@ impl App {
         let auto = auto.clone();
         let journal = base.map(|v| v.journal);
         let replayed = matches!(&stored, Stored::Record(r) if !r.journal.is_empty());
-        let stepped = tokio::task::spawn_blocking(move || {
+        let cycles = new.iter().map(|(c, _)| *c).collect();
+        // On a rayon worker, not a blocking thread: the report's parallel parts run in the
+        // rayon pool, and its sequential parts then run there too instead of on a third thread
+        // beside two workers that spin waiting for the next parallel part.
+        let (filter, folds, checkpoint, report) = on_rayon(move || {
             let mut filter = match stored {
                 Stored::Cached(f) => *f,
                 Stored::Record(rec) => numerics::LiveFilter::restore(&rec.state, &rec.journal)?,
@@ -245,8 +279,37 @@ impl App {
             };
             Ok::<_, AppError>((filter, folds, checkpoint, report))
         })
-        .await??;
-        let (filter, folds, checkpoint, report) = stepped;
+        .await?;
+        Ok(Some(LiveStep {
+            motor_id,
+            cycles,
+            base,
+            filter,
+            folds,
+            checkpoint,
+            report,
+        }))
+    }
+
+    /// Writes a stepped filter: its journal entries, or a new checkpoint of it every
+    /// [`LIVE_CHECKPOINT_EVERY`] entries, and its report as the motor's RUL; then keeps it in
+    /// the live cache as the version now stored. Returns the report's system RUL.
+    pub(crate) async fn store_live_step(
+        &self,
+        step: LiveStep,
+    ) -> Result<Option<LiveRul>, AppError> {
+        let LiveStep {
+            motor_id,
+            cycles,
+            base,
+            filter,
+            folds,
+            checkpoint,
+            report,
+        } = step;
+        let Some(&newest) = cycles.last() else {
+            return Ok(None);
+        };
         let docs = report.as_ref().map(records::rul_docs).transpose()?;
         let rul = docs.as_ref().map(records::RulDocs::as_doc);
         // What is stored now, if this upload's write went in (it does not when another
@@ -426,4 +489,18 @@ impl App {
         })
         .await?
     }
+}
+
+/// Runs `f` on a rayon worker and awaits its result. A panic in `f` is an internal error.
+async fn on_rayon<T: Send + 'static>(
+    f: impl FnOnce() -> Result<T, AppError> + Send + 'static,
+) -> Result<T, AppError> {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    rayon::spawn(move || {
+        let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f))
+            .unwrap_or_else(|_| Err(AppError::internal("the live filter step panicked")));
+        let _ = tx.send(out);
+    });
+    rx.await
+        .map_err(|_| AppError::internal("the live filter step was dropped"))?
 }

@@ -129,9 +129,28 @@ impl App {
         let (inputs, estimates) = self.estimate_cycles(&entry, inputs, prefix).await?;
         let lock = self.upload_lock(motor_id);
         let _guard = lock.lock().await;
-        let stored = self
-            .store_estimated(motor_id, &inputs, &estimates, prefix)
-            .await?;
+        // A motor with live RUL steps its filter while the cycles are stored, on the guess
+        // that they are all new (the common case): the step, in memory until it is written,
+        // is kept only if they were.
+        let (stored, guessed) = match &entry.auto_prognosis {
+            Some(auto) => {
+                let all = inputs
+                    .iter()
+                    .zip(&estimates)
+                    .map(|(c, e)| (c.cycle, e.clone()))
+                    .collect();
+                let (stored, step) = tokio::join!(
+                    self.store_estimated(motor_id, &inputs, &estimates, prefix),
+                    self.step_live_filter(&entry, auto, all)
+                );
+                (stored?, Some(step))
+            }
+            None => (
+                self.store_estimated(motor_id, &inputs, &estimates, prefix)
+                    .await?,
+                None,
+            ),
+        };
 
         // What each cycle answers: the fresh estimate for a new cycle, the stored one for an
         // identical re-upload. New cycles feed the live filter.
@@ -168,9 +187,20 @@ impl App {
         if let Some(auto) = &entry.auto_prognosis
             && !new_for_filter.is_empty()
         {
-            rul = self
-                .advance_live_filter(&entry, auto, new_for_filter)
-                .await?;
+            // Cycles are unique in an upload, so all are new when as many are.
+            let all_new = new_for_filter.len() == inputs.len();
+            rul = match guessed {
+                Some(step) if all_new => match step? {
+                    Some(step) => self.store_live_step(step).await?,
+                    None => None,
+                },
+                // Some were stored already: the guessed step folded them too, so it is
+                // dropped, and the filter steps over the new ones alone.
+                _ => {
+                    self.advance_live_filter(&entry, auto, new_for_filter)
+                        .await?
+                }
+            };
         }
         Ok(UploadOutcome { cycles, rul })
     }

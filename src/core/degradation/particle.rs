@@ -741,52 +741,105 @@ impl ParticleFilter {
         })
     }
 
-    /// Number of distinct particles (bitwise) with non-zero weight: SIR without rejuvenation
-    /// collapses to a few.
+    /// Number of distinct rows (bit for bit) among the particles of finite weight.
     pub fn distinct_particles(&self) -> usize {
         let d = self.width();
-        // Indices of the live rows sorted by their bit patterns (no per-row allocation);
-        // equal rows are then adjacent.
-        let bits = |i: u32| {
-            self.particles[i as usize * d..(i as usize + 1) * d]
-                .iter()
-                .map(|x| x.to_bits())
-        };
-        let mut rows: Vec<u32> = (0..self.len() as u32)
+        let row = |i: u32| &self.particles[i as usize * d..(i as usize + 1) * d];
+        // Rows keyed by a hash of their bits and sorted by it (a cheap comparison); equal rows
+        // are then adjacent. Rows of equal hash are told apart exactly (a run is a particle
+        // and its copies from resampling, or, rarely, a collision).
+        let mut keys: Vec<(u64, u32)> = (0..self.len() as u32)
             .filter(|&i| self.log_weights[i as usize].is_finite())
+            .map(|i| (row_hash(row(i)), i))
             .collect();
-        rows.sort_unstable_by(|&a, &b| bits(a).cmp(bits(b)));
-        rows.dedup_by(|a, b| bits(*a).eq(bits(*b)));
-        rows.len()
+        keys.sort_unstable();
+        let mut distinct = 0;
+        let mut run: Vec<u32> = Vec::new();
+        for group in keys.chunk_by(|a, b| a.0 == b.0) {
+            let first = row(group[0].1);
+            if group.iter().all(|&(_, i)| bits_eq(row(i), first)) {
+                distinct += 1;
+                continue;
+            }
+            run.clear();
+            run.extend(group.iter().map(|&(_, i)| i));
+            run.sort_unstable_by(|&a, &b| bits_cmp(row(a), row(b)));
+            run.dedup_by(|a, b| bits_eq(row(*a), row(*b)));
+            distinct += run.len();
+        }
+        distinct
     }
 
     /// Weighted median of each component's observation-noise σ.
+    ///
+    /// The particles are ordered by log σ with ties by index, which is their order by
+    /// σ = exp(log σ) as long as no two different log σ give one σ: that needs them within
+    /// about 4e-16 of each other (or beyond exp's range), so when two neighbours differ by less
+    /// than 1e-13 the order is taken by σ itself. Either way the weights are summed in the
+    /// order by (σ, index), and σ is computed only for the median.
     pub fn noise_std(&self) -> Vec<f64> {
         let d = self.width();
         let md: usize = self.dims().iter().sum();
         let weights: Vec<f64> = self.log_weights.iter().map(|l| l.exp()).collect();
-        let mut v: Vec<(f64, u32)> = Vec::with_capacity(weights.len());
+        let mut v: Vec<(i64, u32)> = Vec::with_capacity(weights.len());
         (0..self.m())
             .map(|j| {
+                let log_sigma = |i: u32| self.particles[i as usize * d + md + j];
                 v.clear();
-                v.extend(
-                    self.particles
-                        .chunks_exact(d)
-                        .enumerate()
-                        .map(|(i, r)| (r[md + j].exp(), i as u32)),
-                );
-                // Ties in σ keep the particles' order, as a stable sort would.
-                v.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                v.extend((0..self.len() as u32).map(|i| (total_order_key(log_sigma(i)), i)));
+                v.sort_unstable();
+                // Sorted, so the extremes bound every log σ: within ±700, exp neither
+                // overflows nor underflows.
+                let in_range =
+                    |e: Option<&(i64, u32)>| e.is_some_and(|&(_, i)| log_sigma(i).abs() <= 700.0);
+                let close = v.windows(2).any(|w| {
+                    let (a, b) = (log_sigma(w[0].1), log_sigma(w[1].1));
+                    a.to_bits() != b.to_bits() && (b - a).abs() < 1e-13
+                });
+                if close || !in_range(v.first()) || !in_range(v.last()) {
+                    // Possible ties of σ from distinct logarithms (−0 and 0 included), or
+                    // logarithms beyond exp's range: by σ.
+                    v.clear();
+                    v.extend(
+                        (0..self.len() as u32).map(|i| (total_order_key(log_sigma(i).exp()), i)),
+                    );
+                    v.sort_unstable();
+                }
                 let mut acc = 0.0;
                 v.iter()
                     .find(|(_, i)| {
                         acc += weights[*i as usize];
                         acc >= 0.5
                     })
-                    .map_or(f64::NAN, |x| x.0)
+                    .map_or(f64::NAN, |&(_, i)| log_sigma(i).exp())
             })
             .collect()
     }
+}
+
+/// An integer whose order is [`f64::total_cmp`]'s.
+fn total_order_key(x: f64) -> i64 {
+    let b = x.to_bits() as i64;
+    b ^ (((b >> 63) as u64) >> 1) as i64
+}
+
+/// A hash of a row's bits (FxHash's multiply-rotate, with a final mix).
+fn row_hash(row: &[f64]) -> u64 {
+    let mut h: u64 = 0;
+    for x in row {
+        h = (h.rotate_left(5) ^ x.to_bits()).wrapping_mul(0x517c_c1b7_2722_0a95);
+    }
+    h ^ (h >> 29)
+}
+
+fn bits_eq(a: &[f64], b: &[f64]) -> bool {
+    a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+fn bits_cmp(a: &[f64], b: &[f64]) -> std::cmp::Ordering {
+    a.iter()
+        .map(|x| x.to_bits())
+        .cmp(b.iter().map(|x| x.to_bits()))
 }
 
 fn is_anchored(c: &ComponentModel) -> bool {
@@ -902,6 +955,138 @@ mod tests {
     fn log_sum_exp_is_stable() {
         assert!((log_sum_exp(&[-1000.0, -1000.0]) - (-1000.0 + 2f64.ln())).abs() < 1e-12);
         assert_eq!(log_sum_exp(&[f64::NEG_INFINITY]), f64::NEG_INFINITY);
+    }
+
+    /// The plain definitions `distinct_particles` and `noise_std` must equal.
+    fn distinct_reference(pf: &ParticleFilter) -> usize {
+        let d = pf.width();
+        let bits = |i: u32| {
+            pf.particles[i as usize * d..(i as usize + 1) * d]
+                .iter()
+                .map(|x| x.to_bits())
+        };
+        let mut rows: Vec<u32> = (0..pf.len() as u32)
+            .filter(|&i| pf.log_weights[i as usize].is_finite())
+            .collect();
+        rows.sort_unstable_by(|&a, &b| bits(a).cmp(bits(b)));
+        rows.dedup_by(|a, b| bits(*a).eq(bits(*b)));
+        rows.len()
+    }
+
+    fn noise_reference(pf: &ParticleFilter) -> Vec<f64> {
+        let d = pf.width();
+        let md: usize = pf.dims().iter().sum();
+        let weights: Vec<f64> = pf.log_weights.iter().map(|l| l.exp()).collect();
+        (0..pf.m())
+            .map(|j| {
+                let mut v: Vec<(f64, u32)> = pf
+                    .particles
+                    .chunks_exact(d)
+                    .enumerate()
+                    .map(|(i, r)| (r[md + j].exp(), i as u32))
+                    .collect();
+                v.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                let mut acc = 0.0;
+                v.iter()
+                    .find(|(_, i)| {
+                        acc += weights[*i as usize];
+                        acc >= 0.5
+                    })
+                    .map_or(f64::NAN, |x| x.0)
+            })
+            .collect()
+    }
+
+    /// Clouds built to hit every path: copies from resampling, rows equal but for one
+    /// coordinate, −0 beside 0, log σ a few ulps apart (one σ from two logarithms), log σ beyond
+    /// exp's range, NaN, zero weights, and weights tied at the median.
+    #[test]
+    fn distinct_particles_and_noise_std_equal_their_plain_definitions() {
+        use rand::rngs::ChaCha8Rng;
+        use rand::{RngExt, SeedableRng};
+        let comps = vec![
+            ComponentModel {
+                parameter: HealthParameter::TorqueConstant,
+                model: ModelKind::Linear,
+            },
+            ComponentModel {
+                parameter: HealthParameter::LoadTorque,
+                model: ModelKind::Exponential,
+            },
+        ];
+        let priors = comps
+            .iter()
+            .map(|c| ComponentPrior::default_for(c, 1.0))
+            .collect();
+        let mut pf =
+            ParticleFilter::new(PfKind::Sir, comps, priors, ParticleOptions::default()).unwrap();
+        let d = pf.width();
+        let md: usize = pf.dims().iter().sum();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let (mut fallbacks, mut collapsed) = (0, 0);
+        for case in 0..400 {
+            let n: usize = [1, 2, 3, 17, 200, 2000][case % 6];
+            let parents = 1 + rng.random_range(0..n.div_ceil(4));
+            let base: Vec<f64> = (0..parents * d)
+                .map(|_| rng.random::<f64>() - 0.5)
+                .collect();
+            pf.particles = (0..n)
+                .flat_map(|_| {
+                    let p = rng.random_range(0..parents);
+                    base[p * d..(p + 1) * d].to_vec()
+                })
+                .collect();
+            for i in 0..n {
+                let row = &mut pf.particles[i * d..(i + 1) * d];
+                match rng.random_range(0..40) {
+                    0 => row[0] = -0.0,
+                    1 => row[0] = 0.0,
+                    2 => row[md] = f64::from_bits(row[md].to_bits() + rng.random_range(1..4)),
+                    3 => row[md + 1] = 0.0,
+                    4 => row[md + 1] = -0.0,
+                    5 => row[d - 1] += 1e-15,
+                    6 if case % 7 == 0 => row[md] = 800.0 * (rng.random::<f64>() - 0.5).signum(),
+                    7 if case % 11 == 0 => row[md + 1] = f64::NAN,
+                    _ => {}
+                }
+            }
+            let w: Vec<f64> = (0..n)
+                .map(|_| match rng.random_range(0..10) {
+                    0 => 0.0,
+                    1..=4 => 1.0,
+                    _ => rng.random::<f64>(),
+                })
+                .collect();
+            let total: f64 = w.iter().sum::<f64>().max(1e-300);
+            pf.log_weights = w.iter().map(|x| (x / total).ln()).collect();
+            assert_eq!(
+                pf.distinct_particles(),
+                distinct_reference(&pf),
+                "case {case}"
+            );
+            let (a, b) = (pf.noise_std(), noise_reference(&pf));
+            assert_eq!(a.len(), b.len());
+            for (x, y) in a.iter().zip(&b) {
+                assert!(
+                    x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()),
+                    "case {case}: {a:?} {b:?}"
+                );
+            }
+            // Whether some component's σ had to be ordered by σ itself (the fallback).
+            let fell_back = (0..2).any(|j| {
+                let mut logs: Vec<f64> = pf.particles.chunks_exact(d).map(|r| r[md + j]).collect();
+                logs.sort_by(f64::total_cmp);
+                logs.iter().any(|l| !(l.abs() <= 700.0))
+                    || logs
+                        .windows(2)
+                        .any(|w| w[0].to_bits() != w[1].to_bits() && (w[1] - w[0]).abs() < 1e-13)
+            });
+            fallbacks += usize::from(fell_back);
+            collapsed += usize::from(distinct_reference(&pf) < n / 2);
+        }
+        // Both the sorted-by-logarithm path and the fallbacks ran, and clouds with many copies.
+        assert!(fallbacks > 20 && fallbacks < 380, "{fallbacks}");
+        assert!(collapsed > 50, "{collapsed}");
     }
 
     #[test]

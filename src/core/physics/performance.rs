@@ -182,15 +182,15 @@ impl Performance {
         let mut best_prev = x;
         let mut prev = x;
         let volts = self.cycle.voltage.sampler(dt);
-        let bound = if early_stop {
+        let mut bound = if early_stop {
             volts
                 .two_pieces()
                 .and_then(|pieces| PeakBound::new(&d, k, tl, pieces, n))
         } else {
             None
         };
-        // Checks run on a falling torque, at growing gaps while they fail (each costs a few
-        // logarithms and exponentials, about ten recurrence steps).
+        // Checks run on a falling torque, at growing gaps while they fail (a check that needs
+        // the exact bound costs a logarithm and two exponentials, about ten recurrence steps).
         let mut next_check = 0;
         let mut gap = 1;
         let mut visited = n;
@@ -203,9 +203,9 @@ impl Performance {
                 next_check = 0;
                 gap = 1;
             } else if s >= next_check
-                && let Some(b) = &bound
+                && let Some(b) = &mut bound
             {
-                if b.after(s, x) < best {
+                if b.certifies(s, x, best) {
                     visited = s + 1;
                     break;
                 }
@@ -391,12 +391,12 @@ struct PeakBound {
 
 #[derive(Clone, Copy, Debug)]
 enum Modes {
-    /// Real eigenvalues l1 > l2 (l1 in (0, 1), |l2| < 1) and their logarithms (l2 > 0 only).
+    /// Real eigenvalues l1 > l2 (l1 in (0, 1), |l2| < 1) and their logarithms (l2 > 0 only),
+    /// computed when a bound first needs them (`None` until then).
     Real {
         l1: f64,
         l2: f64,
-        ln1: f64,
-        ln2: f64,
+        logs: Option<(f64, f64)>,
     },
     /// Complex eigenvalues mu ± i nu.
     Complex { mu: f64, nu: f64 },
@@ -434,13 +434,7 @@ impl PeakBound {
             if !(l1 > 0.0 && l1 < 1.0 - 1e-6 && l2 > -(1.0 - 1e-6) && l1 - l2 >= 1e-3) {
                 return None;
             }
-            let ln2 = if l2 > 0.0 { l2.ln() } else { f64::NAN };
-            Modes::Real {
-                l1,
-                l2,
-                ln1: l1.ln(),
-                ln2,
-            }
+            Modes::Real { l1, l2, logs: None }
         } else {
             let (mu, nu) = (0.5 * tr, (-disc).sqrt());
             if !(det < (1.0 - 1e-6) * (1.0 - 1e-6) && nu > 1e-6 * mu.abs().max(1e-300)) {
@@ -475,7 +469,7 @@ impl PeakBound {
         b.tail_scale[1] = i2.abs();
         if switch < n {
             let delta = [b.ss[0][0] - b.ss[1][0], b.ss[0][1] - b.ss[1][1]];
-            let (sup, amp) = b.sup_current(delta);
+            let (sup, amp, _) = b.sup_current(delta, true);
             b.tail[0] = i2 + sup;
             b.tail_scale[0] = i2.abs() + amp;
         } else {
@@ -487,45 +481,67 @@ impl PeakBound {
     }
 
     /// An upper bound on the current component of Φᵗ e over t ≥ 0, and the magnitude of the
-    /// modal amplitudes (for the margin).
+    /// modal amplitudes (for the margin). With `exact` false, the bound may be looser where
+    /// the exact one needs logarithms and exponentials; the third value says whether it is.
+    ///
+    /// For real eigenvalues f(t) = α λ₁ᵗ + β λ₂ᵗ = λ₁ᵗ (α + β ρᵗ) with ρ = λ₂/λ₁ in (0, 1).
+    /// Only α > 0 > β can put a maximum inside t > 0: with α and β of one sign f is monotone,
+    /// and with α < 0 < β both factors fall while f is positive, so the one critical point is
+    /// a minimum. In every other case sup f = max(f(0), 0), and for α > 0 > β, f ≤ α (λ₁ᵗ ≤ 1,
+    /// β ρᵗ < 0) bounds it without the critical point.
     #[inline]
-    fn sup_current(&self, e: [f64; 2]) -> (f64, f64) {
-        match self.modes {
-            Modes::Real { l1, l2, ln1, ln2 } => {
+    fn sup_current(&mut self, e: [f64; 2], exact: bool) -> (f64, f64, bool) {
+        match &mut self.modes {
+            Modes::Real { l1, l2, logs } => {
+                let (l1, l2) = (*l1, *l2);
                 let g = l1 - l2;
                 let alpha = (self.phi10 * e[0] + (self.phi11 - l2) * e[1]) / g;
                 let beta = -(self.phi10 * e[0] + (self.phi11 - l1) * e[1]) / g;
                 let amp = alpha.abs() + beta.abs();
                 if l2 <= 0.0 {
-                    return (alpha.max(0.0) + beta.abs(), amp);
+                    return (alpha.max(0.0) + beta.abs(), amp, false);
                 }
-                let mut sup = e[1].max(alpha + beta).max(0.0);
+                let sup = e[1].max(alpha + beta).max(0.0);
+                if !(alpha > 0.0 && beta < 0.0) {
+                    return (sup, amp, false);
+                }
+                if !exact {
+                    return (sup.max(alpha), amp, true);
+                }
+                let (ln1, ln2) = *logs.get_or_insert_with(|| (l1.ln(), l2.ln()));
                 // f'(t) = 0 ⇔ (λ₁/λ₂)ᵗ = r.
                 let r = -(beta * ln2) / (alpha * ln1);
+                let mut sup = sup;
                 if r > 1.0 && r.is_finite() {
                     let t = r.ln() / (ln1 - ln2);
                     sup = sup.max(alpha * (ln1 * t).exp() + beta * (ln2 * t).exp());
                 }
-                (sup, amp)
+                (sup, amp, false)
             }
             Modes::Complex { mu, nu } => {
-                let b = (self.phi10 * e[0] + (self.phi11 - mu) * e[1]) / nu;
+                let b = (self.phi10 * e[0] + (self.phi11 - *mu) * e[1]) / *nu;
                 let amp = e[1].hypot(b);
-                (amp, amp)
+                (amp, amp, false)
             }
         }
     }
 
-    /// An upper bound (margin included) on the torque at every sample after s, given x_s.
+    /// Whether the torque at every sample after s, given x_s, stays below `best` (the bound,
+    /// margin included). The cheap bound is tried first; the exact one only if it fails.
     #[inline]
-    fn after(&self, s: usize, x: [f64; 2]) -> f64 {
+    fn certifies(&mut self, s: usize, x: [f64; 2], best: f64) -> bool {
         let piece = usize::from(s >= self.switch);
         let ss = self.ss[piece];
-        let (sup, amp) = self.sup_current([x[0] - ss[0], x[1] - ss[1]]);
-        let bound = self.k * (sup + self.tail[piece]) - self.tl;
+        let e = [x[0] - ss[0], x[1] - ss[1]];
+        let (sup, amp, loose) = self.sup_current(e, false);
         let scale =
             self.k * (amp + self.tail_scale[piece] + ss[1].abs() + x[1].abs()) + self.tl.abs();
-        bound + 1e-7 * scale
+        let (k, tl, tail) = (self.k, self.tl, self.tail[piece]);
+        let bound = |sup: f64| k * (sup + tail) - tl + 1e-7 * scale;
+        if bound(sup) < best {
+            return true;
+        }
+        loose && bound(self.sup_current(e, true).0) < best
     }
 }
 

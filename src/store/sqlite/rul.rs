@@ -56,20 +56,17 @@ impl SqliteStore {
             return Ok(false);
         };
         let mut tx = self.writer.begin().await?;
-        // The checkpoint's row, then the newest cycle folded so far.
-        let checkpoint: Option<i64> =
-            sqlx::query_scalar("select last_cycle from live_filter where motor_id = ?1")
-                .bind(motor_id)
-                .fetch_optional(&mut *tx)
-                .await?;
-        let Some(checkpoint) = checkpoint else {
+        // The checkpoint's cycle and the newest cycle journaled so far, in one read.
+        let row: Option<(i64, Option<i64>)> = sqlx::query_as(
+            "select f.last_cycle, (select max(j.cycle) from live_fold j where j.motor_id = f.motor_id) \
+             from live_filter f where f.motor_id = ?1",
+        )
+        .bind(motor_id)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let Some((checkpoint, journal)) = row else {
             return Ok(false);
         };
-        let journal: Option<i64> =
-            sqlx::query_scalar("select max(cycle) from live_fold where motor_id = ?1")
-                .bind(motor_id)
-                .fetch_one(&mut *tx)
-                .await?;
         if i64::from(first.0) <= checkpoint.max(journal.unwrap_or(checkpoint)) {
             return Ok(false);
         }
