@@ -1076,7 +1076,7 @@ mod tests {
             let fell_back = (0..2).any(|j| {
                 let mut logs: Vec<f64> = pf.particles.chunks_exact(d).map(|r| r[md + j]).collect();
                 logs.sort_by(f64::total_cmp);
-                logs.iter().any(|l| !(l.abs() <= 700.0))
+                logs.iter().any(|l| l.is_nan() || l.abs() > 700.0)
                     || logs
                         .windows(2)
                         .any(|w| w[0].to_bits() != w[1].to_bits() && (w[1] - w[0]).abs() < 1e-13)
