@@ -517,10 +517,11 @@ async fn live_rul_advances_the_persisted_filter_on_every_upload() {
         "after a restart the live filter is not the one that never stopped"
     );
 
-    // The server steps the filter while it stores the cycles, guessing they are all new. A
-    // batch with a stored cycle (201) beside a new one (202) proves the guess wrong: the filter
-    // must fold 202 alone. An identical re-upload (every cycle stored) folds nothing, and the
-    // next new cycle steps on from there.
+    // The server steps the filter while it stores the cycles, guessing they are all new. In a
+    // batch with a stored cycle (201) beside a new one (202) the filter must fold 202 alone
+    // (201 is not newer than its last cycle, so neither path folds it). An identical
+    // re-upload (every cycle stored: the guessed step is dropped) folds nothing, and the next
+    // new cycle steps on from the stored filter.
     let (s, b) = h
         .post(
             &format!("/v1/motors/{m}/cycles"),
@@ -565,5 +566,26 @@ async fn live_rul_advances_the_persisted_filter_on_every_upload() {
         next["result"] == one_call(&folded),
         "after an identical re-upload the live filter is not the one over the new cycles"
     );
+
+    // A second server on the same database steps the filter (204): the first one's cached
+    // filter (at 203) is then stale, and its next upload (205) must step the stored one.
+    let h2 = Harness::start(args_for(&dir.path().join("phm.db"))).await;
+    for (server, c, k) in [(&h2, 204, 4), (&h, 205, 5)] {
+        let (s, b) = server
+            .post(
+                &format!("/v1/motors/{m}/cycles"),
+                &cycle_json(c, &cycles[k].1),
+            )
+            .await;
+        assert_eq!(s, 201, "{b}");
+        folded.push((c, estimate(&cycles[k].1)));
+        let (_, doc) = server.get(&format!("/v1/motors/{m}/rul")).await;
+        assert_eq!(doc["computed_at_cycle"].as_u64(), Some(u64::from(c)));
+        assert!(
+            doc["result"] == one_call(&folded),
+            "cycle {c}: the live filter is not the stored one stepped on"
+        );
+    }
+    h2.server.shutdown().await.unwrap();
     h.server.shutdown().await.unwrap();
 }

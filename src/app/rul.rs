@@ -114,6 +114,13 @@ impl LiveCache {
             .map(|(_, _, f)| f)
     }
 
+    /// The cached filter of a motor and the stored version it was, whatever the stored
+    /// version is now; the entry is removed.
+    fn take_any(&self, motor_id: i64) -> Option<(LiveVersion, numerics::LiveFilter)> {
+        let mut e = self.entries.lock().unwrap_or_else(|p| p.into_inner());
+        e.map.remove(&motor_id).map(|(_, v, f)| (v, f))
+    }
+
     /// Keeps a motor's filter as the stored `version`, dropping the least recently kept one
     /// beyond [`LIVE_CACHE_MOTORS`].
     fn put(&self, motor_id: i64, version: LiveVersion, filter: numerics::LiveFilter) {
@@ -215,18 +222,46 @@ impl App {
         &self,
         entry: &MotorEntry,
         auto: &AutoPrognosis,
-        mut new: Vec<(u32, CycleEstimate)>,
+        new: Vec<(u32, CycleEstimate)>,
     ) -> Result<Option<LiveStep>, AppError> {
         let motor_id = entry.motor_id;
-        let version = self.store().live_version(motor_id).await?;
-        let cached = version.and_then(|v| self.live_cache().take(motor_id, v).map(|f| (v, f)));
-        let (base, stored) = match cached {
-            Some((v, f)) => (Some(v), Stored::Cached(Box::new(f))),
-            None => match self.store().get_live(motor_id).await? {
-                Some(rec) => (Some(rec.version()), Stored::Record(rec)),
-                None => (None, Stored::Nothing),
-            },
+        // A cached filter steps while the stored version is read; the step counts only if the
+        // cached filter is the stored version (else another replica wrote since, and the
+        // stored filter steps instead).
+        if let Some((v, f)) = self.live_cache().take_any(motor_id) {
+            let (version, step) = tokio::join!(
+                self.store().live_version(motor_id),
+                self.step_from(
+                    entry,
+                    auto,
+                    new.clone(),
+                    Some(v),
+                    Stored::Cached(Box::new(f))
+                )
+            );
+            if version? == Some(v) {
+                return step;
+            }
+            // A step with no newer cycle put the stale filter back.
+            let _ = self.live_cache().take(motor_id, v);
+        }
+        let (base, stored) = match self.store().get_live(motor_id).await? {
+            Some(rec) => (Some(rec.version()), Stored::Record(rec)),
+            None => (None, Stored::Nothing),
         };
+        self.step_from(entry, auto, new, base, stored).await
+    }
+
+    /// [`Self::step_live_filter`] from a filter of stored version `base`.
+    async fn step_from(
+        &self,
+        entry: &MotorEntry,
+        auto: &AutoPrognosis,
+        mut new: Vec<(u32, CycleEstimate)>,
+        base: Option<LiveVersion>,
+        stored: Stored,
+    ) -> Result<Option<LiveStep>, AppError> {
+        let motor_id = entry.motor_id;
         let last = base.map(|v| v.last_cycle);
         new.retain(|(c, _)| last.is_none_or(|l| *c > l));
         new.sort_by_key(|(c, _)| *c);

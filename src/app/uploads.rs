@@ -76,6 +76,10 @@ fn prefixed(prefix: FieldPrefix, index: usize, e: AppError) -> AppError {
     }
 }
 
+/// Samples (all cycles of an upload together) up to which the EKF runs on the async task
+/// instead of a blocking thread: about 0.1 ms of filtering.
+const INLINE_EKF_SAMPLES: usize = 2048;
+
 fn samples_of(cycle: u32, d: &CycleData) -> CycleSamples {
     CycleSamples {
         cycle,
@@ -256,7 +260,8 @@ impl App {
         Ok(())
     }
 
-    /// Runs the EKF on every cycle, on a blocking thread. Estimate first, then store: for a
+    /// Runs the EKF on every cycle, on a blocking thread unless the upload has at most
+    /// [`INLINE_EKF_SAMPLES`] samples in all. Estimate first, then store: for a
     /// new cycle (the common case) the insert needs no prior read; an identical re-upload
     /// wastes one EKF run (≈ 0.1 ms) and returns the stored estimate.
     async fn estimate_cycles(
@@ -267,7 +272,8 @@ impl App {
     ) -> Result<(Vec<CycleInput>, Vec<CycleEstimate>), AppError> {
         let spec = entry.clone();
         let timer = self.metrics().estimate_timer(&entry.tenant);
-        let (inputs, estimates) = tokio::task::spawn_blocking(move || {
+        let samples: usize = inputs.iter().map(|c| c.data.voltage.len()).sum();
+        let run = move || {
             // One call for the lot: cycles of one length run side by side in the filter. The
             // timer gets each cycle's share of the batch.
             let t = std::time::Instant::now();
@@ -283,8 +289,14 @@ impl App {
                 .map(|(i, e)| e.map_err(|e| prefixed(prefix, i, e)))
                 .collect();
             (inputs, estimates)
-        })
-        .await?;
+        };
+        // A small upload's EKF (≈ 53 ns per sample, so ≤ 0.1 ms) runs in place: a blocking
+        // thread's hand-off costs about as much.
+        let (inputs, estimates) = if samples <= INLINE_EKF_SAMPLES {
+            run()
+        } else {
+            tokio::task::spawn_blocking(run).await?
+        };
         Ok((inputs, estimates?))
     }
 
