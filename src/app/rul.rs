@@ -184,8 +184,8 @@ pub struct WhatIfRequest {
 /// ([`App::step_live_filter`], [`App::store_live_step`]).
 pub(crate) struct LiveStep {
     motor_id: i64,
-    /// The cycles it folded, ascending: the upload's cycles newer than the filter's last one.
-    cycles: Vec<u32>,
+    /// The newest cycle it folded (it folds the upload's cycles newer than its last one).
+    newest: u32,
     /// The stored version it started from (`None`: no filter was stored).
     base: Option<LiveVersion>,
     filter: numerics::LiveFilter,
@@ -283,10 +283,10 @@ impl App {
         let auto = auto.clone();
         let journal = base.map(|v| v.journal);
         let replayed = matches!(&stored, Stored::Record(r) if !r.journal.is_empty());
-        let cycles = new.iter().map(|(c, _)| *c).collect();
+        let newest = new[new.len() - 1].0;
         // On a rayon worker, not a blocking thread: the report's parallel parts run in the
-        // rayon pool, and its sequential parts then run there too instead of on a third thread
-        // beside two workers that spin waiting for the next parallel part.
+        // rayon pool, and its sequential parts then run there too, not on a third thread
+        // beside the pool's two (the aim; its effect was within the noise, README round 8).
         let (filter, folds, checkpoint, report) = on_rayon(move || {
             let mut filter = match stored {
                 Stored::Cached(f) => *f,
@@ -317,7 +317,7 @@ impl App {
         .await?;
         Ok(Some(LiveStep {
             motor_id,
-            cycles,
+            newest,
             base,
             filter,
             folds,
@@ -335,16 +335,13 @@ impl App {
     ) -> Result<Option<LiveRul>, AppError> {
         let LiveStep {
             motor_id,
-            cycles,
+            newest,
             base,
             filter,
             folds,
             checkpoint,
             report,
         } = step;
-        let Some(&newest) = cycles.last() else {
-            return Ok(None);
-        };
         let docs = report.as_ref().map(records::rul_docs).transpose()?;
         let rul = docs.as_ref().map(records::RulDocs::as_doc);
         // What is stored now, if this upload's write went in (it does not when another

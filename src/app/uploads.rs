@@ -290,8 +290,8 @@ impl App {
                 .collect();
             (inputs, estimates)
         };
-        // A small upload's EKF (≈ 53 ns per sample, so ≤ 0.1 ms) runs in place: a blocking
-        // thread's hand-off costs about as much.
+        // A small upload's EKF (≈ 53 ns per sample, so ≤ 0.1 ms) runs in place, without the
+        // hand-off to a blocking thread and back (not timed on its own).
         let (inputs, estimates) = if samples <= INLINE_EKF_SAMPLES {
             run()
         } else {

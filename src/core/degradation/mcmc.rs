@@ -861,7 +861,7 @@ fn t_log_density(x: &[f64], mean: &[f64], l: &DMatrix<f64>, nu: f64) -> f64 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::core::degradation::ModelKind;
     use crate::core::physics::HealthParameter;
@@ -886,7 +886,8 @@ mod tests {
             .collect()
     }
 
-    fn case3_components() -> Vec<ComponentModel> {
+    /// The case-3 components (k_T linear, T_L exponential); also the particle tests'.
+    pub(crate) fn case3_components() -> Vec<ComponentModel> {
         vec![
             ComponentModel {
                 parameter: HealthParameter::TorqueConstant,

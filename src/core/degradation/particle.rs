@@ -1004,16 +1004,7 @@ mod tests {
     fn distinct_particles_and_noise_std_equal_their_plain_definitions() {
         use rand::rngs::ChaCha8Rng;
         use rand::{RngExt, SeedableRng};
-        let comps = vec![
-            ComponentModel {
-                parameter: HealthParameter::TorqueConstant,
-                model: ModelKind::Linear,
-            },
-            ComponentModel {
-                parameter: HealthParameter::LoadTorque,
-                model: ModelKind::Exponential,
-            },
-        ];
+        let comps = crate::core::degradation::mcmc::tests::case3_components();
         let priors = comps
             .iter()
             .map(|c| ComponentPrior::default_for(c, 1.0))
