@@ -307,11 +307,14 @@ fn main() {
         if on("live") {
             // Live RUL: one motor with a persisted particle filter, cycles uploaded in order.
             let live = create_motor(&http, &base, json!({"auto_prognosis": {"method": "pf", "samples": 2000}})).await;
+            // Requests pre-serialised, as in the `http` phase: the figure is the server's, not
+            // the client's JSON encoder (≈ 0.1-0.2 ms a request, README round 9).
+            let bodies: Vec<Vec<u8>> =
+                (0..live_cycles).map(|k| body(k as u32, &sims[k % sims.len()])).collect();
             let mut lat = Vec::new();
-            for k in 0..live_cycles {
-                let d = &sims[k % sims.len()];
+            for (k, b) in bodies.into_iter().enumerate() {
                 let t = Instant::now();
-                let resp = http.post(format!("{base}/v1/motors/{live}/cycles")).header("content-type", "application/json").body(body(k as u32, d)).send().await.unwrap();
+                let resp = http.post(format!("{base}/v1/motors/{live}/cycles")).header("content-type", "application/json").body(b).send().await.unwrap();
                 assert_eq!(resp.status().as_u16(), 201);
                 let v: Value = resp.json().await.unwrap();
                 if k >= 3 {

@@ -242,6 +242,85 @@ async fn the_live_journal_grows_forwards_after_a_checkpoint_and_a_checkpoint_tak
     assert!(!s.put_live_folds(m, &[entry(9)], None).await.unwrap());
     assert!(s.put_live_folds(m, &[entry(10)], None).await.unwrap());
     assert_eq!(s.live_version(m).await.unwrap(), version(8, 10, 2));
+
+    // One entry with its RUL (an upload's hot path): the entry, the RUL, its summary and the
+    // rank key are written together, or not at all.
+    // Its median EOL at the current cycle ranks the motor as failed (status 0), which a
+    // parameter left unbound (NULL) would not.
+    let at11 = json!({"current_cycle": 11});
+    let failed = RulDoc {
+        eol_median: Some(11),
+        ..rul_doc(&at11, 40.0)
+    };
+    assert!(
+        s.put_live_folds(m, &[entry(11)], Some(failed))
+            .await
+            .unwrap()
+    );
+    assert_eq!(
+        live_rul_of(&s, m).await,
+        (11, "live".into(), at11.clone(), 0, 40)
+    );
+    let stale = json!({"current_cycle": 12});
+    for folds in [entry(11), entry(10)] {
+        assert!(
+            !s.put_live_folds(m, &[folds], Some(rul_doc(&stale, 1.0)))
+                .await
+                .unwrap()
+        );
+    }
+    assert_eq!(live_rul_of(&s, m).await, (11, "live".into(), at11, 0, 40));
+    assert_eq!(s.live_version(m).await.unwrap(), version(8, 11, 3));
+    // A job's prognosis at a later cycle stays: the entry is written, the live RUL (its
+    // document, summary and rank key alike) is not.
+    s.create_job(m, &json!({}), 10).await.unwrap();
+    let job = s.claim_next_job().await.unwrap().unwrap();
+    let at30 = json!({"current_cycle": 30});
+    assert!(
+        s.succeed_job(&job, &json!({}), 30, rul_doc(&at30, 70.0))
+            .await
+            .unwrap()
+    );
+    let at12 = json!({"current_cycle": 12});
+    assert!(
+        s.put_live_folds(m, &[entry(12)], Some(rul_doc(&at12, 2.0)))
+            .await
+            .unwrap()
+    );
+    assert_eq!(live_rul_of(&s, m).await, (30, "job".into(), at30, 2, 70));
+    assert_eq!(s.live_version(m).await.unwrap(), version(8, 12, 4));
+}
+
+/// A motor's latest prognosis as three readers see it: its cycle and source (`rul`), its
+/// summary (`rul_summary`, through the overview) and its rank key's status and remaining life
+/// (`rul_rank`; the motor has no cycles, so the remaining life is the stored lower bound).
+async fn live_rul_of(s: &Store, m: i64) -> (u32, String, serde_json::Value, i64, i64) {
+    let r = s.get_rul(m).await.unwrap().unwrap();
+    let summary = s
+        .overview_motor("default", m)
+        .await
+        .unwrap()
+        .unwrap()
+        .rul
+        .unwrap()
+        .summary;
+    let filter = motor_phm::store::MotorFilter {
+        tenant: "default".into(),
+        ..Default::default()
+    };
+    let page = motor_phm::store::RiskQuery {
+        limit: 100,
+        ..Default::default()
+    };
+    let rows = s.rul_page(&filter, &page).await.unwrap();
+    let key = rows.iter().find(|(k, _)| k.motor_id == m).unwrap().0;
+    (
+        r.current_cycle,
+        r.source,
+        summary,
+        key.status,
+        key.remaining,
+    )
 }
 
 fn ranked_summary(

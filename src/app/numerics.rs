@@ -394,7 +394,7 @@ impl LiveFilter {
             .filter
             .posterior(samples)
             .map_err(PrognosisError::from)?;
-        let fit = FitSummary::from_filter(method, &live.filter, live.observations);
+        let fit = || FitSummary::from_filter(method, &live.filter, live.observations);
         let opts = PrognosisOptions {
             method,
             samples,
@@ -407,12 +407,8 @@ impl LiveFilter {
             what_if_samples: samples.min(100),
             ..PrognosisOptions::default()
         };
-        Ok(Some(prognosis::report_from_posterior(
-            spec,
-            &posterior,
-            &opts,
-            fit,
-            &|_| true,
+        Ok(Some(prognosis::report_from_posterior_beside(
+            spec, &posterior, &opts, fit,
         )?))
     }
 

@@ -703,7 +703,9 @@ pub fn prognose_observations(
                     let better = second.as_ref().is_some_and(|c2| c2.z.abs() < check.z.abs());
                     if !better {
                         warning.push_str(&format!(
-                            "the trend changed at about cycle {tau}, but a refit from there                              explains the recent cycles no better (z = {}): the first fit is                              kept and its EOL is likely wrong (try another method or more                              samples)",
+                            "the trend changed at about cycle {tau}, but a refit from there \
+                            explains the recent cycles no better (z = {}): the first fit is kept and \
+                            its EOL is likely wrong (try another method or more samples)",
                             second
                                 .as_ref()
                                 .map_or("n/a".to_owned(), |c2| format!("{:+.1}", c2.z))
@@ -897,6 +899,70 @@ pub fn report_from_posterior(
     fit: FitSummary,
     progress: &dyn Fn(f64) -> bool,
 ) -> Result<PrognosisReport, PrognosisError> {
+    Ok(report_body(spec, posterior, opts, progress)?.with_fit(fit))
+}
+
+/// [`report_from_posterior`] with the fit summary computed by `fit` on one rayon worker while
+/// the report's first parts start on the other (a live refresh: the summary of a particle
+/// cloud sorts it, and nothing of the report needs it until the end). Not cancellable.
+///
+/// # Errors
+/// As [`report_from_posterior`] (but not [`PrognosisError::Cancelled`]).
+pub fn report_from_posterior_beside(
+    spec: &MotorSpec,
+    posterior: &HealthPosterior,
+    opts: &PrognosisOptions,
+    fit: impl FnOnce() -> FitSummary + Send,
+) -> Result<PrognosisReport, PrognosisError> {
+    let (fit, body) = rayon::join(fit, || report_body(spec, posterior, opts, &|_| true));
+    Ok(body?.with_fit(fit))
+}
+
+/// A report but for its fit summary, and the warning the summary gets from it.
+struct ReportBody {
+    current_cycle: u32,
+    interval: f64,
+    seed: u64,
+    integrator: Integrator,
+    system: SystemPrognosis,
+    components: Vec<ComponentPrognosis>,
+    critical_component: Option<HealthParameter>,
+    what_if: Vec<WhatIfResult>,
+    replacement_ranking: Vec<ReplacementRanking>,
+    performance_band: PerformanceBand,
+    zero_width: Option<String>,
+}
+
+impl ReportBody {
+    fn with_fit(self, mut fit: FitSummary) -> PrognosisReport {
+        if let Some(w) = self.zero_width
+            && !fit.warnings.iter().any(|w| w.starts_with("zero-width"))
+        {
+            fit.warnings.push(w);
+        }
+        PrognosisReport {
+            current_cycle: self.current_cycle,
+            interval: self.interval,
+            method: fit.method,
+            seed: self.seed,
+            integrator: self.integrator,
+            system: self.system,
+            components: self.components,
+            critical_component: self.critical_component,
+            what_if: self.what_if,
+            replacement_ranking: self.replacement_ranking,
+            performance_band: self.performance_band,
+            fit,
+        }
+    }
+}
+
+fn report_body(
+    spec: &MotorSpec,
+    posterior: &HealthPosterior,
+    opts: &PrognosisOptions,
+    progress: &dyn Fn(f64) -> bool,
+) -> Result<ReportBody, PrognosisError> {
     validate_options(opts)?;
     check_posterior(spec, posterior)?;
     let current = opts.current_cycle.unwrap_or(posterior.current_cycle);
@@ -910,13 +976,8 @@ pub fn report_from_posterior(
         level: opts.interval,
         none: Scenario::none(posterior.components.len()),
     };
-    let mut fit = fit;
     let (system, eol) = system_prognosis(&at, s0, opts, progress)?;
-    if let Some(w) = zero_width_warning(&system.eol, at.level)
-        && !fit.warnings.iter().any(|w| w.starts_with("zero-width"))
-    {
-        fit.warnings.push(w);
-    }
+    let zero_width = zero_width_warning(&system.eol, at.level);
     let components = component_prognoses(&at, spec, posterior);
     let critical_component = components
         .iter()
@@ -932,10 +993,9 @@ pub fn report_from_posterior(
     if !progress(1.0) {
         return Err(PrognosisError::Cancelled);
     }
-    Ok(PrognosisReport {
+    Ok(ReportBody {
         current_cycle: current,
         interval: at.level,
-        method: fit.method,
         seed: opts.seed,
         integrator: spec.integrator,
         system,
@@ -944,7 +1004,7 @@ pub fn report_from_posterior(
         what_if,
         replacement_ranking,
         performance_band,
-        fit,
+        zero_width,
     })
 }
 

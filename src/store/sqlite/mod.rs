@@ -65,8 +65,12 @@ impl SqliteStore {
             // few dozen, and was the live RUL's p99 (README, Performance II round 7).
             .pragma("wal_autocheckpoint", WAL_AUTOCHECKPOINT_PAGES.to_string())
             .foreign_keys(true);
+        // No ping before each acquire (sqlx's default `test_before_acquire`): an embedded
+        // connection cannot be lost the way a network one can, and the ping is a round trip
+        // to the connection's worker thread ahead of every statement run on the pool.
         let writer = SqlitePoolOptions::new()
             .max_connections(1)
+            .test_before_acquire(false)
             .acquire_timeout(Duration::from_secs(30))
             .connect_with(connect.clone())
             .await?;
@@ -76,6 +80,7 @@ impl SqliteStore {
             .map_err(|e| StoreError::Sqlx(e.into()))?;
         let pool = SqlitePoolOptions::new()
             .max_connections(options.max_connections.max(1))
+            .test_before_acquire(false)
             .acquire_timeout(Duration::from_secs(10))
             .connect_with(connect)
             .await?;

@@ -56,6 +56,41 @@ impl SqliteStore {
             return Ok(false);
         };
         let mut tx = self.writer.begin().await?;
+        // One entry (an upload of one new cycle, the hot path): the checks, the entry and the
+        // RUL in one command to the connection's thread instead of five.
+        if let [(cycle, entry)] = folds {
+            let sql = if rul.is_some() {
+                APPEND_FOLD_WITH_RUL
+            } else {
+                APPEND_FOLD
+            };
+            let mut q = sqlx::query(sql)
+                .bind(motor_id)
+                .bind(i64::from(*cycle))
+                .bind(entry);
+            if let Some(rul) = rul {
+                q = q
+                    .bind(rul.lower)
+                    .bind(json_text(rul.result))
+                    .bind(json_text(rul.summary))
+                    .bind(rul.current)
+                    .bind(rul.threshold)
+                    .bind(rul.eol_median.map(i64::from))
+                    .bind(RulSource::Live.as_str());
+                // sqlx binds the numbers a statement leaves out below its highest (?3, ?5 and
+                // ?6 in the `rul_rank` upsert) to arguments from a count shared by the statements of a
+                // query, and stops binding where that count passes the last argument, leaving
+                // the statement's remaining parameters NULL. NULLs past the last one used
+                // keep the count within the arguments (service_store's live journal test).
+                for _ in 0..APPEND_FOLD_PADDING {
+                    q = q.bind(None::<i64>);
+                }
+            }
+            // Every statement after the first writes only if the first did.
+            let written = q.execute(&mut *tx).await?.rows_affected() > 0;
+            tx.commit().await?;
+            return Ok(written);
+        }
         // The checkpoint's cycle and the newest cycle journaled so far, in one read.
         let row: Option<(i64, Option<i64>)> = sqlx::query_as(
             "select f.last_cycle, (select max(j.cycle) from live_fold j where j.motor_id = f.motor_id) \
@@ -157,6 +192,66 @@ impl SqliteStore {
     }
 }
 
+/// `rul`'s conflict rule: a prognosis never replaces one computed at a later cycle (a slow
+/// refit finishing after the live filter moved on).
+macro_rules! rul_upsert {
+    () => {
+        concat!(
+            " on conflict (motor_id) do update set source = excluded.source, job_id = excluded.job_id, \
+             current_cycle = excluded.current_cycle, system_rul_lower = excluded.system_rul_lower, result = excluded.result, \
+             updated_at = ",
+            now!(),
+            " where excluded.current_cycle >= rul.current_cycle"
+        )
+    };
+}
+
+/// The summary's, under the same rule, so it is always the summary of the `rul` row.
+macro_rules! rul_summary_upsert {
+    () => {
+        " on conflict (motor_id) do update set current_cycle = excluded.current_cycle, summary = excluded.summary \
+         where excluded.current_cycle >= rul_summary.current_cycle"
+    };
+}
+
+/// And that of the numbers the fleet list ranks by (`rul_page`), in their narrow table.
+macro_rules! rul_rank_upsert {
+    () => {
+        " on conflict (motor_id) do update set current_cycle = excluded.current_cycle, lower = excluded.lower, \
+         s_current = excluded.s_current, s_threshold = excluded.s_threshold, eol_median = excluded.eol_median \
+         where excluded.current_cycle >= rul_rank.current_cycle"
+    };
+}
+
+/// One journal entry appended after the checkpoint and the newest entry (?1 motor, ?2 cycle,
+/// ?3 entry); nothing when the cycle is not newer or there is no checkpoint.
+const APPEND_FOLD: &str = "insert into live_fold (motor_id, cycle, entry) select ?1, ?2, ?3 from live_filter f \
+     where f.motor_id = ?1 and ?2 > max(f.last_cycle, coalesce((select max(j.cycle) from live_fold j where j.motor_id = ?1), f.last_cycle))";
+
+/// [`APPEND_FOLD`] then the live RUL at its cycle (?4 lower, ?5 document, ?6 summary,
+/// ?7 S now, ?8 threshold, ?9 median EOL, ?10 source), as one command: each statement runs only if the
+/// one before it wrote its row (`changes()`), which is the rule of `put_live_folds` (no RUL
+/// without its entry) and of [`upsert_rul`] (no summary or rank without their `rul` row).
+const APPEND_FOLD_WITH_RUL: &str = concat!(
+    "insert into live_fold (motor_id, cycle, entry) select ?1, ?2, ?3 from live_filter f \
+     where f.motor_id = ?1 and ?2 > max(f.last_cycle, coalesce((select max(j.cycle) from live_fold j where j.motor_id = ?1), f.last_cycle));",
+    "insert into rul (motor_id, source, job_id, current_cycle, system_rul_lower, result) \
+     select ?1, ?10, null, ?2, ?4, ?5 where changes() = 1",
+    rul_upsert!(),
+    ";",
+    "insert into rul_summary (motor_id, current_cycle, summary) select ?1, ?2, ?6 where changes() = 1",
+    rul_summary_upsert!(),
+    ";",
+    "insert into rul_rank (motor_id, current_cycle, lower, s_current, s_threshold, eol_median) \
+     select ?1, ?2, ?4, ?7, ?8, ?9 where changes() = 1",
+    rul_rank_upsert!(),
+);
+
+/// Unused arguments after [`APPEND_FOLD_WITH_RUL`]'s ten. Its statements leave out
+/// 0 + 5 + 3 + 3 = 11 numbers below their highest, one more than its arguments; the rest is
+/// room for edits.
+const APPEND_FOLD_PADDING: usize = 32;
+
 pub(super) async fn upsert_rul(
     tx: &mut sqlx::Transaction<'static, sqlx::Sqlite>,
     motor_id: i64,
@@ -165,12 +260,10 @@ pub(super) async fn upsert_rul(
     current_cycle: u32,
     rul: RulDoc<'_>,
 ) -> Result<(), StoreError> {
-    // A prognosis never replaces one computed at a later cycle (a slow refit finishing after
-    // the live filter moved on).
-    sqlx::query(concat!("insert into rul (motor_id, source, job_id, current_cycle, system_rul_lower, result) values (?1, ?2, ?3, ?4, ?5, ?6) \
-         on conflict (motor_id) do update set source = excluded.source, job_id = excluded.job_id, \
-         current_cycle = excluded.current_cycle, system_rul_lower = excluded.system_rul_lower, result = excluded.result, \
-         updated_at = ", now!(), " where excluded.current_cycle >= rul.current_cycle"))
+    sqlx::query(concat!(
+        "insert into rul (motor_id, source, job_id, current_cycle, system_rul_lower, result) values (?1, ?2, ?3, ?4, ?5, ?6)",
+        rul_upsert!()
+    ))
     .bind(motor_id)
     .bind(source.as_str())
     .bind(job_id)
@@ -179,21 +272,20 @@ pub(super) async fn upsert_rul(
     .bind(json_text(rul.result))
     .execute(&mut **tx)
     .await?;
-    // The summary under the same rule, so it is always the summary of the row above.
-    sqlx::query("insert into rul_summary (motor_id, current_cycle, summary) values (?1, ?2, ?3) \
-         on conflict (motor_id) do update set current_cycle = excluded.current_cycle, summary = excluded.summary \
-         where excluded.current_cycle >= rul_summary.current_cycle")
+    sqlx::query(concat!(
+        "insert into rul_summary (motor_id, current_cycle, summary) values (?1, ?2, ?3)",
+        rul_summary_upsert!()
+    ))
     .bind(motor_id)
     .bind(i64::from(current_cycle))
     .bind(json_text(rul.summary))
     .execute(&mut **tx)
     .await?;
-    // And the numbers the fleet list ranks by (`rul_page`), in their narrow table.
-    sqlx::query("insert into rul_rank (motor_id, current_cycle, lower, s_current, s_threshold, eol_median) \
-         values (?1, ?2, ?3, ?4, ?5, ?6) \
-         on conflict (motor_id) do update set current_cycle = excluded.current_cycle, lower = excluded.lower, \
-         s_current = excluded.s_current, s_threshold = excluded.s_threshold, eol_median = excluded.eol_median \
-         where excluded.current_cycle >= rul_rank.current_cycle")
+    sqlx::query(concat!(
+        "insert into rul_rank (motor_id, current_cycle, lower, s_current, s_threshold, eol_median) \
+         values (?1, ?2, ?3, ?4, ?5, ?6)",
+        rul_rank_upsert!()
+    ))
     .bind(motor_id)
     .bind(i64::from(current_cycle))
     .bind(rul.lower)
