@@ -78,10 +78,11 @@ impl SqliteStore {
                     .bind(rul.eol_median.map(i64::from))
                     .bind(RulSource::Live.as_str());
                 // sqlx binds the numbers a statement leaves out below its highest (?3, ?5 and
-                // ?6 in the `rul_rank` upsert) to arguments from a count shared by the statements of a
-                // query, and stops binding where that count passes the last argument, leaving
-                // the statement's remaining parameters NULL. NULLs past the last one used
-                // keep the count within the arguments (service_store's live journal test).
+                // ?6 in the `rul_rank` upsert) to arguments from a count shared by the
+                // statements of a query, and stops binding where that count passes the last
+                // argument, leaving the statement's remaining parameters NULL. NULLs past the
+                // last one used keep the count within the arguments (service_store's live
+                // journal test fails without them).
                 for _ in 0..APPEND_FOLD_PADDING {
                     q = q.bind(None::<i64>);
                 }
@@ -225,16 +226,24 @@ macro_rules! rul_rank_upsert {
 
 /// One journal entry appended after the checkpoint and the newest entry (?1 motor, ?2 cycle,
 /// ?3 entry); nothing when the cycle is not newer or there is no checkpoint.
-const APPEND_FOLD: &str = "insert into live_fold (motor_id, cycle, entry) select ?1, ?2, ?3 from live_filter f \
-     where f.motor_id = ?1 and ?2 > max(f.last_cycle, coalesce((select max(j.cycle) from live_fold j where j.motor_id = ?1), f.last_cycle))";
+macro_rules! append_fold {
+    () => {
+        "insert into live_fold (motor_id, cycle, entry) select ?1, ?2, ?3 from live_filter f \
+         where f.motor_id = ?1 and ?2 > max(f.last_cycle, \
+         coalesce((select max(j.cycle) from live_fold j where j.motor_id = ?1), f.last_cycle))"
+    };
+}
 
-/// [`APPEND_FOLD`] then the live RUL at its cycle (?4 lower, ?5 document, ?6 summary,
-/// ?7 S now, ?8 threshold, ?9 median EOL, ?10 source), as one command: each statement runs only if the
-/// one before it wrote its row (`changes()`), which is the rule of `put_live_folds` (no RUL
-/// without its entry) and of [`upsert_rul`] (no summary or rank without their `rul` row).
+/// [`append_fold!`] alone (a filter without a report yet).
+const APPEND_FOLD: &str = append_fold!();
+
+/// [`append_fold!`] then the live RUL at its cycle (?4 lower, ?5 document, ?6 summary, ?7 S
+/// now, ?8 threshold, ?9 median EOL, ?10 source), as one command. Each statement runs only if
+/// the one before it wrote its row (`changes()`): the rule of `put_live_folds` (no RUL without
+/// its entry) and of [`upsert_rul`] (no summary or rank without their `rul` row).
 const APPEND_FOLD_WITH_RUL: &str = concat!(
-    "insert into live_fold (motor_id, cycle, entry) select ?1, ?2, ?3 from live_filter f \
-     where f.motor_id = ?1 and ?2 > max(f.last_cycle, coalesce((select max(j.cycle) from live_fold j where j.motor_id = ?1), f.last_cycle));",
+    append_fold!(),
+    ";",
     "insert into rul (motor_id, source, job_id, current_cycle, system_rul_lower, result) \
      select ?1, ?10, null, ?2, ?4, ?5 where changes() = 1",
     rul_upsert!(),
