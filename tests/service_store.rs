@@ -244,9 +244,8 @@ async fn the_live_journal_grows_forwards_after_a_checkpoint_and_a_checkpoint_tak
     assert_eq!(s.live_version(m).await.unwrap(), version(8, 10, 2));
 
     // One entry with its RUL (an upload's hot path): the entry, the RUL, its summary and the
-    // rank key are written together, or not at all.
-    // Its median EOL at the current cycle ranks the motor as failed (status 0), which a
-    // parameter left unbound (NULL) would not.
+    // rank key are written together, or not at all. Its median EOL at the current cycle ranks
+    // the motor as failed (status 0), which a parameter left unbound (NULL) would not.
     let at11 = json!({"current_cycle": 11});
     let failed = RulDoc {
         eol_median: Some(11),

@@ -92,21 +92,20 @@ impl SqliteStore {
             tx.commit().await?;
             return Ok(written);
         }
-        // The checkpoint's cycle and the newest cycle journaled so far, in one read.
-        let row: Option<(i64, Option<i64>)> = sqlx::query_as(
-            "select f.last_cycle, (select max(j.cycle) from live_fold j where j.motor_id = f.motor_id) \
-             from live_filter f where f.motor_id = ?1",
-        )
-        .bind(motor_id)
-        .fetch_optional(&mut *tx)
-        .await?;
-        let Some((checkpoint, journal)) = row else {
-            return Ok(false);
-        };
-        if i64::from(first.0) <= checkpoint.max(journal.unwrap_or(checkpoint)) {
+        // Several entries, ascending: the first under the same rule (newer than the checkpoint
+        // and the journal), or nothing is written; then the others after it.
+        let appended = sqlx::query(APPEND_FOLD)
+            .bind(motor_id)
+            .bind(i64::from(first.0))
+            .bind(&first.1)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected()
+            == 1;
+        if !appended {
             return Ok(false);
         }
-        for (cycle, entry) in folds {
+        for (cycle, entry) in &folds[1..] {
             sqlx::query("insert into live_fold (motor_id, cycle, entry) values (?1, ?2, ?3)")
                 .bind(motor_id)
                 .bind(i64::from(*cycle))
@@ -234,7 +233,7 @@ macro_rules! append_fold {
     };
 }
 
-/// [`append_fold!`] alone (a filter without a report yet).
+/// [`append_fold!`] alone (a filter without a report yet, or the first of several entries).
 const APPEND_FOLD: &str = append_fold!();
 
 /// [`append_fold!`] then the live RUL at its cycle (?4 lower, ?5 document, ?6 summary, ?7 S
