@@ -397,8 +397,10 @@ pub async fn spawn(args: ServeArgs) -> anyhow::Result<RunningServer> {
             .add_service(reflection_v1alpha)
             .add_service(service)
             .add_service(systems_service)
+            // tonic sets TCP_NODELAY only on listeners it binds itself; without it, Nagle's
+            // algorithm holds a response's small frames back behind unacknowledged data.
             .serve_with_incoming_shutdown(
-                tokio_stream::wrappers::TcpListenerStream::new(grpc_listener),
+                tonic::transport::server::TcpIncoming::from(grpc_listener).with_nodelay(Some(true)),
                 async move {
                     t_grpc.cancelled().await;
                     reporter

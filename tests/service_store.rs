@@ -596,6 +596,101 @@ async fn store_cycles_stores_a_good_batch_whole_and_a_conflicting_batch_not_at_a
     assert!(stored(&s, 999).await.is_empty());
 }
 
+/// A cycle of `n` samples, its voltage `v` throughout.
+fn long_cycle(c: u32, v: f64, n: usize) -> NewCycle {
+    let mut x = cycle(c, v);
+    x.samples.voltage = encode_f64s(&vec![v; n]);
+    x.samples.current = encode_f64s(&vec![0.1; n]);
+    x.samples.speed = encode_f64s(&(0..n).map(|k| k as f64).collect::<Vec<_>>());
+    x
+}
+
+#[tokio::test]
+async fn store_cycles_takes_a_batch_of_several_insert_statements_whole() {
+    // SQLite inserts a batch 64 rows per statement: 150 cycles are three statements, and a
+    // conflict in the third leaves nothing of the first two; the cycles stored already come
+    // back as stored, in upload order, wherever they fall.
+    let (_d, s) = store().await;
+    let m = motor(&s).await;
+    let stored_before: Vec<NewCycle> = [3, 70, 140].map(|c| cycle(c, 5.0)).into();
+    s.store_cycles(m, &stored_before).await.unwrap();
+    let before = stored(&s, m).await;
+    let mut batch: Vec<NewCycle> = (0..150).map(|c| cycle(c, 5.0)).collect();
+    batch[140] = cycle(140, 6.0);
+    let err = s.store_cycles(m, &batch).await.unwrap_err();
+    assert!(
+        matches!(
+            err,
+            StoreError::CycleConflict {
+                index: 140,
+                cycle: 140
+            }
+        ),
+        "{err:?}"
+    );
+    assert_eq!(
+        stored(&s, m).await,
+        before,
+        "the conflicting batch left no row"
+    );
+
+    // Out of order, and the stored three identical: all stored, three answered as stored.
+    let mut batch: Vec<NewCycle> = (0..150).rev().map(|c| cycle(c, 5.0)).collect();
+    batch[10].estimate = json!({"recomputed": true});
+    let out = s.store_cycles(m, &batch).await.unwrap();
+    assert_eq!(out.len(), 150);
+    let existing: Vec<u32> = batch
+        .iter()
+        .zip(&out)
+        .filter(|(_, w)| w.existing.is_some())
+        .map(|(c, _)| c.samples.cycle)
+        .collect();
+    assert_eq!(existing, vec![140, 70, 3]);
+    assert!(out.iter().all(|w| !w.received_at.is_empty()));
+    let rows = stored(&s, m).await;
+    assert_eq!(rows.len(), 150);
+    assert!(
+        rows.iter()
+            .enumerate()
+            .all(|(k, r)| r.0 == k as u32 && r.1 == vec![5.0, 5.0])
+    );
+    // Cycle 139 (batch[10]) was new: its own estimate is the one stored.
+    assert_eq!(rows[139].2, json!({"recomputed": true}));
+    assert_eq!(rows[140].2, cycle(140, 5.0).estimate);
+}
+
+#[tokio::test]
+async fn sqlite_copies_the_wal_into_the_database_beside_the_writer() {
+    // In WAL mode only a checkpoint writes the database file. 300 cycles of 600 samples are
+    // about 5 MiB of WAL, below the 16 MiB at which the writer checkpoints by itself, so the
+    // file grows only if the background checkpointer runs.
+    if backend() != Backend::Sqlite {
+        return;
+    }
+    let (d, s) = store().await;
+    let m = motor(&s).await;
+    let db = d.path().join("s.db");
+    let size = || std::fs::metadata(&db).unwrap().len();
+    let before = size();
+    for c in 0..300 {
+        s.store_cycles(m, &[long_cycle(c, 10.0, 600)])
+            .await
+            .unwrap();
+    }
+    let payload = 300 * 3 * 600 * 8;
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while size() < before + payload {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the database file grew by {} B of the {payload} B written",
+            size() - before
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // Everything reads back after the copy.
+    assert_eq!(s.last_cycle(m).await.unwrap(), Some(299));
+}
+
 /// `list_estimates` with receive-time bounds (`since` inclusive, `until` exclusive, compared
 /// as the stored text): cycles 1-3 were received at `first`, cycle 4 at `fourth` (later).
 async fn received_ranges_filter_the_estimates(s: &Store, m: i64, first: &[String], fourth: &str) {

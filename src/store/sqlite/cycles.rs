@@ -6,6 +6,8 @@ use crate::store::rows::{CycleDataRow, EstimateRow, StoredCycleRow, convert};
 use crate::store::{
     CycleWrite, NewCycle, ReceivedRange, StoreError, StoredEstimate, cycle_u32, json_text,
 };
+use sqlx::Connection as _;
+use std::collections::HashMap;
 
 impl SqliteStore {
     pub(crate) async fn store_cycles(
@@ -21,10 +23,11 @@ impl SqliteStore {
         // to the writer, the upload hot path. Batches share one transaction, which sqlx rolls
         // back if it is dropped unfinished.
         if cycles.len() == 1 {
-            let mut conn = self.writer.acquire().await?;
+            let mut conn = self.writer.conn().await?;
             return store_cycles_on(&mut conn, motor_id, cycles).await;
         }
-        let mut tx = self.writer.begin().await?;
+        let mut w = self.writer.conn().await?;
+        let mut tx = w.begin().await?;
         let out = store_cycles_on(&mut tx, motor_id, cycles).await?;
         tx.commit().await?;
         Ok(out)
@@ -77,32 +80,70 @@ impl SqliteStore {
     }
 }
 
+/// Rows of one multi-row insert at most (9 parameters each, far below SQLite's 32,766).
+const INSERT_ROWS: usize = 64;
+
+/// `insert into cycle … values (…), (…) on conflict do nothing returning cycle, created_at`
+/// for `rows` rows.
+fn insert_rows_sql(rows: usize) -> String {
+    let mut sql = String::from(
+        "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) values ",
+    );
+    for r in 0..rows {
+        let p = 9 * r;
+        if r > 0 {
+            sql.push_str(", ");
+        }
+        sql.push('(');
+        for k in 1..=9 {
+            if k > 1 {
+                sql.push_str(", ");
+            }
+            sql.push('?');
+            sql.push_str(&(p + k).to_string());
+        }
+        sql.push(')');
+    }
+    sql.push_str(" on conflict (motor_id, cycle) do nothing returning cycle, created_at");
+    sql
+}
+
 /// The batch on one connection (a transaction, a savepoint, or autocommit for one cycle).
+///
+/// The new cycles go in with one statement per [`INSERT_ROWS`] cycles, one round trip to the
+/// connection's thread each instead of one per cycle (a gRPC stream of 50 cycles held the
+/// writer for 50 round trips). The cycles it did not insert were stored already: each is read
+/// back and compared, in upload order, so a conflict names the first differing cycle.
 pub(super) async fn store_cycles_on(
     conn: &mut sqlx::SqliteConnection,
     motor_id: i64,
     cycles: &[NewCycle],
 ) -> Result<Vec<CycleWrite>, StoreError> {
+    let mut inserted: HashMap<u32, String> = HashMap::with_capacity(cycles.len());
+    for chunk in cycles.chunks(INSERT_ROWS) {
+        let sql = insert_rows_sql(chunk.len());
+        let mut q = sqlx::query_as::<_, (i64, String)>(sqlx::AssertSqlSafe(sql));
+        for c in chunk {
+            let s = &c.samples;
+            q = q
+                .bind(motor_id)
+                .bind(i64::from(s.cycle))
+                .bind(s.dt)
+                .bind(s.samples() as i64)
+                .bind(&s.voltage)
+                .bind(&s.current)
+                .bind(&s.speed)
+                .bind(c.performance)
+                .bind(json_text(&c.estimate));
+        }
+        for (cycle, received_at) in q.fetch_all(&mut *conn).await? {
+            inserted.insert(cycle_u32(cycle)?, received_at);
+        }
+    }
     let mut out = Vec::with_capacity(cycles.len());
     for (index, c) in cycles.iter().enumerate() {
         let s = &c.samples;
-        let inserted: Option<String> = sqlx::query_scalar(
-            "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) \
-             values (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9) on conflict (motor_id, cycle) do nothing \
-             returning created_at",
-        )
-        .bind(motor_id)
-        .bind(i64::from(s.cycle))
-        .bind(s.dt)
-        .bind(s.samples() as i64)
-        .bind(&s.voltage)
-        .bind(&s.current)
-        .bind(&s.speed)
-        .bind(c.performance)
-        .bind(json_text(&c.estimate))
-        .fetch_optional(&mut *conn)
-        .await?;
-        if let Some(received_at) = inserted {
+        if let Some(received_at) = inserted.remove(&s.cycle) {
             out.push(CycleWrite {
                 received_at,
                 existing: None,

@@ -9,9 +9,9 @@
 //! commit together, and every client is answered only after the one fsync that made its
 //! cycles durable.
 
+use super::Writer;
 use super::cycles::store_cycles_on;
 use crate::store::{CycleWrite, NewCycle, StoreError};
-use sqlx::SqlitePool;
 use tokio::sync::{mpsc, oneshot};
 
 /// Uploads written in one transaction at most.
@@ -41,8 +41,8 @@ impl std::fmt::Debug for Pending {
 }
 
 impl GroupCommit {
-    /// Starts the committing task on the writer pool.
-    pub fn start(writer: SqlitePool) -> Self {
+    /// Starts the committing task on the writer.
+    pub fn start(writer: Writer) -> Self {
         let (tx, rx) = mpsc::channel(4 * MAX_GROUP);
         tokio::spawn(run(writer, rx));
         Self { tx }
@@ -72,7 +72,7 @@ impl GroupCommit {
     }
 }
 
-async fn run(writer: SqlitePool, mut rx: mpsc::Receiver<Pending>) {
+async fn run(writer: Writer, mut rx: mpsc::Receiver<Pending>) {
     while let Some(first) = rx.recv().await {
         let mut group = vec![first];
         while group.len() < MAX_GROUP {
@@ -103,10 +103,10 @@ async fn run(writer: SqlitePool, mut rx: mpsc::Receiver<Pending>) {
 /// One transaction for the whole group; per upload a savepoint. Returns each upload's own
 /// result (a conflict is that upload's error and leaves nothing of it written).
 async fn commit_group(
-    writer: &SqlitePool,
+    writer: &Writer,
     group: &[Pending],
 ) -> Result<Vec<Result<Vec<CycleWrite>, StoreError>>, StoreError> {
-    let mut conn = writer.acquire().await?;
+    let mut conn = writer.conn().await?;
     sqlx::query("begin immediate").execute(&mut *conn).await?;
     let mut results = Vec::with_capacity(group.len());
     let body = async {

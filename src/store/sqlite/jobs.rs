@@ -7,6 +7,7 @@ use super::{SqliteStore, rul::upsert_rul};
 use crate::store::rows::{JobCountRow, JobRow, convert, job_counts};
 use crate::store::{Job, JobStatus, RulDoc, RulSource, StoreError, json_text, parse_json};
 use serde_json::Value;
+use sqlx::Connection as _;
 
 impl SqliteStore {
     pub(crate) async fn create_job(
@@ -25,7 +26,7 @@ impl SqliteStore {
         .bind(motor_id)
         .bind(json_text(params))
         .bind(i64::from(capacity))
-        .fetch_optional(&self.writer)
+        .fetch_optional(&mut *self.writer.conn().await?)
         .await?;
         row.ok_or(StoreError::QueueFull { capacity })?.try_into()
     }
@@ -63,7 +64,7 @@ impl SqliteStore {
         let row: Option<JobRow> = sqlx::query_as(concat!("update job set status = 'running', attempts = attempts + 1, progress = 0, started_at = ", now!(), " \
              where job_id = (select job_id from job where status = 'queued' order by job_id limit 1) and status = 'queued' \
              returning ", job_columns!()))
-        .fetch_optional(&self.writer)
+        .fetch_optional(&mut *self.writer.conn().await?)
         .await?;
         row.map(Job::try_from).transpose()
     }
@@ -86,7 +87,7 @@ impl SqliteStore {
         sqlx::query("update job set progress = ?2 where job_id = ?1 and status = 'running'")
             .bind(job_id)
             .bind(progress.clamp(0.0, 1.0))
-            .execute(&self.writer)
+            .execute(&mut *self.writer.conn().await?)
             .await?;
         Ok(())
     }
@@ -99,7 +100,8 @@ impl SqliteStore {
         rul: RulDoc<'_>,
     ) -> Result<bool, StoreError> {
         let result = rul.result;
-        let mut tx = self.writer.begin().await?;
+        let mut w = self.writer.conn().await?;
+        let mut tx = w.begin().await?;
         let r = sqlx::query(concat!("update job set status = 'succeeded', progress = 1, result = ?2, error = null, finished_at = ", now!(), " \
              where job_id = ?1 and status = 'running' and cancel_requested = 0"))
         .bind(job.job_id)
@@ -141,7 +143,7 @@ impl SqliteStore {
         .bind(job_id)
         .bind(status.as_str())
         .bind(error)
-        .execute(&self.writer)
+        .execute(&mut *self.writer.conn().await?)
         .await?;
         Ok(())
     }
@@ -149,13 +151,14 @@ impl SqliteStore {
     pub(crate) async fn requeue_job(&self, job_id: i64) -> Result<(), StoreError> {
         sqlx::query("update job set status = 'queued', progress = 0 where job_id = ?1 and status = 'running'")
             .bind(job_id)
-            .execute(&self.writer)
+            .execute(&mut *self.writer.conn().await?)
             .await?;
         Ok(())
     }
 
     pub(crate) async fn recover_jobs(&self, max_attempts: u32) -> Result<u64, StoreError> {
-        let mut tx = self.writer.begin().await?;
+        let mut w = self.writer.conn().await?;
+        let mut tx = w.begin().await?;
         sqlx::query(concat!(
             "update job set status = 'cancelled', error = 'cancelled by request', finished_at = ",
             now!(),
@@ -190,7 +193,8 @@ impl SqliteStore {
     }
 
     pub(crate) async fn cancel_job(&self, job_id: i64) -> Result<Option<Job>, StoreError> {
-        let mut tx = self.writer.begin().await?;
+        let mut w = self.writer.conn().await?;
+        let mut tx = w.begin().await?;
         sqlx::query(concat!(
             "update job set status = 'cancelled', error = 'cancelled by request', finished_at = ",
             now!(),

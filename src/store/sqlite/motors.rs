@@ -6,6 +6,7 @@ use crate::store::{
     Fleet, Labels, Motor, MotorFilter, NewMotor, StoreError, json_text, labels_text,
     matching_motors,
 };
+use sqlx::Connection as _;
 use std::collections::BTreeMap;
 
 macro_rules! fleet_select {
@@ -27,7 +28,7 @@ impl SqliteStore {
             .bind(tenant)
             .bind(fleet_id)
             .bind(labels_text(labels))
-            .execute(&self.writer)
+            .execute(&mut *self.writer.conn().await?)
             .await?;
         // Read back on the writer: a reader's snapshot could predate the write.
         let row: FleetRow = sqlx::query_as(concat!(
@@ -36,7 +37,7 @@ impl SqliteStore {
         ))
         .bind(tenant)
         .bind(fleet_id)
-        .fetch_one(&self.writer)
+        .fetch_one(&mut *self.writer.conn().await?)
         .await?;
         row.try_into()
     }
@@ -69,7 +70,8 @@ impl SqliteStore {
     }
 
     pub(crate) async fn insert_motor(&self, m: &NewMotor) -> Result<Motor, StoreError> {
-        let mut tx = self.writer.begin().await?;
+        let mut w = self.writer.conn().await?;
+        let mut tx = w.begin().await?;
         if let Some(f) = &m.fleet_id {
             if m.create_fleet {
                 sqlx::query(
@@ -163,7 +165,7 @@ impl SqliteStore {
             " where motor_id = ?1 and retired_at is null"
         ))
         .bind(motor_id)
-        .execute(&self.writer)
+        .execute(&mut *self.writer.conn().await?)
         .await?;
         Ok(r.rows_affected() == 1)
     }

@@ -5,6 +5,7 @@ use crate::store::rows::{LiveFoldRow, LiveRow, LiveVersionRow, RulListRow, RulRo
 use crate::store::{
     LiveRecord, LiveVersion, MotorFilter, RulDoc, RulRecord, RulSource, StoreError, json_text,
 };
+use sqlx::Connection as _;
 
 macro_rules! rul_select {
     () => {
@@ -22,7 +23,8 @@ impl SqliteStore {
         state: &[u8],
         rul: Option<RulDoc<'_>>,
     ) -> Result<bool, StoreError> {
-        let mut tx = self.writer.begin().await?;
+        let mut w = self.writer.conn().await?;
+        let mut tx = w.begin().await?;
         let written = sqlx::query(concat!("insert into live_filter (motor_id, last_cycle, state) values (?1, ?2, ?3) on conflict (motor_id) do update \
              set last_cycle = excluded.last_cycle, state = excluded.state, updated_at = ", now!(), " \
              where excluded.last_cycle > live_filter.last_cycle"))
@@ -55,7 +57,8 @@ impl SqliteStore {
         let (Some(first), Some(newest)) = (folds.first(), folds.last()) else {
             return Ok(false);
         };
-        let mut tx = self.writer.begin().await?;
+        let mut w = self.writer.conn().await?;
+        let mut tx = w.begin().await?;
         // One entry (an upload of one new cycle, the hot path): the checks, the entry and the
         // RUL in one command to the connection's thread instead of five.
         if let [(cycle, entry)] = folds {
@@ -261,7 +264,7 @@ const APPEND_FOLD_WITH_RUL: &str = concat!(
 const APPEND_FOLD_PADDING: usize = 32;
 
 pub(super) async fn upsert_rul(
-    tx: &mut sqlx::Transaction<'static, sqlx::Sqlite>,
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
     motor_id: i64,
     source: RulSource,
     job_id: Option<i64>,

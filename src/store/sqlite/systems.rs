@@ -8,6 +8,7 @@ use crate::store::systems::{
     SystemRow, VehicleJobRow, VehicleJobStatus, VehicleRow, corrupt, flight_of, log_blob,
 };
 use crate::store::{StoreError, cycle_u32};
+use sqlx::Connection as _;
 use sqlx::Row;
 use sqlx::sqlite::SqliteRow;
 
@@ -55,7 +56,8 @@ impl SqliteStore {
         members: &[i64],
     ) -> Result<SystemRow, StoreError> {
         let text = serde_json::to_string(criterion).map_err(|e| corrupt("system.criterion", e))?;
-        let mut tx = self.writer.begin().await?;
+        let mut w = self.writer.conn().await?;
+        let mut tx = w.begin().await?;
         let (id, created_at): (i64, String) = sqlx::query_as(
             "insert into system (tenant, name, criterion) values (?1, ?2, ?3) \
              returning system_id, created_at",
@@ -176,7 +178,7 @@ impl SqliteStore {
         .bind(tenant)
         .bind(&spec.name)
         .bind(&text)
-        .fetch_one(&self.writer)
+        .fetch_one(&mut *self.writer.conn().await?)
         .await?;
         Ok(VehicleRow {
             vehicle_id: id,
@@ -238,7 +240,8 @@ impl SqliteStore {
         vehicle_id: i64,
         flights: &[(HoverFlight, FlightEstimate)],
     ) -> Result<Vec<Option<FlightEstimate>>, StoreError> {
-        let mut tx = self.writer.begin().await?;
+        let mut w = self.writer.conn().await?;
+        let mut tx = w.begin().await?;
         let mut out = Vec::with_capacity(flights.len());
         for (index, (f, e)) in flights.iter().enumerate() {
             let blob = log_blob(f);
@@ -398,7 +401,7 @@ impl SqliteStore {
             sqlx::query("insert into vehicle_job (vehicle_id, params) values (?1, ?2) returning *")
                 .bind(vehicle_id)
                 .bind(params)
-                .fetch_one(&self.writer)
+                .fetch_one(&mut *self.writer.conn().await?)
                 .await?;
         job_from_row(&r)
     }
@@ -433,7 +436,7 @@ impl SqliteStore {
              where vehicle_job_id = ?1 and status = 'queued' returning *",
         )
         .bind(id)
-        .fetch_optional(&self.writer)
+        .fetch_optional(&mut *self.writer.conn().await?)
         .await?
         .map(|r| job_from_row(&r))
         .transpose()
@@ -461,7 +464,7 @@ impl SqliteStore {
         .bind(status)
         .bind(result)
         .bind(error)
-        .execute(&self.writer)
+        .execute(&mut *self.writer.conn().await?)
         .await?;
         Ok(())
     }
@@ -473,12 +476,12 @@ impl SqliteStore {
     /// Database errors.
     pub(crate) async fn recover_vehicle_jobs(&self) -> Result<Vec<i64>, StoreError> {
         sqlx::query("update vehicle_job set status = 'queued' where status = 'running'")
-            .execute(&self.writer)
+            .execute(&mut *self.writer.conn().await?)
             .await?;
         Ok(sqlx::query_scalar(
             "select vehicle_job_id from vehicle_job where status = 'queued' order by vehicle_job_id",
         )
-        .fetch_all(&self.writer)
+        .fetch_all(&mut *self.writer.conn().await?)
         .await?)
     }
 

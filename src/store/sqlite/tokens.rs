@@ -13,11 +13,11 @@ impl SqliteStore {
     pub(crate) async fn auth_key(&self, fresh: &[u8]) -> Result<Vec<u8>, StoreError> {
         sqlx::query("insert or ignore into auth_key (auth_key_id, key) values (1, ?1)")
             .bind(fresh)
-            .execute(&self.writer)
+            .execute(&mut *self.writer.conn().await?)
             .await?;
         Ok(
             sqlx::query_scalar("select key from auth_key where auth_key_id = 1")
-                .fetch_one(&self.writer)
+                .fetch_one(&mut *self.writer.conn().await?)
                 .await?,
         )
     }
@@ -37,7 +37,7 @@ impl SqliteStore {
         .bind(role)
         .bind(hash)
         .bind(label)
-        .fetch_one(&self.writer)
+        .fetch_one(&mut *self.writer.conn().await?)
         .await?)
     }
 
@@ -69,14 +69,14 @@ impl SqliteStore {
             " where token_id = ?1 and revoked_at is null"
         ))
         .bind(token_id)
-        .execute(&self.writer)
+        .execute(&mut *self.writer.conn().await?)
         .await?;
         Ok(r.rows_affected() == 1)
     }
 
     pub(crate) async fn count_tokens(&self) -> Result<i64, StoreError> {
         Ok(sqlx::query_scalar("select count(*) from token")
-            .fetch_one(&self.writer)
+            .fetch_one(&mut *self.writer.conn().await?)
             .await?)
     }
 }
