@@ -3,8 +3,8 @@
 //! SQLite's automatic checkpoint runs inside the commit that finds the WAL past
 //! `wal_autocheckpoint` pages: the one writer connection copies the WAL's pages into the
 //! database and waits for the fsyncs, while every upload queued behind it waits too. Under
-//! steady uploads it also fell behind: the WAL grew to 129 MB during a 10⁴-cycle HTTP run
-//! and was copied late, in stalls of 0.5-0.7 s (README, Performance II round 10).
+//! steady uploads it also fell behind: the WAL grew to 129 MB during a 10⁴-cycle HTTP run,
+//! far ahead of the database file (README, Performance II round 10).
 //!
 //! Instead a connection of its own runs `PRAGMA wal_checkpoint(PASSIVE)` [`DELAY`] after the
 //! writer is released: a passive checkpoint takes no writer lock, so the writer keeps

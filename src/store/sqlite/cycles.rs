@@ -8,6 +8,7 @@ use crate::store::{
 };
 use sqlx::Connection as _;
 use std::collections::HashMap;
+use std::sync::LazyLock;
 
 impl SqliteStore {
     pub(crate) async fn store_cycles(
@@ -84,29 +85,24 @@ impl SqliteStore {
 const INSERT_ROWS: usize = 64;
 
 /// `insert into cycle … values (…), (…) on conflict do nothing returning cycle, created_at`
-/// for `rows` rows.
-fn insert_rows_sql(rows: usize) -> String {
-    let mut sql = String::from(
-        "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) values ",
-    );
-    for r in 0..rows {
-        let p = 9 * r;
-        if r > 0 {
-            sql.push_str(", ");
-        }
-        sql.push('(');
-        for k in 1..=9 {
-            if k > 1 {
-                sql.push_str(", ");
-            }
-            sql.push('?');
-            sql.push_str(&(p + k).to_string());
-        }
-        sql.push(')');
-    }
-    sql.push_str(" on conflict (motor_id, cycle) do nothing returning cycle, created_at");
-    sql
-}
+/// for 1 to [`INSERT_ROWS`] rows (index `rows - 1`), written once.
+static INSERT_SQL: LazyLock<Vec<String>> = LazyLock::new(|| {
+    (1..=INSERT_ROWS)
+        .map(|rows| {
+            let values: Vec<String> = (0..rows)
+                .map(|r| {
+                    let params: Vec<String> = (1..=9).map(|k| format!("?{}", 9 * r + k)).collect();
+                    format!("({})", params.join(", "))
+                })
+                .collect();
+            format!(
+                "insert into cycle (motor_id, cycle, dt, samples, voltage, current, speed, performance, estimate) \
+                 values {} on conflict (motor_id, cycle) do nothing returning cycle, created_at",
+                values.join(", ")
+            )
+        })
+        .collect()
+});
 
 /// The batch on one connection (a transaction, a savepoint, or autocommit for one cycle).
 ///
@@ -121,8 +117,8 @@ pub(super) async fn store_cycles_on(
 ) -> Result<Vec<CycleWrite>, StoreError> {
     let mut inserted: HashMap<u32, String> = HashMap::with_capacity(cycles.len());
     for chunk in cycles.chunks(INSERT_ROWS) {
-        let sql = insert_rows_sql(chunk.len());
-        let mut q = sqlx::query_as::<_, (i64, String)>(sqlx::AssertSqlSafe(sql));
+        let sql: &'static str = &INSERT_SQL[chunk.len() - 1];
+        let mut q = sqlx::query_as::<_, (i64, String)>(sql);
         for c in chunk {
             let s = &c.samples;
             q = q
