@@ -20,7 +20,8 @@
 //! Knobs (env): `UPLOAD_BENCH_PHASES` (default all), `UPLOAD_BENCH_CYCLES` (10⁴),
 //! `UPLOAD_BENCH_CONCURRENCY` (8), `UPLOAD_BENCH_MOTORS` (16), `UPLOAD_BENCH_GRPC_BATCH` (50),
 //! `UPLOAD_BENCH_LIVE_CYCLES` (200), `UPLOAD_BENCH_FLEET` (10⁴), `UPLOAD_BENCH_QUERIES` (200),
-//! `UPLOAD_BENCH_DURABILITY=full` (fsync per group commit).
+//! `UPLOAD_BENCH_DURABILITY=full` (fsync per group commit), `UPLOAD_BENCH_LATENCIES=path` (the
+//! HTTP phase's requests as a TSV of when each was sent and how long it took, both in ms).
 //!
 //! Every upload is a new cycle (the EKF runs on each and the samples are stored); motors are
 //! uploaded to in parallel, cycles of one motor are serialised by the server.
@@ -174,16 +175,25 @@ fn main() {
                             .unwrap();
                         assert_eq!(resp.status().as_u16(), 201);
                         let _ = resp.bytes().await.unwrap();
-                        lat.push(t.elapsed());
+                        lat.push((t - start, t.elapsed()));
                     }
                     lat
                 }));
             }
-            let mut lat = Vec::new();
+            let mut sent = Vec::new();
             for t in tasks {
-                lat.extend(t.await.unwrap());
+                sent.extend(t.await.unwrap());
             }
             let elapsed = start.elapsed();
+            if let Ok(path) = std::env::var("UPLOAD_BENCH_LATENCIES") {
+                sent.sort();
+                let rows: String = sent
+                    .iter()
+                    .map(|(at, took)| format!("{:.3}\t{:.3}\n", ms(*at), ms(*took)))
+                    .collect();
+                std::fs::write(&path, format!("sent_ms\tlatency_ms\n{rows}")).unwrap();
+            }
+            let mut lat: Vec<Duration> = sent.into_iter().map(|(_, took)| took).collect();
             lat.sort();
             println!(
                 "upload: {total} cycles of 600 samples ({bytes} B JSON each) over loopback, {motors} motors, {concurrency} concurrent clients, {cores} cores"

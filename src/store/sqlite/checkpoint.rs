@@ -13,10 +13,21 @@
 //! with every frame copied, which steady writes rarely allow, so when the WAL reaches
 //! [`super::WAL_AUTOCHECKPOINT_PAGES`] the writer copies what is left (the frames since the
 //! last passive checkpoint, not the whole WAL) and the next write starts the WAL over.
+//!
+//! A passive checkpoint syncs the WAL before it copies, but SQLite syncs the database file
+//! only when a checkpoint has copied the whole WAL, which under steady writes is the writer's
+//! own at [`super::WAL_AUTOCHECKPOINT_PAGES`]: that one fsync then wrote back the 16 MiB the
+//! passive checkpoints had copied, 20-30 ms with every upload queued behind it, once per
+//! ~700 uploads (README, Performance II round 11). So after each checkpoint that copied
+//! frames the checkpointer also syncs the database file itself (`fdatasync`, on a blocking
+//! thread), and the writer's fsync finds little left to write. An extra sync is never unsafe:
+//! it only makes durable early what SQLite would make durable later.
 
 use sqlx::sqlite::{SqliteConnectOptions, SqliteConnection};
 use sqlx::{ConnectOptions as _, Connection as _};
+use std::fs::File;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 use tokio::sync::Notify;
 use tokio_util::sync::CancellationToken;
@@ -29,6 +40,9 @@ const DELAY: Duration = Duration::from_millis(5);
 #[derive(Debug)]
 pub(super) struct Checkpointer {
     stop: CancellationToken,
+    /// Syncs of the database file done so far (read by the tests).
+    #[cfg_attr(not(test), expect(dead_code, reason = "read by the tests"))]
+    syncs: Arc<AtomicU64>,
     task: tokio::sync::Mutex<Option<tokio::task::JoinHandle<()>>>,
 }
 
@@ -42,12 +56,31 @@ impl Checkpointer {
         wrote: Arc<Notify>,
     ) -> Result<Self, sqlx::Error> {
         let conn = connect.connect().await?;
+        // Opened for writing only so that the sync is allowed everywhere; nothing is written.
+        let db = std::fs::OpenOptions::new()
+            .write(true)
+            .open(connect.get_filename())
+            .map_err(sqlx::Error::Io)?;
         let stop = CancellationToken::new();
-        let task = tokio::spawn(run(conn, wrote, stop.clone()));
+        let syncs = Arc::new(AtomicU64::new(0));
+        let task = tokio::spawn(run(
+            conn,
+            Arc::new(db),
+            wrote,
+            syncs.clone(),
+            stop.clone(),
+        ));
         Ok(Self {
             stop,
+            syncs,
             task: tokio::sync::Mutex::new(Some(task)),
         })
+    }
+
+    /// Syncs of the database file done so far.
+    #[cfg(test)]
+    pub(super) fn syncs(&self) -> u64 {
+        self.syncs.load(Ordering::Relaxed)
     }
 
     /// Stops the task after its checkpoint in progress, and closes its connection.
@@ -59,7 +92,15 @@ impl Checkpointer {
     }
 }
 
-async fn run(mut conn: SqliteConnection, wrote: Arc<Notify>, stop: CancellationToken) {
+async fn run(
+    mut conn: SqliteConnection,
+    db: Arc<File>,
+    wrote: Arc<Notify>,
+    syncs: Arc<AtomicU64>,
+    stop: CancellationToken,
+) {
+    // Frames of the WAL copied at the last checkpoint (it starts over with the WAL).
+    let mut copied = 0;
     loop {
         tokio::select! {
             () = stop.cancelled() => break,
@@ -74,8 +115,21 @@ async fn run(mut conn: SqliteConnection, wrote: Arc<Notify>, stop: CancellationT
         let r: Result<(i64, i64, i64), _> = sqlx::query_as("pragma wal_checkpoint(PASSIVE)")
             .fetch_one(&mut conn)
             .await;
-        if let Err(e) = r {
-            tracing::warn!(error = %e, "background WAL checkpoint failed");
+        match r {
+            Err(e) => tracing::warn!(error = %e, "background WAL checkpoint failed"),
+            Ok((_, _, now)) => {
+                if now != copied && now > 0 {
+                    let db = db.clone();
+                    match tokio::task::spawn_blocking(move || db.sync_data()).await {
+                        Ok(Ok(())) => {
+                            syncs.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Ok(Err(e)) => tracing::warn!(error = %e, "background database sync failed"),
+                        Err(e) => tracing::warn!(error = %e, "background database sync panicked"),
+                    }
+                }
+                copied = now;
+            }
         }
     }
     let _ = conn.close().await;

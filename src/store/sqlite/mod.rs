@@ -27,12 +27,19 @@ use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::{MappedMutexGuard, Mutex, MutexGuard, Notify};
 
+/// The page size of a database created from now on (an existing one keeps its own until a
+/// `VACUUM`). A cycle row is mostly overflow pages (migrations/0091_cycle_layout.sql): small
+/// pages waste less of the last one, but every page is a WAL frame of two `pwrite`s, so 2 KiB
+/// pages write a 600-sample cycle in half the system calls of 1 KiB pages and waste no more
+/// (README, Performance II round 11).
+pub const PAGE_SIZE: u32 = 2048;
+
 /// WAL pages after which a commit checkpoints the WAL into the database (`wal_autocheckpoint`):
-/// 16 MiB of our 1 KiB pages (64 MiB in a database created with 4 KiB pages before
-/// migrations/0091_cycle_layout.sql, which keeps its pages until a `VACUUM`). The background
+/// 16 MiB of [`PAGE_SIZE`] pages (8 MiB in a database created with 1 KiB pages in rounds 4 to
+/// 10, 32 MiB with 4 KiB pages before migrations/0091_cycle_layout.sql). The background
 /// checkpointer ([`checkpoint`]) copies the WAL long before; this bounds the WAL's size, since
 /// SQLite starts the WAL over only after a checkpoint that finds no write running.
-pub const WAL_AUTOCHECKPOINT_PAGES: u32 = 16384;
+pub const WAL_AUTOCHECKPOINT_PAGES: u32 = (16 << 20) / PAGE_SIZE;
 
 /// How long a write waits for the writer connection before it fails (`PoolTimedOut`).
 const WRITER_TIMEOUT: Duration = Duration::from_secs(30);
@@ -126,8 +133,8 @@ pub struct SqliteStore {
 
 impl SqliteStore {
     /// Opens (creating if missing) the database at `url` (`sqlite://path.db`,
-    /// `sqlite::memory:`), with WAL journaling, a busy timeout, foreign keys on (and 1 KiB
-    /// pages for a new file), and runs the embedded migrations.
+    /// `sqlite::memory:`), with WAL journaling, a busy timeout, foreign keys on (and
+    /// [`PAGE_SIZE`] pages for a new file), and runs the embedded migrations.
     pub(super) async fn open(url: &str, options: &StoreOptions) -> Result<Self, StoreError> {
         let sync = match options.durability {
             Durability::Normal => SqliteSynchronous::Normal,
@@ -135,10 +142,8 @@ impl SqliteStore {
         };
         let connect = SqliteConnectOptions::from_str(url)?
             .create_if_missing(true)
-            // For a new database only (an existing one keeps its own): a cycle row is mostly
-            // overflow pages, and small pages waste less of the last one
-            // (migrations/0091_cycle_layout.sql).
-            .page_size(1024)
+            // For a new database only (an existing one keeps its own).
+            .page_size(PAGE_SIZE)
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(sync)
             .busy_timeout(Duration::from_secs(5))
@@ -198,8 +203,45 @@ impl SqliteStore {
 
 #[cfg(test)]
 mod tests {
-    use super::{SqliteStore, WAL_AUTOCHECKPOINT_PAGES};
+    use super::{PAGE_SIZE, SqliteStore, WAL_AUTOCHECKPOINT_PAGES};
     use crate::store::StoreOptions;
+    use std::time::{Duration, Instant};
+
+    /// The background checkpointer copies the WAL into the database file and then syncs the
+    /// file itself, so that the writer's own checkpoint finds little to write back.
+    #[tokio::test]
+    async fn the_checkpointer_syncs_the_database_file_after_copying() {
+        let dir = tempfile::tempdir().unwrap();
+        let url = format!("sqlite://{}", dir.path().join("sync.db").display());
+        let s = SqliteStore::open(&url, &StoreOptions::default())
+            .await
+            .unwrap();
+        let checkpoints = s.checkpoints.clone().unwrap();
+        sqlx::query("create table t (b blob not null)")
+            .execute(&mut *s.writer.conn().await.unwrap())
+            .await
+            .unwrap();
+        let before = checkpoints.syncs();
+        for _ in 0..50 {
+            // Each guard's release wakes the checkpointer.
+            sqlx::query("insert into t (b) values (zeroblob(20000))")
+                .execute(&mut *s.writer.conn().await.unwrap())
+                .await
+                .unwrap();
+        }
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while checkpoints.syncs() == before {
+            assert!(Instant::now() < deadline, "no sync of the database file");
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        // Nothing to copy, nothing to sync: a checkpoint of a WAL already copied is skipped.
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let settled = checkpoints.syncs();
+        drop(s.writer.conn().await.unwrap());
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        assert_eq!(checkpoints.syncs(), settled);
+        s.close().await;
+    }
 
     /// The writer (which commits, so checkpoints) and the readers all carry the setting.
     #[tokio::test]
@@ -221,6 +263,7 @@ mod tests {
                 .fetch_one(&mut *conn)
                 .await
                 .unwrap();
+            assert_eq!(size, i64::from(PAGE_SIZE));
             assert_eq!(pages * size, 16 << 20);
         }
     }
