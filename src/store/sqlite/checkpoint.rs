@@ -63,13 +63,7 @@ impl Checkpointer {
             .map_err(sqlx::Error::Io)?;
         let stop = CancellationToken::new();
         let syncs = Arc::new(AtomicU64::new(0));
-        let task = tokio::spawn(run(
-            conn,
-            Arc::new(db),
-            wrote,
-            syncs.clone(),
-            stop.clone(),
-        ));
+        let task = tokio::spawn(run(conn, Arc::new(db), wrote, syncs.clone(), stop.clone()));
         Ok(Self {
             stop,
             syncs,
