@@ -37,12 +37,21 @@ use tokio_util::sync::CancellationToken;
 const DELAY: Duration = Duration::from_millis(5);
 
 /// The background checkpointer: woken by the writer's releases, stopped by [`Self::stop`].
+/// What the task has done, counted.
+#[derive(Debug, Default)]
+struct Counts {
+    /// Syncs of the database file.
+    syncs: AtomicU64,
+    /// Wake-ups handled (a checkpoint tried, and its sync if it copied frames).
+    rounds: AtomicU64,
+}
+
 #[derive(Debug)]
 pub(super) struct Checkpointer {
     stop: CancellationToken,
-    /// Syncs of the database file done so far (read by the tests).
+    /// Syncs of the database file and checkpoint rounds done so far (read by the tests).
     #[cfg_attr(not(test), expect(dead_code, reason = "read by the tests"))]
-    syncs: Arc<AtomicU64>,
+    counts: Arc<Counts>,
     task: tokio::sync::Mutex<Option<tokio::task::JoinHandle<()>>>,
 }
 
@@ -62,11 +71,11 @@ impl Checkpointer {
             .open(connect.get_filename())
             .map_err(sqlx::Error::Io)?;
         let stop = CancellationToken::new();
-        let syncs = Arc::new(AtomicU64::new(0));
-        let task = tokio::spawn(run(conn, Arc::new(db), wrote, syncs.clone(), stop.clone()));
+        let counts = Arc::new(Counts::default());
+        let task = tokio::spawn(run(conn, Arc::new(db), wrote, counts.clone(), stop.clone()));
         Ok(Self {
             stop,
-            syncs,
+            counts,
             task: tokio::sync::Mutex::new(Some(task)),
         })
     }
@@ -74,7 +83,13 @@ impl Checkpointer {
     /// Syncs of the database file done so far.
     #[cfg(test)]
     pub(super) fn syncs(&self) -> u64 {
-        self.syncs.load(Ordering::Relaxed)
+        self.counts.syncs.load(Ordering::SeqCst)
+    }
+
+    /// Wake-ups handled so far.
+    #[cfg(test)]
+    pub(super) fn rounds(&self) -> u64 {
+        self.counts.rounds.load(Ordering::SeqCst)
     }
 
     /// Stops the task after its checkpoint in progress, and closes its connection.
@@ -90,7 +105,7 @@ async fn run(
     mut conn: SqliteConnection,
     db: Arc<File>,
     wrote: Arc<Notify>,
-    syncs: Arc<AtomicU64>,
+    counts: Arc<Counts>,
     stop: CancellationToken,
 ) {
     // Frames of the WAL copied at the last checkpoint (it starts over with the WAL).
@@ -116,7 +131,7 @@ async fn run(
                     let db = db.clone();
                     match tokio::task::spawn_blocking(move || db.sync_data()).await {
                         Ok(Ok(())) => {
-                            syncs.fetch_add(1, Ordering::Relaxed);
+                            counts.syncs.fetch_add(1, Ordering::SeqCst);
                         }
                         Ok(Err(e)) => tracing::warn!(error = %e, "background database sync failed"),
                         Err(e) => tracing::warn!(error = %e, "background database sync panicked"),
@@ -125,6 +140,7 @@ async fn run(
                 copied = now;
             }
         }
+        counts.rounds.fetch_add(1, Ordering::SeqCst);
     }
     let _ = conn.close().await;
 }

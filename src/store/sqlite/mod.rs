@@ -208,7 +208,8 @@ mod tests {
     use std::time::{Duration, Instant};
 
     /// The background checkpointer copies the WAL into the database file and then syncs the
-    /// file itself, so that the writer's own checkpoint finds little to write back.
+    /// file itself, so that the writer's own checkpoint finds little to write back; a wake-up
+    /// with nothing new to copy syncs nothing.
     #[tokio::test]
     async fn the_checkpointer_syncs_the_database_file_after_copying() {
         let dir = tempfile::tempdir().unwrap();
@@ -229,17 +230,27 @@ mod tests {
                 .await
                 .unwrap();
         }
-        let deadline = Instant::now() + Duration::from_secs(10);
-        while checkpoints.syncs() == before {
-            assert!(Instant::now() < deadline, "no sync of the database file");
-            tokio::time::sleep(Duration::from_millis(10)).await;
-        }
-        // Nothing to copy, nothing to sync: a checkpoint of a WAL already copied is skipped.
-        tokio::time::sleep(Duration::from_millis(100)).await;
+        // Wakes the checkpointer without writing and waits for a round that ends after the
+        // wake-up. The round after that one began after every write, so it copied the WAL's
+        // last frames.
+        let round = || async {
+            let r = checkpoints.rounds();
+            drop(s.writer.conn().await.unwrap());
+            let deadline = Instant::now() + Duration::from_secs(10);
+            while checkpoints.rounds() == r {
+                assert!(
+                    Instant::now() < deadline,
+                    "no checkpoint round after a wake-up"
+                );
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+        };
+        round().await;
+        round().await;
         let settled = checkpoints.syncs();
-        drop(s.writer.conn().await.unwrap());
-        tokio::time::sleep(Duration::from_millis(100)).await;
-        assert_eq!(checkpoints.syncs(), settled);
+        assert!(settled > before, "no sync of the database file");
+        round().await;
+        assert_eq!(checkpoints.syncs(), settled, "a sync with nothing copied");
         s.close().await;
     }
 
