@@ -17,7 +17,7 @@
 //! A passive checkpoint syncs the WAL before it copies, but SQLite syncs the database file
 //! only when a checkpoint has copied the whole WAL, which under steady writes is the writer's
 //! own at [`super::WAL_AUTOCHECKPOINT_PAGES`]: that one fsync then wrote back the 16 MiB the
-//! passive checkpoints had copied, 20-30 ms with every upload queued behind it, once per
+//! passive checkpoints had copied, 20-31 ms with every upload queued behind it, once per
 //! ~700 uploads (README, Performance II round 11). So after each checkpoint that copied
 //! frames the checkpointer also syncs the database file itself (`fdatasync`, on a blocking
 //! thread), and the writer's fsync finds little left to write. An extra sync is never unsafe:
@@ -36,7 +36,6 @@ use tokio_util::sync::CancellationToken;
 /// two fsyncs).
 const DELAY: Duration = Duration::from_millis(5);
 
-/// The background checkpointer: woken by the writer's releases, stopped by [`Self::stop`].
 /// What the task has done, counted.
 #[derive(Debug, Default)]
 struct Counts {
@@ -46,6 +45,7 @@ struct Counts {
     rounds: AtomicU64,
 }
 
+/// The background checkpointer: woken by the writer's releases, stopped by [`Self::stop`].
 #[derive(Debug)]
 pub(super) struct Checkpointer {
     stop: CancellationToken,
