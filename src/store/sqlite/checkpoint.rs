@@ -18,7 +18,7 @@
 //! only when a checkpoint has copied the whole WAL, which under steady writes is the writer's
 //! own at [`super::WAL_AUTOCHECKPOINT_PAGES`]: that one fsync then wrote back the 16 MiB the
 //! passive checkpoints had copied, 20-31 ms with every upload queued behind it, once per
-//! ~700 uploads (README, Performance II round 11). So after each checkpoint that copied
+//! 700-900 uploads (README, Performance II round 11). So after each checkpoint that copied
 //! frames the checkpointer also syncs the database file itself (`fdatasync`, on a blocking
 //! thread), and the writer's fsync finds little left to write. An extra sync is never unsafe:
 //! it only makes durable early what SQLite would make durable later.

@@ -207,16 +207,22 @@ mod tests {
     use crate::store::StoreOptions;
     use std::time::{Duration, Instant};
 
+    /// A store on a new file database in a directory of its own (removed when dropped).
+    pub(super) async fn open_in_tempdir() -> (tempfile::TempDir, SqliteStore) {
+        let dir = tempfile::tempdir().unwrap();
+        let url = format!("sqlite://{}", dir.path().join("test.db").display());
+        let s = SqliteStore::open(&url, &StoreOptions::default())
+            .await
+            .unwrap();
+        (dir, s)
+    }
+
     /// The background checkpointer copies the WAL into the database file and then syncs the
     /// file itself, so that the writer's own checkpoint finds little to write back; a wake-up
     /// with nothing new to copy syncs nothing.
     #[tokio::test]
     async fn the_checkpointer_syncs_the_database_file_after_copying() {
-        let dir = tempfile::tempdir().unwrap();
-        let url = format!("sqlite://{}", dir.path().join("sync.db").display());
-        let s = SqliteStore::open(&url, &StoreOptions::default())
-            .await
-            .unwrap();
+        let (_dir, s) = open_in_tempdir().await;
         let checkpoints = s.checkpoints.clone().unwrap();
         sqlx::query("create table t (b blob not null)")
             .execute(&mut *s.writer.conn().await.unwrap())
@@ -257,11 +263,7 @@ mod tests {
     /// The writer (which commits, so checkpoints) and the readers all carry the setting.
     #[tokio::test]
     async fn every_connection_checkpoints_after_16_mib_of_wal() {
-        let dir = tempfile::tempdir().unwrap();
-        let url = format!("sqlite://{}", dir.path().join("wal.db").display());
-        let s = SqliteStore::open(&url, &StoreOptions::default())
-            .await
-            .unwrap();
+        let (_dir, s) = open_in_tempdir().await;
         let mut writer = s.writer.conn().await.unwrap();
         let mut reader = s.pool.acquire().await.unwrap();
         for conn in [&mut *writer, &mut *reader] {

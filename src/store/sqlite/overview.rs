@@ -170,18 +170,14 @@ impl SqliteStore {
 
 #[cfg(test)]
 mod tests {
-    use super::{RISK_KEYS, SqliteStore};
-    use crate::store::StoreOptions;
+    use super::RISK_KEYS;
+    use crate::store::sqlite::tests::open_in_tempdir;
 
     /// Every variant of the ranking query is index seeks merged in key order: no scan of the
     /// motors and no sort, so a page costs the same at any fleet size and cursor.
     #[tokio::test]
     async fn the_ranking_query_seeks_and_never_sorts() {
-        let dir = tempfile::tempdir().unwrap();
-        let url = format!("sqlite://{}", dir.path().join("plan.db").display());
-        let s = SqliteStore::open(&url, &StoreOptions::default())
-            .await
-            .unwrap();
+        let (_dir, s) = open_in_tempdir().await;
         for sql in RISK_KEYS {
             let plan: Vec<(i64, i64, i64, String)> =
                 sqlx::query_as(sqlx::AssertSqlSafe(format!("explain query plan {sql}")))
