@@ -18,6 +18,12 @@
 //! written as loops over columns that the compiler vectorises, updates P in place (upper
 //! triangle, then mirrored: P is exactly symmetric) and allocates nothing; a test checks it
 //! against the generic nalgebra filter for every state layout to 1e-12.
+//!
+//! One cycle's steps form a single chain of dependent operations (each step needs the last
+//! one's P), so a cycle alone costs the chain's latency, not its operation count: the products
+//! of F P Fᵀ are summed pairwise, Q + R is added to S in one addition, and the gain's
+//! numerators C adj(S) are formed while 1/det S is computed. Cycles run side by side
+//! ([`run_cycles`]) fill the gaps of that chain with each other's work.
 
 use super::ekf::FilterError;
 use super::lanes::Lanes;
@@ -303,33 +309,35 @@ impl<const N: usize> MotorFilter<N> {
         let c = |x: f64| Lanes::<L>::splat(x);
         // Rows 0 and 1 of P⁻; the rows r ≥ 2 (from the diagonal on) stay in s.p, and their
         // entries in columns 0 and 1 are p0[r] and p1[r] by symmetry.
-        let (p0, p1) = if let Some(v) = v_prev {
+        // S = H P⁻ Hᵀ + R, K = P⁻ Hᵀ S⁻¹; the columns P⁻ Hᵀ are the rows p0, p1 of P⁻.
+        let r01 = 0.5 * (r[0][1] + r[1][0]);
+        let (p0, p1, [s00, s01, s11]) = if let Some(v) = v_prev {
             let (x, f0, f1) = self.transition_rows(&s.x, v);
             s.x = x;
             // M = F P: rows ≥ 2 of F are identity rows, so only rows 0 and 1 of M differ from P.
             let p = &s.p;
+            let pc = |c: usize| move |j: usize| p[up::<N>(j.min(c), j.max(c))];
             let mut m0 = [zero; N];
             let mut m1 = [zero; N];
             for c in 0..N {
-                m0[c] = f0[0] * p[up::<N>(0, c)];
-                m1[c] = f1[0] * p[up::<N>(0, c)];
-            }
-            for j in 1..N {
-                for c in 0..N {
-                    let pjc = p[up::<N>(j.min(c), j.max(c))];
-                    m0[c] += f0[j] * pjc;
-                    m1[c] += f1[j] * pjc;
-                }
+                m0[c] = dot(&f0, pc(c));
+                m1[c] = dot(&f1, pc(c));
             }
             // P⁻ = M Fᵀ + Q. By symmetry (F P)[a][r] = (P Fᵀ)[r][a], so for r ≥ 2 the entries
             // P⁻[a][r], a ∈ {0, 1}, are M[a][r]; the h-h block is unchanged; only the 2×2
             // state block needs a product.
-            let (mut b00, mut b01, mut b11) = (m0[0] * f0[0], m0[0] * f1[0], m1[0] * f1[0]);
-            for j in 1..N {
-                b00 += m0[j] * f0[j];
-                b01 += m0[j] * f1[j];
-                b11 += m1[j] * f1[j];
-            }
+            let (b00, b01, b11) = (
+                dot(&m0, |j| f0[j]),
+                dot(&m0, |j| f1[j]),
+                dot(&m1, |j| f1[j]),
+            );
+            // S from the products, with Q + R added at once (one addition less on the chain
+            // that every step waits for).
+            let s_block = [
+                b00 + c(q[up::<N>(0, 0)] + r[0][0]),
+                b01 + c(q[up::<N>(0, 1)] + r01),
+                b11 + c(q[up::<N>(1, 1)] + r[1][1]),
+            ];
             m0[0] = b00;
             m0[1] = b01;
             m1[0] = b01;
@@ -343,17 +351,14 @@ impl<const N: usize> MotorFilter<N> {
                     s.p[up::<N>(row, col)] += c(q[up::<N>(row, col)]);
                 }
             }
-            (m0, m1)
+            (m0, m1, s_block)
         } else {
             let row0: [Lanes<L>; N] = std::array::from_fn(|col| s.p[up::<N>(0, col)]);
             let row1: [Lanes<L>; N] =
                 std::array::from_fn(|col| s.p[up::<N>(col.min(1), col.max(1))]);
-            (row0, row1)
+            let s_block = [row0[0] + c(r[0][0]), row0[1] + c(r01), row1[1] + c(r[1][1])];
+            (row0, row1, s_block)
         };
-        // S = H P⁻ Hᵀ + R, K = P⁻ Hᵀ S⁻¹; the columns P⁻ Hᵀ are the rows p0, p1.
-        let s00 = p0[0] + c(r[0][0]);
-        let s01 = p0[1] + c(0.5 * (r[0][1] + r[1][0]));
-        let s11 = p1[1] + c(r[1][1]);
         let det = s00 * s11 - s01 * s01;
         let mut not_pd = false;
         for l in 0..L {
@@ -362,13 +367,13 @@ impl<const N: usize> MotorFilter<N> {
         if not_pd {
             return Err(FilterError::CovarianceNotPositiveDefinite { step });
         }
+        // K = C adj(S) / det(S): the numerators C adj(S) are formed while the division runs.
         let inv_det = c(1.0) / det;
-        let (i00, i01, i11) = (s11 * inv_det, -s01 * inv_det, s00 * inv_det);
         let mut k0 = [zero; N];
         let mut k1 = [zero; N];
         for col in 0..N {
-            k0[col] = p0[col] * i00 + p1[col] * i01;
-            k1[col] = p0[col] * i01 + p1[col] * i11;
+            k0[col] = (p0[col] * s11 - p1[col] * s01) * inv_det;
+            k1[col] = (p1[col] * s00 - p0[col] * s01) * inv_det;
         }
         let d = [z[0] - s.x[0], z[1] - s.x[1]];
         for col in 0..N {
@@ -422,6 +427,22 @@ impl<const N: usize> MotorFilter<N> {
             innovation: d,
             gain,
         })
+    }
+}
+
+/// Σⱼ a[j]·b(j), the products summed pairwise: a tree of depth ⌈log₂ N⌉ instead of a chain of
+/// N − 1 additions (one step is a chain of dependent operations, so its length is the cost).
+#[inline(always)]
+fn dot<const N: usize, const L: usize>(
+    a: &[Lanes<L>; N],
+    b: impl Fn(usize) -> Lanes<L>,
+) -> Lanes<L> {
+    let t = |j: usize| a[j] * b(j);
+    match N {
+        3 => (t(0) + t(1)) + t(2),
+        4 => (t(0) + t(1)) + (t(2) + t(3)),
+        5 => ((t(0) + t(1)) + (t(2) + t(3))) + t(4),
+        _ => (1..N).fold(t(0), |acc, j| acc + t(j)),
     }
 }
 
