@@ -539,6 +539,7 @@ pub struct RunSettings<const N: usize> {
 ///
 /// # Errors
 /// [`FilterError`] from any step.
+#[inline(never)] // one copy for every caller: inlined into `run_cycles` it was 7 % slower
 pub fn run_cycle<const N: usize>(
     filter: &MotorFilter<N>,
     settings: &RunSettings<N>,
@@ -553,16 +554,26 @@ pub fn run_cycle<const N: usize>(
     let mut q = pack(&settings.q);
     let mut r = settings.r;
     let last = settings.stop_at.min(speed.len().saturating_sub(1));
-    for k in 0..=last {
-        let z = [speed[k], current[k]];
-        let v_prev = if k == 0 {
-            None
-        } else {
-            Some(Lanes([voltage[k - 1]]))
-        };
-        let info = filter.step_packed(&mut s, v_prev, [Lanes([z[0]]), Lanes([z[1]])], &q, &r, k)?;
-        if let Some(alpha) = settings.adaptive {
-            adapt(&mut q, &mut r, &s, &info.lane(0), alpha, z);
+    let z = |k: usize| [speed[k], current[k]];
+    let lanes = |z: [f64; 2]| [Lanes([z[0]]), Lanes([z[1]])];
+    // The first sample is an update alone; the loops after it predict on every step. Each loop
+    // has one shape (the step inlined once, with or without the adaptation), which leaves the
+    // compiler fewer values to keep alive across branches.
+    let info = filter.step_packed(&mut s, None, lanes(z(0)), &q, &r, 0)?;
+    match settings.adaptive {
+        None => {
+            for k in 1..=last {
+                let v = Some(Lanes([voltage[k - 1]]));
+                filter.step_packed(&mut s, v, lanes(z(k)), &q, &r, k)?;
+            }
+        }
+        Some(alpha) => {
+            adapt(&mut q, &mut r, &s, &info.lane(0), alpha, z(0));
+            for k in 1..=last {
+                let v = Some(Lanes([voltage[k - 1]]));
+                let info = filter.step_packed(&mut s, v, lanes(z(k)), &q, &r, k)?;
+                adapt(&mut q, &mut r, &s, &info.lane(0), alpha, z(k));
+            }
         }
     }
     Ok(s.state(0))
