@@ -248,68 +248,87 @@ async fn scratch_image_round_trip_survives_restart_and_drains_on_sigterm() {
         .into_inner();
     assert_eq!(again, motor);
 
-    // Graceful drain: SIGTERM while a long fit runs (one worker; a second fit waits queued).
-    let mut jobs = Vec::new();
-    for seed in [2, 3] {
-        let (st, b) = send(
-            http.post(s.http(&format!("/v1/motors/{m}/prognoses")))
-                .json(&json!({"samples": 100000, "seed": seed})),
-        )
-        .await;
-        assert_eq!(st, 202, "{b}");
-        jobs.push(b["job_id"].as_i64().unwrap());
-    }
-    let start = Instant::now();
-    loop {
-        let (_, job) = send(http.get(s.http(&format!("/v1/jobs/{}", jobs[0])))).await;
-        if job["status"] == "running" && job["progress"].as_f64().unwrap() > 0.0 {
+    // Graceful drain: SIGTERM while a long fit runs (one worker; the others wait queued). On a
+    // fast machine one 10⁵-sample fit takes a few tenths of a second, about as long as `docker
+    // stop` takes to deliver the signal, so a drill queues three and sends SIGTERM once one
+    // runs. Which fit the signal stopped is read afterwards from the attempts: the stopped fit
+    // runs again at the next start (2), every other fit runs once (1). A drill whose signal
+    // fell between two fits stops none; it is repeated, at most three times.
+    drop(c);
+    let mut interrupted = None;
+    for drill in 0..3u64 {
+        let mut jobs = Vec::new();
+        for k in 0..3 {
+            let (st, b) = send(
+                http.post(s.http(&format!("/v1/motors/{m}/prognoses")))
+                    .json(&json!({"samples": 100000, "seed": 2 + 3 * drill + k})),
+            )
+            .await;
+            assert_eq!(st, 202, "{b}");
+            jobs.push(b["job_id"].as_i64().unwrap());
+        }
+        let start = Instant::now();
+        'running: loop {
+            for &j in &jobs {
+                let (_, job) = send(http.get(s.http(&format!("/v1/jobs/{j}")))).await;
+                if job["status"] == "running" && job["progress"].as_f64().unwrap() > 0.0 {
+                    break 'running;
+                }
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(120),
+                "no fit of {jobs:?} runs"
+            );
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        let stopping = Instant::now();
+        // `docker stop` sends the image's STOPSIGNAL (SIGTERM) and would SIGKILL after 30 s.
+        docker_ok(&["stop", "--time", "30", &s.name]);
+        let took = stopping.elapsed();
+        assert_eq!(
+            s.wait_exit(),
+            0,
+            "exit code after SIGTERM; logs:\n{}",
+            s.logs()
+        );
+        assert_eq!(s.state("OOMKilled"), "false");
+        assert!(took < Duration::from_secs(25), "drain took {took:?}");
+        let logs = s.logs();
+        assert!(
+            logs.contains("shutdown signal received; draining") && logs.contains("server stopped"),
+            "{logs}"
+        );
+
+        // The next start re-runs the stopped fit once; the queued ones run once.
+        docker_ok(&["start", &s.name]);
+        s.wait_healthy(Duration::from_secs(60));
+        let mut twice = Vec::new();
+        for &j in &jobs {
+            let job = wait_job(&http, &s, j, Duration::from_secs(600)).await;
+            assert_eq!(job["status"].as_str(), Some("succeeded"), "{job}");
+            let eol = job["result"]["system"]["eol"]["median"].as_f64().unwrap();
+            assert!((eol - 364.0).abs() <= 6.0, "system EOL {eol}");
+            match job["attempts"].as_i64() {
+                Some(1) => {}
+                Some(2) => twice.push(j),
+                other => panic!("job {j} ran {other:?} times: {job}"),
+            }
+        }
+        assert!(
+            twice.len() <= 1,
+            "one worker stops at most one fit: {twice:?}"
+        );
+        if let Some(&j) = twice.first() {
+            eprintln!("drill {drill}: SIGTERM stopped job {j} of {jobs:?}");
+            interrupted = Some(j);
             break;
         }
-        assert_ne!(
-            job["status"], "succeeded",
-            "the fit finished before SIGTERM; the test proves nothing"
-        );
-        assert!(start.elapsed() < Duration::from_secs(120), "{job}");
-        tokio::time::sleep(Duration::from_millis(20)).await;
+        eprintln!("drill {drill}: SIGTERM stopped none of {jobs:?}");
     }
-    drop(c);
-    let stopping = Instant::now();
-    // `docker stop` sends the image's STOPSIGNAL (SIGTERM) and would SIGKILL after 30 s.
-    docker_ok(&["stop", "--time", "30", &s.name]);
-    let took = stopping.elapsed();
-    assert_eq!(
-        s.wait_exit(),
-        0,
-        "exit code after SIGTERM; logs:\n{}",
-        s.logs()
-    );
-    assert_eq!(s.state("OOMKilled"), "false");
-    assert!(took < Duration::from_secs(25), "drain took {took:?}");
-    let logs = s.logs();
     assert!(
-        logs.contains("shutdown signal received; draining") && logs.contains("server stopped"),
-        "{logs}"
+        interrupted.is_some(),
+        "in three drills SIGTERM never stopped a running fit (or a stopped fit was not counted)"
     );
-
-    // The next start re-runs the interrupted fit once; the queued one runs once.
-    docker_ok(&["start", &s.name]);
-    s.wait_healthy(Duration::from_secs(60));
-    let a = wait_job(&http, &s, jobs[0], Duration::from_secs(600)).await;
-    let b = wait_job(&http, &s, jobs[1], Duration::from_secs(600)).await;
-    assert_eq!(
-        (a["status"].as_str(), a["attempts"].as_i64()),
-        (Some("succeeded"), Some(2)),
-        "{a}"
-    );
-    assert_eq!(
-        (b["status"].as_str(), b["attempts"].as_i64()),
-        (Some("succeeded"), Some(1)),
-        "{b}"
-    );
-    for j in [&a, &b] {
-        let eol = j["result"]["system"]["eol"]["median"].as_f64().unwrap();
-        assert!((eol - 364.0).abs() <= 6.0, "system EOL {eol}");
-    }
     docker_ok(&["stop", "--time", "30", &s.name]);
     assert_eq!(s.wait_exit(), 0);
     drop(scope);
