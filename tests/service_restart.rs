@@ -19,56 +19,86 @@ async fn restart_mid_job_finishes_the_job_without_loss() {
         .await;
     let (s, b) = a.upload_csv(m, &cycles).await;
     assert_eq!(s, 201, "{b}");
-    // Enough samples that the fit is still running when the server stops.
-    let (s, created) = a
-        .post(
-            &format!("/v1/motors/{m}/prognoses"),
-            &json!({"samples": 60000, "seed": 1}),
-        )
-        .await;
-    assert_eq!(s, 202, "{created}");
-    let job_id = created["job_id"].as_i64().unwrap();
-    let start = Instant::now();
-    loop {
-        let (_, job) = a.get(&format!("/v1/jobs/{job_id}")).await;
-        if job["status"] == "running" && job["progress"].as_f64().unwrap() > 0.0 {
+    // Graceful shutdown while fits run: a stopped fit goes back to the queue and runs again,
+    // once, at the next start. A fit can end between the moment it is seen running and the
+    // moment the shutdown reaches it (a 60,000-sample fit takes a few tenths of a second on a
+    // fast machine), so a drill queues three (two workers) and reads afterwards which were
+    // stopped: `queued` with one attempt. A drill that stopped none is repeated, at most three
+    // times.
+    let mut a = a;
+    let mut stopped_job = None;
+    let mut drill_jobs = Vec::new();
+    for drill in 0..3i64 {
+        let mut jobs = Vec::new();
+        for k in 0..3 {
+            let (s, created) = a
+                .post(
+                    &format!("/v1/motors/{m}/prognoses"),
+                    &json!({"samples": 60000, "seed": 1 + 3 * drill + k}),
+                )
+                .await;
+            assert_eq!(s, 202, "{created}");
+            jobs.push(created["job_id"].as_i64().unwrap());
+        }
+        let start = Instant::now();
+        'running: loop {
+            for &j in &jobs {
+                let (_, job) = a.get(&format!("/v1/jobs/{j}")).await;
+                if job["status"] == "running" && job["progress"].as_f64().unwrap() > 0.0 {
+                    break 'running;
+                }
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(120),
+                "no fit of {jobs:?} runs"
+            );
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        a.server.shutdown().await.unwrap();
+
+        let mut stopped = Vec::new();
+        for &j in &jobs {
+            let (status, attempts) = service_common::db_text_i64(
+                &db,
+                "select status, attempts from job where job_id = $1",
+                &[service_common::Bind::I(j)],
+            )
+            .await;
+            match (status.as_str(), attempts) {
+                ("queued", 1) => stopped.push(j),
+                ("succeeded", 1) | ("queued", 0) => {}
+                other => panic!("job {j} after the shutdown: {other:?}"),
+            }
+        }
+
+        a = Harness::start(args_for(&db)).await;
+        for &j in &jobs {
+            let job = a.wait_job(j, Duration::from_secs(900)).await;
+            assert_eq!(job["status"], "succeeded", "{job}");
+            let want = if stopped.contains(&j) { 2 } else { 1 };
+            assert_eq!(
+                job["attempts"].as_i64(),
+                Some(want),
+                "a stopped fit reruns once, the others run once: {job}"
+            );
+            let eol = job["result"]["system"]["eol"]["median"].as_f64().unwrap();
+            assert!((eol - 364.0).abs() <= 6.0, "system EOL {eol}");
+        }
+        drill_jobs.extend(jobs);
+        if let Some(&j) = stopped.first() {
+            stopped_job = Some(j);
             break;
         }
-        assert_ne!(
-            job["status"], "succeeded",
-            "the fit finished before the restart; the test proves nothing"
-        );
-        assert!(start.elapsed() < Duration::from_secs(120), "{job}");
-        tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    // Graceful shutdown: the running fit is stopped and put back in the queue.
-    a.server.shutdown().await.unwrap();
-
-    {
-        let (status, attempts) = service_common::db_text_i64(
-            &db,
-            "select status, attempts from job where job_id = $1",
-            &[service_common::Bind::I(job_id)],
-        )
-        .await;
-        assert_eq!((status.as_str(), attempts), ("queued", 1));
-    }
-
-    let b = Harness::start(args_for(&db)).await;
-    let job = b.wait_job(job_id, Duration::from_secs(900)).await;
-    assert_eq!(job["status"], "succeeded", "{job}");
-    assert_eq!(
-        job["attempts"].as_i64(),
-        Some(2),
-        "rerun once after the restart: {job}"
-    );
-    let eol = job["result"]["system"]["eol"]["median"].as_f64().unwrap();
-    assert!((eol - 364.0).abs() <= 6.0, "system EOL {eol}");
+    let job_id = stopped_job.expect("in three drills the shutdown never stopped a running fit");
+    let b = a;
     // Nothing lost: every cycle and estimate is still there, the motor too.
     let (_, page) = b.get(&format!("/v1/motors/{m}/estimates?limit=1000")).await;
     assert_eq!(page["items"].as_array().unwrap().len(), 110);
     let (s, rul) = b.get(&format!("/v1/motors/{m}/rul")).await;
-    assert_eq!((s, rul["job_id"].as_i64()), (200, Some(job_id)), "{rul}");
+    assert_eq!(s, 200, "{rul}");
+    let rul_job = rul["job_id"].as_i64().unwrap();
+    assert!(drill_jobs.contains(&rul_job), "{rul}");
     // And the job is not run again by a third start.
     b.server.shutdown().await.unwrap();
     let c = Harness::start(args_for(&db)).await;
