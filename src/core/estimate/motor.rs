@@ -539,7 +539,7 @@ pub struct RunSettings<const N: usize> {
 ///
 /// # Errors
 /// [`FilterError`] from any step.
-#[inline(never)] // one copy for every caller: inlined into `run_cycles` it was 7 % slower
+#[inline(never)] // one copy for every caller; inlined into `run_cycles`, `estimate_cycle` ran 7 % slower
 pub fn run_cycle<const N: usize>(
     filter: &MotorFilter<N>,
     settings: &RunSettings<N>,
