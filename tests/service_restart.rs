@@ -13,7 +13,7 @@ async fn restart_mid_job_finishes_the_job_without_loss() {
     let db = dir.path().join("phm.db");
     let cycles = case3_cycles(110);
 
-    let a = Harness::start(args_for(&db)).await;
+    let mut a = Harness::start(args_for(&db)).await;
     let m = a
         .create_motor(json!({"fleet": "rig", "create_fleet": true}))
         .await;
@@ -25,7 +25,6 @@ async fn restart_mid_job_finishes_the_job_without_loss() {
     // fast machine), so a drill queues three (two workers) and reads afterwards which were
     // stopped: `queued` with one attempt. A drill that stopped none is repeated, at most three
     // times.
-    let mut a = a;
     let mut stopped_job = None;
     let mut drill_jobs = Vec::new();
     for drill in 0..3i64 {
@@ -91,16 +90,15 @@ async fn restart_mid_job_finishes_the_job_without_loss() {
         }
     }
     let job_id = stopped_job.expect("in three drills the shutdown never stopped a running fit");
-    let b = a;
     // Nothing lost: every cycle and estimate is still there, the motor too.
-    let (_, page) = b.get(&format!("/v1/motors/{m}/estimates?limit=1000")).await;
+    let (_, page) = a.get(&format!("/v1/motors/{m}/estimates?limit=1000")).await;
     assert_eq!(page["items"].as_array().unwrap().len(), 110);
-    let (s, rul) = b.get(&format!("/v1/motors/{m}/rul")).await;
+    let (s, rul) = a.get(&format!("/v1/motors/{m}/rul")).await;
     assert_eq!(s, 200, "{rul}");
     let rul_job = rul["job_id"].as_i64().unwrap();
     assert!(drill_jobs.contains(&rul_job), "{rul}");
     // And the job is not run again by a third start.
-    b.server.shutdown().await.unwrap();
+    a.server.shutdown().await.unwrap();
     let c = Harness::start(args_for(&db)).await;
     tokio::time::sleep(Duration::from_millis(300)).await;
     let (_, job) = c.get(&format!("/v1/jobs/{job_id}")).await;
